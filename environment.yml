@@ -8,6 +8,7 @@ dependencies:
   - pip
   - numpy>=1.26
   - pandas>=2.1
+  - scipy>=1.15
   - matplotlib>=3.8
   - jupyter
   - ipykernel

@@ -25,7 +25,7 @@ from replication.rollout import record_episodes, states_from_table
 from replication.scenario import data_dir
 
 __all__ = ["evaluate_controller", "evaluate_runs", "episode_metrics", "summarise",
-           "fuel_reduction"]
+           "fuel_reduction", "reduction_intervals"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -138,11 +138,61 @@ def fuel_reduction(metrics: pd.DataFrame, baseline: str = "krauss") -> pd.DataFr
     return out
 
 
+def _reduction_of_means(fuel: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
+    """``100 * (1 - mean(fuel) / mean(base))``: the paper's 1 - 395.60 / 440.12 = 10.11 %."""
+    return 100.0 * (1.0 - np.mean(fuel, axis=axis) / np.mean(base, axis=axis))
+
+
+def _mean_of_reductions(fuel: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Mean over episodes of each episode's own ``100 * (base - fuel) / base``."""
+    return np.mean(100.0 * (base - fuel) / base, axis=axis)
+
+
+def reduction_intervals(fuel: np.ndarray, base: np.ndarray, confidence: float = 0.95,
+                        seed: int = 0) -> dict[str, float]:
+    """Both definitions of the fuel reduction with paired bootstrap confidence intervals.
+
+    Each policy-episode is paired with the baseline episode that starts from the same
+    warm-up state; the pairs are resampled together (``scipy.stats.bootstrap``, percentile
+    method, 9999 resamples, seeded) so the interval reflects the spread over evaluation
+    episodes and training seeds (docs/assumptions.md, A16).
+
+    Args:
+        fuel: shape (n,), the controller's fuel per episode.
+        base: shape (n,), the baseline's fuel on the same episodes.
+        confidence: the interval's confidence level.
+        seed: seed of the bootstrap's generator.
+
+    Returns:
+        ``of_means``, ``of_means_ci_low``, ``of_means_ci_high``, ``mean_of``,
+        ``mean_of_ci_low``, ``mean_of_ci_high`` in %.
+    """
+    from scipy.stats import bootstrap
+
+    fuel, base = np.asarray(fuel, dtype=float), np.asarray(base, dtype=float)
+    out: dict[str, float] = {}
+    for key, stat in (("of_means", _reduction_of_means), ("mean_of", _mean_of_reductions)):
+        out[key] = float(stat(fuel, base))
+        if fuel.size < 2 or np.allclose(fuel, base):
+            out[f"{key}_ci_low"] = out[f"{key}_ci_high"] = out[key]
+            continue
+        res = bootstrap((fuel, base), stat, paired=True, vectorized=True,
+                        confidence_level=confidence, method="percentile",
+                        rng=np.random.default_rng(seed))
+        out[f"{key}_ci_low"] = float(res.confidence_interval.low)
+        out[f"{key}_ci_high"] = float(res.confidence_interval.high)
+    return out
+
+
 def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
     """Mean, standard deviation and median over episodes (and seeds) per method.
 
     The method is the controller name without its ``-seedN`` suffix, so the spread covers
-    both training seeds and evaluation episodes.
+    both training seeds and evaluation episodes. The fuel reduction against Krauss comes
+    in two definitions (A16), each with a 95 % paired bootstrap interval:
+    ``fuel_reduction_of_means_pct`` (``100 * (1 - mean fuel / mean Krauss fuel)``, the
+    arithmetic of the paper's 10.11 %) and ``fuel_reduction_pct_mean`` (the mean of each
+    episode's own reduction), with ``_ci_low`` / ``_ci_high`` columns.
     """
     m = fuel_reduction(metrics)
     m["method"] = m["controller"].str.replace(r"-seed\d+$", "", regex=True)
@@ -153,4 +203,10 @@ def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
     agg = m.groupby("method")[cols].agg(["mean", "std", "median"])
     agg.columns = [f"{a}_{b}" for a, b in agg.columns]
     agg["n"] = m.groupby("method").size()
+    for method, g in m.groupby("method"):
+        iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy())
+        agg.loc[method, "fuel_reduction_of_means_pct"] = iv["of_means"]
+        for end in ("low", "high"):
+            agg.loc[method, f"fuel_reduction_of_means_pct_ci_{end}"] = iv[f"of_means_ci_{end}"]
+            agg.loc[method, f"fuel_reduction_pct_ci_{end}"] = iv[f"mean_of_ci_{end}"]
     return agg.reset_index()

@@ -64,6 +64,43 @@ def _method_row(summary: pd.DataFrame | None, method: str) -> dict[str, Any] | N
     return None if rows.empty else rows.iloc[0].to_dict()
 
 
+def _ci(row: dict[str, Any], key: str) -> str:
+    lo, hi = row.get(f"{key}_ci_low", float("nan")), row.get(f"{key}_ci_high", float("nan"))
+    return "" if not np.isfinite(lo) else f" [95 % CI {lo:.1f}, {hi:.1f}]"
+
+
+def _fuel_row(dy: dict[str, Any], kr: dict[str, Any], dq: dict[str, Any] | None,
+              paper: float = 10.11) -> dict[str, str]:
+    """Row R-fuel: the paper's 1 - 395.60 / 440.12 against ours under both definitions (A16)."""
+    red = dy.get("fuel_reduction_of_means_pct", float("nan"))
+    lo = dy.get("fuel_reduction_of_means_pct_ci_low", float("nan"))
+    hi = dy.get("fuel_reduction_of_means_pct_ci_high", float("nan"))
+    median = _fmt(dy.get("fuel_reduction_pct_median", float("nan")), None, 1)
+    txt = (f"Dyna-Q {_fmt(dy['fuel_mean'], dy['fuel_std'], 1)} L vs Krauss "
+           f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L: {_fmt(red, None, 1)} % less"
+           f"{_ci(dy, 'fuel_reduction_of_means_pct')}; mean of the per-episode reductions "
+           f"{_fmt(dy['fuel_reduction_pct_mean'], dy['fuel_reduction_pct_std'], 1)} %"
+           f"{_ci(dy, 'fuel_reduction_pct')}, median {median} %")
+    if dq:
+        txt += (f"; DQN {_fmt(dq.get('fuel_reduction_of_means_pct', float('nan')), None, 1)} % "
+                f"less{_ci(dq, 'fuel_reduction_of_means_pct')}")
+    significant = bool(np.isfinite(lo) and lo > 0.0)
+    if abs(red - paper) <= 5.0 and significant:
+        verdict, key = "agree", "agree"
+    elif significant and lo <= paper <= hi:
+        verdict, key = "differ in size (the paper's value is inside our 95 % interval)", "size"
+    elif not significant and np.isfinite(lo):
+        verdict, key = "differ (no reduction distinguishable from 0)", "zero"
+    else:
+        verdict, key = "differ", "differ"
+    return {"id": "R-fuel", "paper": "395.60 L vs 440.12 L, 10.11 % less", "ours": txt,
+            "verdict": verdict, "why_key": key,
+            "rule": "reduction of the mean fuel (the paper's arithmetic, A16); agree if within "
+                    "±5 percentage points of 10.11 % and its 95 % paired bootstrap interval "
+                    "excludes 0",
+            "rests on": "A3 (fuel total), A11 (calibration), A16 (definition)", "figure": ""}
+
+
 _WHY: dict[str, dict[str, str]] = {
     "T1-density": {
         "differ": "SUMO's cell counts are whole vehicles that cross cell boundaries at times a "
@@ -90,8 +127,13 @@ _WHY: dict[str, dict[str, str]] = {
         "agree": "same order as the paper; magnitudes differ with the reward constants (A4)",
         "differ": "the learned policy is no better than SUMO's car-following on these episodes"},
     "R-fuel": {
-        "agree": "the mean matches, but see its spread and the median: a few held-out episodes "
-                 "can dominate it (data/results/<profile>/evaluation_episodes.csv)",
+        "agree": "the saving matches the paper's; its interval is wide because the held-out "
+                 "episodes differ in how long the jam holds the platoon "
+                 "(data/results/<profile>/evaluation_episodes.csv)",
+        "size": "a real saving, of a different size; fuel is one k per step (A3), so it "
+                "follows the episode length, and a few long Krauss episodes weigh on the mean",
+        "zero": "the spread over held-out episodes is as large as the saving; more evaluation "
+                "episodes or seeds would be needed to tell it from 0",
         "differ": "fuel is one k per step (A3), so it follows the episode length: the saving "
                   "is what a faster, smoother traverse of the jam gives"},
     "F5": {
@@ -203,39 +245,33 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                      "rule": "agree if Dyna-Q's mean reward is above Krauss's (the constants "
                              "of the reward are not the paper's, so magnitudes differ)",
                      "rests on": "A3, A4", "figure": ""})
-        red = dy["fuel_reduction_pct_mean"]
-        median = _fmt(dy.get("fuel_reduction_pct_median", float("nan")), None, 1)
-        fuel_txt = (f"Dyna-Q {_fmt(dy['fuel_mean'], dy['fuel_std'], 1)} L vs Krauss "
-                    f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L, "
-                    f"{_fmt(red, dy['fuel_reduction_pct_std'], 1)} % less (median {median} %)")
-        if dq:
-            fuel_txt += ("; DQN " + _fmt(dq["fuel_reduction_pct_mean"],
-                                         dq["fuel_reduction_pct_std"], 1) + " % less")
-        rows.append({"id": "R-fuel", "paper": "395.60 L vs 440.12 L, 10.11 % less",
-                     "ours": fuel_txt,
-                     "verdict": "agree" if 5.0 <= red <= 15.2 else "differ",
-                     "rule": "agree if the mean reduction is within ±5 percentage points of "
-                             "10.11 %",
-                     "rests on": "A3 (fuel total), A11 (calibration)",
-                     "figure": ""})
+        rows.append(_fuel_row(dy, kr, dq))
         modes = [c[len("reduction_pct_"):-len("_mean")] for c in summ.columns
                  if c.startswith("reduction_pct_") and c.endswith("_mean")]
         if modes:
             rows.append({"id": "R-fuel by convention", "paper": "10.11 % (convention unstated)",
                          "ours": "; ".join(
-                             f"{m}: " + _fmt(dy[f"reduction_pct_{m}_mean"],
-                                             dy[f"reduction_pct_{m}_std"], 1) + " %"
-                             for m in modes),
+                             f"{m}: " + _fmt(100 * (1 - dy[f"fuel_{m}_mean"]
+                                                    / kr[f"fuel_{m}_mean"]), None, 1)
+                             + " % (per-episode mean " + _fmt(dy[f"reduction_pct_{m}_mean"],
+                                                               dy[f"reduction_pct_{m}_std"], 1)
+                             + " %)" for m in modes if f"fuel_{m}_mean" in dy),
                          "verdict": "see A3", "rule": "the same episodes, fuel summed under "
-                                                      "each fuel_mode",
+                                                      "each fuel_mode; reduction of the mean "
+                                                      "fuel (A16)",
                          "rests on": "A3", "figure": ""})
     tst = _read(folder, "evaluation_summary_trainstates.csv")
     kr_t, dy_t = _method_row(tst, "krauss"), _method_row(tst, "dyna")
     if kr_t and dy_t:
         rows.append({"id": "R-fuel on training states", "paper": "10.11 % (states unstated)",
-                     "ours": "Dyna-Q " + _fmt(dy_t["fuel_reduction_pct_mean"],
-                                              dy_t["fuel_reduction_pct_std"], 1)
-                             + f" % less than Krauss; reward {_fmt(dy_t['reward_mean'])} vs "
+                     "ours": "Dyna-Q " + _fmt(dy_t.get("fuel_reduction_of_means_pct",
+                                                       float("nan")), None, 1)
+                             + " % less than Krauss"
+                             + _ci(dy_t, "fuel_reduction_of_means_pct")
+                             + " (mean of the per-episode reductions "
+                             + _fmt(dy_t["fuel_reduction_pct_mean"],
+                                    dy_t["fuel_reduction_pct_std"], 1)
+                             + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
                                f"{_fmt(kr_t['reward_mean'])}",
                      "verdict": "see A13", "rule": "the same policies on the warm-up states "
                                                    "they trained on",

@@ -8,22 +8,34 @@ import pytest
 from replication.report import build_report
 
 
-def _summary(red: float) -> pd.DataFrame:
+def _summary(red: float, half_width: float = 3.0) -> pd.DataFrame:
     rows = []
-    for method, reward, fuel, r in (("krauss", -1000.0, 440.0, 0.0),
-                                    ("dyna", -500.0, 440.0 * (1 - red / 100), red)):
+    for method, reward, fuel, r, hw in (("krauss", -1000.0, 440.0, 0.0, 0.0),
+                                        ("dyna", -500.0, 440.0 * (1 - red / 100), red,
+                                         half_width)):
         rows.append({"method": method, "n": 8, "reward_mean": reward, "reward_std": 1.0,
                      "fuel_mean": fuel, "fuel_std": 1.0, "fuel_reduction_pct_mean": r,
-                     "fuel_reduction_pct_std": 1.0, "fuel_reduction_pct_median": r})
+                     "fuel_reduction_pct_std": 1.0, "fuel_reduction_pct_median": r,
+                     "fuel_reduction_pct_ci_low": r - hw, "fuel_reduction_pct_ci_high": r + hw,
+                     "fuel_reduction_of_means_pct": r,
+                     "fuel_reduction_of_means_pct_ci_low": r - hw,
+                     "fuel_reduction_of_means_pct_ci_high": r + hw})
     return pd.DataFrame(rows)
 
 
-@pytest.mark.parametrize("red, verdict", [(10.0, "agree"), (30.0, "differ")])
-def test_fuel_verdict_follows_its_rule(tmp_path, red: float, verdict: str) -> None:
-    _summary(red).to_csv(tmp_path / "evaluation_summary.csv", index=False)
+@pytest.mark.parametrize("red, half_width, verdict", [
+    (10.0, 3.0, "agree"),
+    (30.0, 3.0, "differ"),
+    # 10.11 inside [8, 32], but 20 is more than 5 pp off
+    (20.0, 12.0, "differ in size (the paper's value is inside our 95 % interval)"),
+    (10.0, 12.0, "differ (no reduction distinguishable from 0)"),  # interval [-2, 22]
+])
+def test_fuel_verdict_follows_its_rule(tmp_path, red: float, half_width: float,
+                                       verdict: str) -> None:
+    _summary(red, half_width).to_csv(tmp_path / "evaluation_summary.csv", index=False)
     text = build_report("short", tmp_path)
     row = next(line for line in text.splitlines() if line.startswith("| R-fuel |"))
-    assert f"**{verdict}**" in row and f"{red:.1f}" in row
+    assert f"**{verdict}**" in row and f"{red:.1f}" in row and "95 % CI" in row
     assert "| R-reward |" in text and "**agree**" in text  # -500 above -1000
     assert "`short` profile" in text and "## Provenance" in text
 

@@ -1,0 +1,61 @@
+"""Fuel reduction, its two definitions and their bootstrap intervals (no simulation)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from replication.evaluation import fuel_reduction, reduction_intervals, summarise
+
+
+def _metrics(krauss: list[float], policy: dict[str, list[float]]) -> pd.DataFrame:
+    rows = [{"controller": "krauss", "episode": i, "fuel": f} for i, f in enumerate(krauss)]
+    for name, fuels in policy.items():
+        rows += [{"controller": name, "episode": i, "fuel": f} for i, f in enumerate(fuels)]
+    df = pd.DataFrame(rows)
+    for col in ("reward", "travel_time", "share_congested", "peak_density"):
+        df[col] = 0.0
+    df["timed_out"] = False
+    return df
+
+
+def test_paper_arithmetic_is_the_reduction_of_means() -> None:
+    iv = reduction_intervals(np.array([395.60]), np.array([440.12]))
+    assert iv["of_means"] == pytest.approx(10.115, abs=1e-3)  # 1 - 395.60 / 440.12
+
+
+def test_the_two_definitions_differ_when_episodes_differ() -> None:
+    # a long Krauss episode (400 L, 25 % saved) and a short one (100 L, 0 % saved)
+    iv = reduction_intervals(np.array([300.0, 100.0]), np.array([400.0, 100.0]))
+    assert iv["of_means"] == pytest.approx(20.0)  # 1 - 400 / 500
+    assert iv["mean_of"] == pytest.approx(12.5)  # (25 + 0) / 2
+
+
+def test_intervals_are_seeded_and_contain_the_estimate() -> None:
+    rng = np.random.default_rng(3)
+    base = rng.uniform(150, 400, size=24)
+    fuel = base * rng.uniform(0.7, 1.1, size=24)
+    a, b = reduction_intervals(fuel, base, seed=1), reduction_intervals(fuel, base, seed=1)
+    assert a == b
+    for key in ("of_means", "mean_of"):
+        assert a[f"{key}_ci_low"] < a[key] < a[f"{key}_ci_high"]
+    wide = reduction_intervals(fuel[:6], base[:6], seed=1)
+    assert (wide["mean_of_ci_high"] - wide["mean_of_ci_low"]
+            > a["mean_of_ci_high"] - a["mean_of_ci_low"])
+
+
+def test_summarise_pairs_every_seed_with_the_same_krauss_episode() -> None:
+    krauss = [400.0, 100.0, 200.0]
+    m = _metrics(krauss, {"dyna-seed0": [300.0, 100.0, 180.0],
+                          "dyna-seed1": [320.0, 90.0, 200.0]})
+    red = fuel_reduction(m)
+    assert red.loc[red["controller"] == "dyna-seed1", "fuel_baseline"].tolist() == krauss
+    s = summarise(m).set_index("method")
+    assert s.loc["dyna", "n"] == 6 and s.loc["krauss", "n"] == 3
+    dy = s.loc["dyna"]
+    expected = 100 * (1 - np.mean([300, 100, 180, 320, 90, 200]) / np.mean(krauss * 2))
+    assert dy["fuel_reduction_of_means_pct"] == pytest.approx(expected)
+    assert dy["fuel_reduction_of_means_pct_ci_low"] <= expected
+    assert expected <= dy["fuel_reduction_of_means_pct_ci_high"]
+    assert s.loc["krauss", "fuel_reduction_of_means_pct"] == 0.0
