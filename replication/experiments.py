@@ -7,12 +7,13 @@ that is run again reuses what is complete and computes only what is missing.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import pandas as pd
 
 from replication.config import AgentConfig, EnvConfig, TrainConfig, config_hash, to_json
-from replication.io import atomic_to_csv, atomic_write_text
+from replication.io import atomic_to_csv, atomic_write_json, atomic_write_text
 from replication.profiles import Profile, get_profile
 from replication.scenario import data_dir
 
@@ -123,10 +124,16 @@ def with_agent(cfg: TrainConfig, **fields) -> TrainConfig:
 
 def results_dir(profile: Profile | str) -> Path:
     """``data/results/<profile key>/``: the small tables the report is built from (the key
-    is the profile's name, plus a hash when it carries overrides)."""
+    is the profile's name, plus a hash when it carries overrides), with ``profile.json``
+    describing the profile and its overrides."""
     p = get_profile(profile) if isinstance(profile, str) else profile
     path = data_dir() / "results" / p.key
     path.mkdir(parents=True, exist_ok=True)
+    desc = {**dataclasses.asdict(p), "key": p.key}
+    desc = json.loads(json.dumps(desc, default=str))  # tuples as lists, as they are read back
+    target = path / "profile.json"
+    if not target.exists() or json.loads(target.read_text()) != desc:
+        atomic_write_json(target, desc)  # which profile and overrides the tables come from
     return path
 
 

@@ -330,7 +330,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     Returns:
         The markdown text.
     """
-    from replication.io import atomic_write_text
+    from replication.io import atomic_write_json, atomic_write_text
 
     p = get_profile(profile) if isinstance(profile, str) else profile
     prov = provenance(p.key, wall_time_s)
@@ -364,10 +364,64 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
         lines.append(f"| {r['id']} | {r['paper']} | {r['ours']} | **{r['verdict']}** | "
                      f"{r['rule']} | {_why(r)} | {r['rests on']} | "
                      f"{r['figure']} |")
+    lines += _studies_section(Path(results))
     notes = Path(results) / "notes.json"
     if notes.exists():
         lines += ["", "## Notes", ""] + [f"- {n}" for n in json.loads(notes.read_text())]
     text = "\n".join(lines) + "\n"
     if out is not None:
         atomic_write_text(Path(out), text)
+        atomic_write_json(Path(results) / "provenance.json", prov)
     return text
+
+
+def _studies_section(results: Path) -> list[str]:
+    """Headline numbers of the studies with overrides found beside ``results``.
+
+    A study is a ``data/results/<profile>-<hash>/`` folder that a run with ``--set`` or
+    ``--agent`` wrote (``profile.json`` with ``custom`` true) and whose evaluation finished;
+    its numbers are recomputed here from its own tables, and its provenance is the one its
+    own notebook 05 recorded.
+    """
+    studies = []
+    for folder in sorted(results.parent.iterdir()) if results.parent.exists() else []:
+        prof, summ = folder / "profile.json", _read(folder, "evaluation_summary.csv")
+        if folder == results or not prof.exists() or summ is None:
+            continue
+        desc = json.loads(prof.read_text())
+        if not desc.get("custom"):
+            continue
+        studies.append((folder, desc, summ))
+    if not studies:
+        return []
+    lines = ["", "## Under other choices", "",
+             "Studies of this repository run with overrides (`python -m replication reproduce "
+             "--set ...`), each from its own run (its commit and date below). They give the "
+             "headline numbers under another choice of an assumption; their full reports are "
+             "`data/results/<study>/report.md`.", "",
+             "| study | changes | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
+             "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | run |",
+             "|---|---|---|---|---|---|---|---|"]
+    for folder, desc, summ in studies:
+        changes = ", ".join(f"{k}={v}" for k, v in (*desc.get("env", []), *desc.get("agent", [])))
+        budget = (f"{desc['train_steps'] / 1000:.0f}k x {len(desc['seeds'])} seeds, "
+                  f"{len(desc['eval_episodes'])} episodes")
+        kr, dy, dq = (_method_row(summ, m) for m in ("krauss", "dyna", "dqn"))
+
+        def red(row: dict[str, Any] | None) -> str:
+            if not row or "fuel_reduction_of_means_pct" not in row:
+                return "n/a"
+            return (_fmt(row["fuel_reduction_of_means_pct"], None, 1) + " % less"
+                    + _ci(row, "fuel_reduction_of_means_pct"))
+
+        reward = (f"{_fmt(dy['reward_mean'])} / {_fmt(kr['reward_mean'])}" if dy and kr
+                  else "n/a")
+        cong = (f"{100 * kr['share_congested_mean']:.0f} % / "
+                f"{100 * dy['share_congested_mean']:.0f} %"
+                if dy and kr and "share_congested_mean" in dy else "n/a")
+        prov_path = folder / "provenance.json"
+        prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
+        run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
+        lines.append(f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | "
+                     f"{reward} | {cong} | {run} |")
+    return lines

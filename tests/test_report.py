@@ -19,7 +19,8 @@ def _summary(red: float, half_width: float = 3.0) -> pd.DataFrame:
                      "fuel_reduction_pct_ci_low": r - hw, "fuel_reduction_pct_ci_high": r + hw,
                      "fuel_reduction_of_means_pct": r,
                      "fuel_reduction_of_means_pct_ci_low": r - hw,
-                     "fuel_reduction_of_means_pct_ci_high": r + hw})
+                     "fuel_reduction_of_means_pct_ci_high": r + hw,
+                     "share_congested_mean": 0.9})
     return pd.DataFrame(rows)
 
 
@@ -59,3 +60,27 @@ def test_table1_and_training_rows(tmp_path) -> None:
     assert "**differ**" in rows["T1-speed"] and "ours is higher" in rows["T1-speed"]
     assert "**agree**" in rows["F4"] and "never" in rows["F4"]  # DQN never timeout-free
     assert "1.5 min over 2 runs" in text
+
+
+def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> None:
+    import json
+
+    from replication import experiments
+    from replication.profiles import get_profile
+
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
+    study = get_profile("short", {"variant": "paper"})
+    folder = experiments.results_dir(study)  # writes profile.json
+    assert json.loads((folder / "profile.json").read_text())["custom"] is True
+    _summary(12.0).to_csv(folder / "evaluation_summary.csv", index=False)
+    for other in ("quick", "short"):  # no overrides: not a study
+        _summary(50.0).to_csv(experiments.results_dir(other) / "evaluation_summary.csv",
+                              index=False)
+    main = experiments.results_dir("paper")
+    text = build_report("paper", main, out=main / "report.md")
+    assert (main / "provenance.json").exists()
+    section = text.split("## Under other choices", 1)[1]
+    rows = [line for line in section.splitlines() if line.startswith(f"| {study.key} |")]
+    assert len(rows) == 1 and "variant=paper" in rows[0] and "12.0 % less" in rows[0]
+    assert "90 % / 90 %" in rows[0]
+    assert "50.0" not in section
