@@ -25,7 +25,7 @@ from replication.rollout import record_episodes, states_from_table
 from replication.scenario import data_dir
 
 __all__ = ["evaluate_controller", "evaluate_runs", "episode_metrics", "summarise",
-           "fuel_reduction", "reduction_intervals"]
+           "fuel_reduction", "reduction_intervals", "random_policy", "RANDOM"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -57,22 +57,43 @@ def evaluate_controller(cfg: EnvConfig, name: str, policy: Policy | None,
     return pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
 
 
+RANDOM = "random"
+"""Controller name of the uniformly random policy (how hard is it not to time out?)."""
+
+
+def random_policy(n_actions: int, seed: int) -> Policy:
+    """A policy that ignores the observation and draws actions uniformly, seeded.
+
+    Args:
+        n_actions: size of the discrete action space.
+        seed: seed of its own numpy generator.
+    """
+    rng = np.random.default_rng(seed)
+    return lambda obs: int(rng.integers(n_actions))
+
+
 def evaluate_runs(cfg: EnvConfig, runs: dict[str, Path], episodes: Sequence[int],
-                  root: Path | None = None) -> pd.DataFrame:
-    """Evaluate the Krauss baseline and the final greedy policy of every run.
+                  root: Path | None = None, random: bool = True) -> pd.DataFrame:
+    """Evaluate the Krauss baseline, a random policy and the final greedy policy of every run.
 
     Args:
         cfg: the environment the policies were trained on.
         runs: controller name -> finished run folder.
         episodes: warm-up state indices.
         root: output root.
+        random: also drive every episode with :func:`random_policy` (seeded by the
+            episode index, so each episode is reproducible on its own): the reference for
+            how often an untrained agent times out (report row F4).
 
     Returns:
-        All per-step tables, one ``controller`` per policy plus ``krauss``.
+        All per-step tables, one ``controller`` per policy plus ``krauss`` (and ``random``).
     """
     from replication.train import load_policy
 
     frames = [evaluate_controller(cfg, "krauss", None, episodes, root)]
+    if random:
+        frames += [evaluate_controller(cfg, RANDOM, random_policy(cfg.n_actions, 7919 + i),
+                                       [i], root) for i in episodes]
     for name, run_dir in runs.items():
         frames.append(evaluate_controller(cfg, name, load_policy(run_dir), episodes, root))
     return pd.concat(frames, ignore_index=True)

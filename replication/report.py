@@ -119,9 +119,18 @@ _WHY: dict[str, dict[str, str]] = {
                   "100 and 200) come with jam/free-flow transitions our stationary jam lacks",
         "agree": "the Kalman filter adapts V and R to the congested road"},
     "F4": {
-        "differ": "both agents stop timing out within a few thousand steps: with our reward "
-                  "constants (A4) driving on is easy to learn; the paper's constants, network "
-                  "and C, N are unknown (A5)",
+        "differ": "both agents stop timing out within a few thousand steps; the paper's "
+                  "reward constants, network and C, N are unknown (A4, A5)",
+        "differ_easy": "both agents stop timing out within a few thousand steps: under our "
+                       "time limit and reward constants (A4) even a random policy mostly "
+                       "reaches the end, while the paper's agents are penalised for timeouts "
+                       "until about 20k steps",
+        "differ_hard": "a random policy times out, so reaching the end must be learned, yet "
+                       "both agents learn it within the first few thousand updates (learning "
+                       "starts at 1k): our reward is dense (a bonus at every cell boundary and "
+                       "a fuel cost every step, A4), which probably makes driving on easy to "
+                       "value for DQN too; the paper's constants, network and C, N are "
+                       "unknown (A5)",
         "agree": "the model's virtual experience speeds up learning"},
     "R-reward": {
         "agree": "same order as the paper; magnitudes differ with the reward constants (A4)",
@@ -149,6 +158,8 @@ _WHY: dict[str, dict[str, str]] = {
 
 def _why(row: dict[str, str]) -> str:
     texts = _WHY.get(row["id"], {})
+    if row["verdict"].startswith("not "):  # not run, not testable at this budget
+        return "this run's budget or tables do not allow the comparison"
     key = row.get("why_key") or ("agree" if row["verdict"] == "agree" else "differ")
     return texts.get(key, texts.get("differ", ""))
 
@@ -223,9 +234,18 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
             verdict = "differ (Dyna-Q as claimed, but DQN learns as fast)"
         else:
             verdict = "differ"
+        rnd = _method_row(_read(folder, "evaluation_summary.csv"), "random")
+        why_key = ""
+        if rnd and "timed_out_mean" in rnd and verdict.startswith("differ"):
+            why_key = "differ_hard" if rnd["timed_out_mean"] >= 0.5 else "differ_easy"
+        if rnd and "timed_out_mean" in rnd:
+            parts.append(f"a uniformly random policy times out in "
+                         f"{100 * rnd['timed_out_mean']:.0f} % of the {int(rnd['n'])} held-out "
+                         f"episodes (mean reward {rnd['reward_mean']:.0f})")
         rows.append({"id": "F4", "paper": "Dyna-Q stops timing out by ~20k steps; DQN not "
                                           "stable within 100k (200k x 3 seeds)",
                      "ours": "; ".join(parts) + f" ({budget})", "verdict": verdict,
+                     "why_key": why_key,
                      "rule": "agree if every Dyna-Q seed is timeout-free by 30k and some DQN "
                              "seed is not by 100k (needs a budget >= 100k)",
                      "rests on": "A4, A5, docs/assumptions.md (agents)",

@@ -53,12 +53,16 @@ def test_table1_and_training_rows(tmp_path) -> None:
         {"run": "dqn-seed0", "algo": "dqn", "timeout_free_step": float("nan"),
          "early_timeout_share": 0.9, "early_reward": -3500.0, "wall_time_s": 30.0},
     ]).to_csv(tmp_path / "training_summary.csv", index=False)
+    pd.DataFrame([{"method": "random", "n": 8, "timed_out_mean": 0.25,
+                   "reward_mean": -900.0}]).to_csv(tmp_path / "evaluation_summary.csv",
+                                                   index=False)
     text = build_report("paper", tmp_path)
     rows = {line.split("|")[1].strip(): line for line in text.splitlines()
             if line.startswith("| T1") or line.startswith("| F4")}
     assert "**agree**" in rows["T1-density"]  # 0.13 within 50 % of 0.12
     assert "**differ**" in rows["T1-speed"] and "ours is higher" in rows["T1-speed"]
     assert "**agree**" in rows["F4"] and "never" in rows["F4"]  # DQN never timeout-free
+    assert "random policy times out in 25 % of the 8" in rows["F4"]
     assert "1.5 min over 2 runs" in text
 
 
