@@ -37,15 +37,20 @@ def _folder(cfg: EnvConfig, root: Path | None) -> Path:
 
 
 def evaluate_controller(cfg: EnvConfig, name: str, policy: Policy | None,
-                        episodes: Sequence[int], root: Path | None = None) -> pd.DataFrame:
+                        episodes: Sequence[int], root: Path | None = None,
+                        stem: str | None = None) -> pd.DataFrame:
     """Record one controller on the evaluation episodes (reusing finished episodes).
 
     Args:
         cfg: the environment.
-        name: controller name used in file names (``krauss``, ``dyna-seed0``, ...).
+        name: controller name in the tables (``krauss``, ``dyna-seed0``, ...).
         policy: greedy policy ``obs -> action``; ``None`` means the Krauss baseline.
         episodes: warm-up state indices.
         root: output root (default ``data/evaluation``).
+        stem: file name stem, ``<stem>-ep<i>.csv`` (default ``name``). It must identify the
+            policy, not just its name: a trained run's is its run folder's name, which
+            carries the hash of its training config, so that policies of two profiles with
+            the same ``name`` never share recordings.
 
     Returns:
         The per-step tables of all episodes with ``controller`` and ``episode`` columns.
@@ -53,7 +58,8 @@ def evaluate_controller(cfg: EnvConfig, name: str, policy: Policy | None,
     folder = _folder(cfg, root)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_text(folder / "config.json", to_json(cfg))
-    paths = record_episodes(controller_config(cfg, policy), name, policy, episodes, folder)
+    paths = record_episodes(controller_config(cfg, policy), name, policy, episodes, folder,
+                            pattern=f"{stem or name}-ep{{i}}.csv")
     return pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
 
 
@@ -95,7 +101,8 @@ def evaluate_runs(cfg: EnvConfig, runs: dict[str, Path], episodes: Sequence[int]
         frames += [evaluate_controller(cfg, RANDOM, random_policy(cfg.n_actions, 7919 + i),
                                        [i], root) for i in episodes]
     for name, run_dir in runs.items():
-        frames.append(evaluate_controller(cfg, name, load_policy(run_dir), episodes, root))
+        frames.append(evaluate_controller(cfg, name, load_policy(run_dir), episodes, root,
+                                          stem=Path(run_dir).name))
     return pd.concat(frames, ignore_index=True)
 
 

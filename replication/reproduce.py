@@ -81,7 +81,7 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
         if nb.name.startswith("05"):
             # the notebooks' last recorded durations: a rerun of only some still adds up
             params["wall_time_s"] = float(sum(v for k, v in timings.items() if k != nb.name))
-            if profile != "quick" and not p.custom:  # the committed report: a full-budget run
+            if p.name == "paper" and not p.custom:  # the committed report: the full budget
                 params["report_out"] = str(notebooks_dir().parent / "REPORT.md")
         try:
             pm.execute_notebook(str(nb), str(out), parameters=params,

@@ -70,3 +70,19 @@ def test_random_policy_is_seeded_and_uses_every_action() -> None:
     seq1, seq2 = [pol1(obs) for _ in range(500)], [pol2(obs) for _ in range(500)]
     assert seq1 == seq2 and seq1[0] == a[0]
     assert set(seq1) == set(range(9))
+
+
+@pytest.mark.slow
+def test_recordings_are_keyed_by_the_policy_not_only_its_name(tmp_path) -> None:
+    """Two policies called ``dyna-seed0`` (say of two profiles) never share an episode file."""
+    from replication.evaluation import evaluate_controller
+    from replication.experiments import env_config
+
+    cfg = env_config("quick")
+    fast = evaluate_controller(cfg, "dyna-seed0", lambda obs: cfg.n_actions - 1, [0], tmp_path,
+                               stem="dyna-seed0-aaaa")
+    slow = evaluate_controller(cfg, "dyna-seed0", lambda obs: 0, [0], tmp_path,
+                               stem="dyna-seed0-bbbb")
+    assert set(fast["controller"]) == set(slow["controller"]) == {"dyna-seed0"}
+    assert len(list(next(tmp_path.iterdir()).glob("dyna-seed0-*-ep0.csv"))) == 2
+    assert fast["step"].max() != slow["step"].max()  # full throttle arrives sooner
