@@ -26,4 +26,4 @@ test: $(STAMP) lint
 	$(BIN)/python -m pytest tests --nbval-lax --nbval-kernel-name python3 $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
 
 clean-data:
-	rm -rf data/scenarios data/runs data/baseline data/validation data/calibration
+	rm -rf data/scenarios data/runs data/baseline data/validation data/calibration data/evaluation

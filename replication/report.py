@@ -33,9 +33,12 @@ def provenance(profile: str, wall_time_s: float | None = None) -> dict[str, str]
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, check=True,
                                 capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # the code and notebooks only: the run itself rewrites figures/, data/ and REPORT.md
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "replication", "notebooks", ":!notebooks/executed",
+                                "pyproject.toml"],
                                cwd=root, check=True, capture_output=True, text=True).stdout
-        commit += " (with uncommitted changes)" if dirty.strip() else ""
+        commit += " (with uncommitted changes to the code)" if dirty.strip() else ""
     except (OSError, subprocess.CalledProcessError):
         commit = "unknown"
     import os
