@@ -12,7 +12,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from replication.config import AgentConfig, EnvConfig, TrainConfig, config_hash, to_json
+from replication.config import (
+    AgentConfig,
+    EnvConfig,
+    ScenarioConfig,
+    TrainConfig,
+    config_hash,
+    to_json,
+)
 from replication.io import atomic_to_csv, atomic_write_json, atomic_write_text
 from replication.profiles import Profile, get_profile
 from replication.scenario import data_dir
@@ -41,6 +48,14 @@ def eval_env_config(profile: Profile | str) -> EnvConfig:
         cfg.scenario, seed=cfg.scenario.seed + EVAL_SEED_OFFSET))
 
 
+def sweep_scenario(profile: Profile | str, variant: str) -> ScenarioConfig:
+    """The scenario of ``variant`` with the profile's other overrides (the diagram draws
+    both variants, so a ``variant`` override does not apply to it)."""
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    fields = {k: v for k, v in p.env if k != "variant"}
+    return EnvConfig.from_kwargs(variant=variant, **fields).scenario
+
+
 def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper", "calibrated")
                    ) -> pd.DataFrame:
     """Discharge past the lane drop against demand for each variant (cached CSV).
@@ -53,7 +68,7 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     p = get_profile(profile) if isinstance(profile, str) else profile
     frames = []
     for v in variants:
-        cfg = EnvConfig.from_kwargs(variant=v, **dict(p.env)).scenario
+        cfg = sweep_scenario(p, v)
         key = config_hash({"cfg": to_json(cfg), "inflows": p.sweep_inflows,
                            "seeds": p.sweep_seeds, "duration": p.sweep_duration})
         path = data_dir() / "calibration" / f"sweep-{v}-{key}.csv"

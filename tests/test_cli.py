@@ -73,6 +73,10 @@ def test_profile_overrides_are_validated_and_keyed() -> None:
     literal = get_profile("quick", {"variant": "paper"})
     assert env_config(literal).scenario.variant == "paper"
     assert env_config(literal).scenario.hdv_tau == 1.0  # the literal drivers, not calibrated
+    from replication.experiments import sweep_scenario  # the capacity diagram draws both
+    both = get_profile("quick", {"variant": "paper", "inflow": 3300.0})
+    assert sweep_scenario(both, "calibrated").hdv_tau == 1.5
+    assert sweep_scenario(both, "calibrated").inflow == 3300.0
     with pytest.raises(ConfigError, match="inflow"):
         get_profile("quick", {"inflow": -1.0})
     with pytest.raises(ConfigError, match="unknown agent parameter"):
