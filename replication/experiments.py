@@ -137,6 +137,18 @@ def with_agent(cfg: TrainConfig, **fields) -> TrainConfig:
     return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **fields))
 
 
+def figures_dir(profile: Profile | str) -> Path:
+    """Where a profile's figures go: ``figures/`` for the ``paper`` profile (the committed
+    figures the report links), ``figures/<profile key>/`` for every other profile and study,
+    so that a smaller or changed run never overwrites them."""
+    from replication.scenario import figures_dir as root
+
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    path = root() if p.key == "paper" else root() / p.key
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def results_dir(profile: Profile | str) -> Path:
     """``data/results/<profile key>/``: the small tables the report is built from (the key
     is the profile's name, plus a hash when it carries overrides), with ``profile.json``

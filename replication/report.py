@@ -167,6 +167,11 @@ def _why(row: dict[str, str]) -> str:
     return texts.get(key, texts.get("differ", ""))
 
 
+def _figure(p: Profile, name: str) -> str:
+    """The figure's path as :func:`replication.experiments.figures_dir` places it."""
+    return f"figures/{name}" if p.key == "paper" else f"figures/{p.key}/{name}"
+
+
 def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
     p = get_profile(profile) if isinstance(profile, str) else profile
     rows: list[dict[str, str]] = []
@@ -207,7 +212,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                              f"{unt_max:.2f} m/s",
                      "verdict": "agree" if ok else "differ",
                      "rule": "agree if Kalman max < 1.5 and untrained min > 2 m/s",
-                     "rests on": "M5", "figure": "figures/fig3_speed_error.png"})
+                     "rests on": "M5", "figure": _figure(p, "fig3_speed_error.png")})
     tr = _read(folder, "training_summary.csv")
     if tr is not None:
         parts, free = [], {}
@@ -252,7 +257,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                      "rule": "agree if every Dyna-Q seed is timeout-free by 30k and some DQN "
                              "seed is not by 100k (needs a budget >= 100k)",
                      "rests on": "A4, A5, docs/assumptions.md (agents)",
-                     "figure": "figures/fig4_learning_curves.png"})
+                     "figure": _figure(p, "fig4_learning_curves.png")})
     summ = _read(folder, "evaluation_summary.csv")
     kr, dy = _method_row(summ, "krauss"), _method_row(summ, "dyna")
     dq = _method_row(summ, "dqn")
@@ -313,7 +318,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                              f"of the episodes of both still run",
                      "verdict": "agree" if share >= 0.9 else "differ",
                      "rule": "agree if below at >= 90 % of the common steps",
-                     "rests on": "A3", "figure": "figures/fig5_fuel_rate.png"})
+                     "rests on": "A3", "figure": _figure(p, "fig5_fuel_rate.png")})
     ep = _read(folder, "evaluation_episodes.csv")
     if ep is not None:
         ep = ep.assign(method=ep["controller"].str.replace(r"-seed\d+$", "", regex=True))
@@ -336,7 +341,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                      "ours": cong("krauss") + "; " + cong("dyna"),
                      "verdict": "agree" if ok else "differ",
                      "rule": "agree if Dyna-Q's congestion is shorter and its peak not higher",
-                     "rests on": "A2, A11", "figure": "figures/fig6_density.png"})
+                     "rests on": "A2, A11", "figure": _figure(p, "fig6_density.png")})
     return rows
 
 
