@@ -72,28 +72,53 @@ def _ci(row: dict[str, Any], key: str) -> str:
     return "" if not np.isfinite(lo) else f" [95 % CI {lo:.1f}, {hi:.1f}]"
 
 
+def _less(pct: float) -> str:
+    """``9.3 % less`` for a saving, ``14.5 % more`` for a loss."""
+    if pct is None or not np.isfinite(pct):
+        return "n/a"
+    return f"{pct:.1f} % less" if pct >= 0 else f"{-pct:.1f} % more"
+
+
+def _seed_details(ep: pd.DataFrame | None, method: str = "dyna") -> str:
+    """Per-seed reduction of the mean fuel and the baseline's timeouts, from the episodes."""
+    if ep is None or "fuel_baseline" not in ep:
+        return ""
+    g = ep[ep["controller"].str.match(rf"{method}-seed\d+$")]
+    if g.empty:
+        return ""
+    per = g.groupby("controller").apply(
+        lambda d: 100 * (1 - d["fuel"].mean() / d["fuel_baseline"].mean()), include_groups=False)
+    txt = "; per seed " + ", ".join(f"{v:.1f}" for v in per) + " %"
+    kr = ep[ep["controller"] == "krauss"]
+    if not kr.empty and "timed_out" in kr:
+        txt += (f"; Krauss timed out in {int(kr['timed_out'].astype(bool).sum())} of "
+                f"{len(kr)} episodes")
+    return txt
+
+
 def _fuel_row(dy: dict[str, Any], kr: dict[str, Any], dq: dict[str, Any] | None,
-              paper: float = 10.11) -> dict[str, str]:
+              paper: float = 10.11, details: str = "") -> dict[str, str]:
     """Row R-fuel: the paper's 1 - 395.60 / 440.12 against ours under both definitions (A16)."""
     red = dy.get("fuel_reduction_of_means_pct", float("nan"))
     lo = dy.get("fuel_reduction_of_means_pct_ci_low", float("nan"))
     hi = dy.get("fuel_reduction_of_means_pct_ci_high", float("nan"))
     median = _fmt(dy.get("fuel_reduction_pct_median", float("nan")), None, 1)
     txt = (f"Dyna-Q {_fmt(dy['fuel_mean'], dy['fuel_std'], 1)} L vs Krauss "
-           f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L: {_fmt(red, None, 1)} % less"
-           f"{_ci(dy, 'fuel_reduction_of_means_pct')}; mean of the per-episode reductions "
-           f"{_fmt(dy['fuel_reduction_pct_mean'], dy['fuel_reduction_pct_std'], 1)} %"
+           f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L: {_less(red)}"
+           f"{_ci(dy, 'fuel_reduction_of_means_pct')}{details}; mean of the per-episode "
+           f"reductions {_fmt(dy['fuel_reduction_pct_mean'], dy['fuel_reduction_pct_std'], 1)} %"
            f"{_ci(dy, 'fuel_reduction_pct')}, median {median} %")
     if dq:
-        txt += (f"; DQN {_fmt(dq.get('fuel_reduction_of_means_pct', float('nan')), None, 1)} % "
-                f"less{_ci(dq, 'fuel_reduction_of_means_pct')}")
+        txt += (f"; DQN {_less(dq.get('fuel_reduction_of_means_pct', float('nan')))}"
+                f"{_ci(dq, 'fuel_reduction_of_means_pct')}")
     significant = bool(np.isfinite(lo) and lo > 0.0)
     if abs(red - paper) <= 5.0 and significant:
         verdict, key = "agree", "agree"
     elif significant and lo <= paper <= hi:
         verdict, key = "differ in size (the paper's value is inside our 95 % interval)", "size"
     elif not significant and np.isfinite(lo):
-        verdict, key = "differ (no reduction distinguishable from 0)", "zero"
+        verdict = "differ (no reduction distinguishable from 0)"
+        key = "zero" if "Krauss timed out in 0 " in details else "zero_timeout"
     else:
         verdict, key = "differ", "differ"
     return {"id": "R-fuel", "paper": "395.60 L vs 440.12 L, 10.11 % less", "ours": txt,
@@ -137,6 +162,10 @@ _WHY: dict[str, dict[str, str]] = {
         "agree": "the model's virtual experience speeds up learning"},
     "R-reward": {
         "agree": "same order as the paper; magnitudes differ with the reward constants (A4)",
+        "mean_only": "the means are in the paper's order, but by the median Krauss scores "
+                     "higher: the Krauss mean is pulled down by its episodes that time out "
+                     "(r_ot, A4), and on the others SUMO's car-following does as well or "
+                     "better",
         "differ": "the learned policy is no better than SUMO's car-following on these episodes"},
     "R-fuel": {
         "agree": "the saving matches the paper's; its interval is wide because the held-out "
@@ -144,8 +173,14 @@ _WHY: dict[str, dict[str, str]] = {
                  "(data/results/<profile>/evaluation_episodes.csv)",
         "size": "a real saving, of a different size; fuel is one k per step (A3), so it "
                 "follows the episode length, and a few long Krauss episodes weigh on the mean",
-        "zero": "the spread over held-out episodes is as large as the saving; more evaluation "
-                "episodes or seeds would be needed to tell it from 0",
+        "zero": "the saving is not robust: it varies between seeds (per seed) and over the "
+                "held-out episodes as much as its size; more evaluation episodes or seeds "
+                "would be needed to tell it from 0",
+        "zero_timeout": "the saving is not robust: it varies between seeds (per seed) and "
+                        "over the held-out episodes as much as its size, and the Krauss "
+                        "episode that times out (a whole time limit of fuel) weighs heavily on the "
+                        "means; more evaluation episodes or seeds would be needed to tell it "
+                        "from 0",
         "differ": "fuel is one k per step (A3), so it follows the episode length: the saving "
                   "is what a faster, smoother traverse of the jam gives"},
     "F5": {
@@ -263,17 +298,24 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
     dq = _method_row(summ, "dqn")
     if kr and dy:
         better = dy["reward_mean"] > kr["reward_mean"]
+        mean_only = better and dy.get("reward_median", 0.0) < kr.get("reward_median", 0.0)
         dqn_txt = (f"; DQN {_fmt(dq['reward_mean'], dq['reward_std'])}" if dq else "")
         rows.append({"id": "R-reward", "paper": "Dyna-Q -496.07 vs Krauss -1052.04",
                      "ours": f"Dyna-Q {_fmt(dy['reward_mean'], dy['reward_std'])} vs Krauss "
                              f"{_fmt(kr['reward_mean'], kr['reward_std'])}{dqn_txt} "
                              f"(mean ± std over {int(dy['n'])} policy-episodes and "
-                             f"{int(kr['n'])} Krauss episodes)",
-                     "verdict": "agree" if better else "differ",
+                             f"{int(kr['n'])} Krauss episodes; medians "
+                             f"{_fmt(dy.get('reward_median', float('nan')))} vs "
+                             f"{_fmt(kr.get('reward_median', float('nan')))})",
+                     "verdict": ("differ" if not better else
+                                 "agree by the mean, not by the median" if mean_only
+                                 else "agree"),
+                     "why_key": "mean_only" if mean_only else "",
                      "rule": "agree if Dyna-Q's mean reward is above Krauss's (the constants "
                              "of the reward are not the paper's, so magnitudes differ)",
                      "rests on": "A3, A4", "figure": ""})
-        rows.append(_fuel_row(dy, kr, dq))
+        rows.append(_fuel_row(dy, kr, dq,
+                              details=_seed_details(_read(folder, "evaluation_episodes.csv"))))
         modes = [c[len("reduction_pct_"):-len("_mean")] for c in summ.columns
                  if c.startswith("reduction_pct_") and c.endswith("_mean")]
         if modes:
@@ -292,11 +334,11 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
     kr_t, dy_t = _method_row(tst, "krauss"), _method_row(tst, "dyna")
     if kr_t and dy_t:
         rows.append({"id": "R-fuel on training states", "paper": "10.11 % (states unstated)",
-                     "ours": "Dyna-Q " + _fmt(dy_t.get("fuel_reduction_of_means_pct",
-                                                       float("nan")), None, 1)
-                             + " % less than Krauss"
+                     "ours": "Dyna-Q's reduction of the mean fuel against Krauss "
+                             + _fmt(dy_t.get("fuel_reduction_of_means_pct", float("nan")),
+                                    None, 1) + " %"
                              + _ci(dy_t, "fuel_reduction_of_means_pct")
-                             + " (mean of the per-episode reductions "
+                             + " (negative: more fuel; mean of the per-episode reductions "
                              + _fmt(dy_t["fuel_reduction_pct_mean"],
                                     dy_t["fuel_reduction_pct_std"], 1)
                              + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
@@ -439,7 +481,7 @@ def _studies_section(results: Path) -> list[str]:
         def red(row: dict[str, Any] | None) -> str:
             if not row or "fuel_reduction_of_means_pct" not in row:
                 return "n/a"
-            return (_fmt(row["fuel_reduction_of_means_pct"], None, 1) + " % less"
+            return (_less(row["fuel_reduction_of_means_pct"])
                     + _ci(row, "fuel_reduction_of_means_pct"))
 
         reward = (f"{_fmt(dy['reward_mean'])} / {_fmt(kr['reward_mean'])}" if dy and kr

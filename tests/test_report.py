@@ -88,3 +88,12 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
     assert len(rows) == 1 and "variant=paper" in rows[0] and "12.0 % less" in rows[0]
     assert "90 % / 90 %" in rows[0]
     assert "50.0" not in section
+
+
+def test_reward_agreement_by_mean_only_is_called_so(tmp_path) -> None:
+    s = _summary(10.0)
+    s["reward_median"] = [-50.0, -100.0]  # Krauss better by the median, worse by the mean
+    s.to_csv(tmp_path / "evaluation_summary.csv", index=False)
+    row = next(line for line in build_report("short", tmp_path).splitlines()
+               if line.startswith("| R-reward |"))
+    assert "**agree by the mean, not by the median**" in row and "medians -100.00 vs -50.00" in row
