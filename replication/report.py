@@ -194,8 +194,30 @@ _WHY: dict[str, dict[str, str]] = {
 }
 
 
-def _why(row: dict[str, str]) -> str:
-    texts = _WHY.get(row["id"], {})
+_WHY_LITERAL: dict[str, dict[str, str]] = {
+    "T1-speed": {
+        "lower": "ours is lower: the literal road never congests (A11), so speeds stay near "
+                 "the limit and are easy to predict"},
+    "F3": {
+        "differ": "the literal road flows freely (A11), so even the untrained parameters "
+                  "predict the speeds within about 1 m/s"},
+    "R-fuel": {
+        "zero": "on the literal road nothing congests (A11): both controllers drive near the "
+                "speed limit and there is no fuel to save",
+        "zero_timeout": "on the literal road nothing congests (A11): both controllers drive "
+                        "near the speed limit and there is no fuel to save"},
+    "R-reward": {
+        "differ": "on the literal road nothing congests (A11): the learned policy and SUMO's "
+                  "car-following drive alike"},
+    "F6": {
+        "differ": "the literal road never congests (A11): no cell reaches 10 veh/cell under "
+                  "either controller"},
+}
+"""Explanations that replace those of :data:`_WHY` on the literal (``paper``) variant."""
+
+
+def _why(row: dict[str, str], literal: bool = False) -> str:
+    texts = {**_WHY.get(row["id"], {}), **(_WHY_LITERAL.get(row["id"], {}) if literal else {})}
     if row["verdict"].startswith("not "):  # not run, not testable at this budget
         return "this run's budget or tables do not allow the comparison"
     key = row.get("why_key") or ("agree" if row["verdict"] == "agree" else "differ")
@@ -412,6 +434,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
                                     f"{len(tr)} runs (from each run's done.json; finished runs "
                                     f"are reused, not recomputed)")
     rows = _rows(Path(results), p)
+    literal = dict(p.env).get("variant", p.variant) == "paper"
     lines = ["# Replication report", "",
              "Zou, Jin, Xiong, *Dyna-Style Learning with A Macroscopic Model for Vehicle "
              "Platooning in Mixed-Autonomy Traffic*: each number of the paper against this "
@@ -432,7 +455,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
               "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['id']} | {r['paper']} | {r['ours']} | **{r['verdict']}** | "
-                     f"{r['rule']} | {_why(r)} | {r['rests on']} | "
+                     f"{r['rule']} | {_why(r, literal)} | {r['rests on']} | "
                      f"{r['figure']} |")
     lines += _studies_section(Path(results))
     notes = Path(results) / "notes.json"

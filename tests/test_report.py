@@ -97,3 +97,16 @@ def test_reward_agreement_by_mean_only_is_called_so(tmp_path) -> None:
     row = next(line for line in build_report("short", tmp_path).splitlines()
                if line.startswith("| R-reward |"))
     assert "**agree by the mean, not by the median**" in row and "medians -100.00 vs -50.00" in row
+
+
+def test_literal_variant_gets_its_own_explanations(tmp_path) -> None:
+    from replication.profiles import get_profile
+
+    s = _summary(10.0)
+    s["reward_mean"] = [-100.0, -120.0]  # Dyna-Q below Krauss: R-reward differs
+    s.to_csv(tmp_path / "evaluation_summary.csv", index=False)
+    rows = {p: next(line for line in build_report(p, tmp_path).splitlines()
+                    if line.startswith("| R-reward |"))
+            for p in ("short", get_profile("short", {"variant": "paper"}))[::-1]}
+    literal, calibrated = rows.values()
+    assert "literal road" in literal and "literal road" not in calibrated
