@@ -118,7 +118,7 @@ def _fuel_row(dy: dict[str, Any], kr: dict[str, Any], dq: dict[str, Any] | None,
         verdict, key = "differ in size (the paper's value is inside our 95 % interval)", "size"
     elif not significant and np.isfinite(lo):
         verdict = "differ (no reduction distinguishable from 0)"
-        key = "zero" if "Krauss timed out in 0 " in details else "zero_timeout"
+        key = "zero_timeout" if kr.get("timed_out_mean", 0.0) > 0 else "zero"
     else:
         verdict, key = "differ", "differ"
     return {"id": "R-fuel", "paper": "395.60 L vs 440.12 L, 10.11 % less", "ours": txt,
@@ -270,6 +270,8 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                      "verdict": "agree" if ok else "differ",
                      "rule": "agree if Kalman max < 1.5 and untrained min > 2 m/s",
                      "rests on": "M5", "figure": _figure(p, "fig3_speed_error.png")})
+    summ = _read(folder, "evaluation_summary.csv")
+    ep = _read(folder, "evaluation_episodes.csv")
     tr = _read(folder, "training_summary.csv")
     if tr is not None:
         parts, free = [], {}
@@ -299,7 +301,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
             verdict = "differ (Dyna-Q as claimed, but DQN learns as fast)"
         else:
             verdict = "differ"
-        rnd = _method_row(_read(folder, "evaluation_summary.csv"), "random")
+        rnd = _method_row(summ, "random")
         why_key = ""
         if rnd and "timed_out_mean" in rnd and verdict.startswith("differ"):
             why_key = "differ_hard" if rnd["timed_out_mean"] >= 0.5 else "differ_easy"
@@ -315,7 +317,6 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                              "seed is not by 100k (needs a budget >= 100k)",
                      "rests on": "A4, A5, docs/assumptions.md (agents)",
                      "figure": _figure(p, "fig4_learning_curves.png")})
-    summ = _read(folder, "evaluation_summary.csv")
     kr, dy = _method_row(summ, "krauss"), _method_row(summ, "dyna")
     dq = _method_row(summ, "dqn")
     if kr and dy:
@@ -337,7 +338,7 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                              "of the reward are not the paper's, so magnitudes differ)",
                      "rests on": "A3, A4", "figure": ""})
         rows.append(_fuel_row(dy, kr, dq,
-                              details=_seed_details(_read(folder, "evaluation_episodes.csv"))))
+                              details=_seed_details(ep)))
         modes = [c[len("reduction_pct_"):-len("_mean")] for c in summ.columns
                  if c.startswith("reduction_pct_") and c.endswith("_mean")]
         if modes:
@@ -383,7 +384,6 @@ def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
                      "verdict": "agree" if share >= 0.9 else "differ",
                      "rule": "agree if below at >= 90 % of the common steps",
                      "rests on": "A3", "figure": _figure(p, "fig5_fuel_rate.png")})
-    ep = _read(folder, "evaluation_episodes.csv")
     if ep is not None:
         ep = ep.assign(method=ep["controller"].str.replace(r"-seed\d+$", "", regex=True))
 

@@ -63,9 +63,11 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     out_dir = out_dir or notebooks_dir() / "executed" / p.key
     out_dir.mkdir(parents=True, exist_ok=True)
+    timings_path = data_dir() / "results" / p.key / "timings.json"
+    timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
     done = []
     for nb in list_notebooks(folder):
-        if only and not any(nb.name.startswith(p) for p in only):
+        if only and not any(nb.name.startswith(prefix) for prefix in only):
             continue
         out = out_dir / nb.name
         t0 = time.time()
@@ -74,8 +76,6 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
         if p.custom:
             params.update(env_overrides=dict(env_overrides or {}),
                           agent_overrides=dict(agent_overrides or {}))
-        timings_path = data_dir() / "results" / p.key / "timings.json"
-        timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
         if nb.name.startswith("03"):
             params.update(n_workers=n_workers, backend=backend, ray_address=ray_address)
         if nb.name.startswith("05"):

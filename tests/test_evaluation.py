@@ -65,10 +65,10 @@ def test_random_policy_is_seeded_and_uses_every_action() -> None:
     from replication.evaluation import random_policy
 
     obs = np.zeros(34, dtype=np.float32)
-    a = [random_policy(9, seed=5)(obs) for _ in range(1)]
+    first = random_policy(9, seed=5)(obs)
     pol1, pol2 = random_policy(9, seed=5), random_policy(9, seed=5)
     seq1, seq2 = [pol1(obs) for _ in range(500)], [pol2(obs) for _ in range(500)]
-    assert seq1 == seq2 and seq1[0] == a[0]
+    assert seq1 == seq2 and seq1[0] == first
     assert set(seq1) == set(range(9))
 
 

@@ -105,8 +105,10 @@ def test_literal_variant_gets_its_own_explanations(tmp_path) -> None:
     s = _summary(10.0)
     s["reward_mean"] = [-100.0, -120.0]  # Dyna-Q below Krauss: R-reward differs
     s.to_csv(tmp_path / "evaluation_summary.csv", index=False)
-    rows = {p: next(line for line in build_report(p, tmp_path).splitlines()
+    def reward_row(profile) -> str:
+        return next(line for line in build_report(profile, tmp_path).splitlines()
                     if line.startswith("| R-reward |"))
-            for p in ("short", get_profile("short", {"variant": "paper"}))[::-1]}
-    literal, calibrated = rows.values()
+
+    literal = reward_row(get_profile("short", {"variant": "paper"}))
+    calibrated = reward_row("short")
     assert "literal road" in literal and "literal road" not in calibrated
