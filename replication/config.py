@@ -26,6 +26,8 @@ __all__ = [
     "ModelConfig",
     "AgentConfig",
     "TrainConfig",
+    "EvalConfig",
+    "REFERENCE_CONTROLLERS",
     "VARIANTS",
     "FUEL_MODES",
     "scenario_variant",
@@ -551,6 +553,79 @@ class TrainConfig:
         _check_int("total_steps", self.total_steps, 1)
         _check_int("seed", self.seed, 0, 2**31 - 1)
         _check_int("checkpoint_every", self.checkpoint_every, 1)
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation of the road (issue 10)
+# --------------------------------------------------------------------------------------
+
+REFERENCE_CONTROLLERS = ("krauss", "random", "no_platoon", "max_accel", "speed_hold")
+"""Controllers that need no learning: SUMO's Krauss car-following drives the platoon; a
+seeded uniformly random policy; no platoon at all (removed when it enters the three-lane
+section); constant maximum acceleration; and holding ``hold_speed`` in the three-lane section,
+then accelerating at the maximum."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How every controller is evaluated: the paper's episode measures and the whole road over
+    a fixed window (docs/assumptions.md A17-A19)."""
+
+    window: float = 600.0
+    """Seconds SUMO runs from the platoon's entry into the three-lane section, whatever the
+    platoon does (the episode may end earlier: the road is still measured); at least the
+    longest episode, ``time_limit * dt``."""
+    references: tuple[str, ...] = REFERENCE_CONTROLLERS
+    """Reference controllers evaluated beside the trained policies (names of
+    :data:`REFERENCE_CONTROLLERS`); ``krauss`` is the baseline of every comparison."""
+    hold_speed: float = 8.0
+    """Speed the ``speed_hold`` controller holds in the three-lane section, m/s."""
+    sweep_inflows: tuple[float, ...] = (2800.0, 3000.0, 3200.0, 3600.0)
+    """Demands of the controllability sweep, veh/h (every controller, ``sweep_states`` each)."""
+    sweep_states: int = 16
+    """Held-out warm-up states per demand of the sweep (the first ones of the evaluation)."""
+    standing_speed: float = 0.5
+    """The platoon stands when its speed is below this, m/s."""
+    confidence: float = 0.95
+    """Confidence level of every paired bootstrap interval."""
+
+    def __post_init__(self) -> None:
+        _check("window", self.window, 1.0, 86_400.0, unit="s")
+        if not isinstance(self.references, tuple) or not self.references:
+            raise ConfigError(f"references must be a non-empty tuple of names, got "
+                              f"{self.references!r}")
+        for name in self.references:
+            _check_choice("references", name, REFERENCE_CONTROLLERS)
+        if "krauss" not in self.references:
+            raise ConfigError("references must contain 'krauss' (the baseline of every "
+                              f"comparison), got {self.references!r}")
+        _check("hold_speed", self.hold_speed, 0.0, 70.0, lo_open=True, unit="m/s")
+        if not isinstance(self.sweep_inflows, tuple):
+            raise ConfigError(f"sweep_inflows must be a tuple, got {self.sweep_inflows!r}")
+        for q in self.sweep_inflows:
+            _check("sweep_inflows", q, 0.0, 20_000.0, unit="veh/h")
+        _check_int("sweep_states", self.sweep_states, 2, 10_000)
+        _check("standing_speed", self.standing_speed, 0.0, 70.0, unit="m/s")
+        _check("confidence", self.confidence, 0.5, 1.0, hi_open=True)
+
+    def check_env(self, env: EnvConfig, n_states: int) -> None:
+        """Raise :class:`ConfigError` unless the window covers the longest episode of ``env``,
+        ``hold_speed`` is reachable and there are at least 2 states (before any simulation).
+
+        Args:
+            env: the environment evaluated.
+            n_states: number of held-out warm-up states.
+        """
+        longest = env.time_limit * env.scenario.dt
+        if self.window < longest:
+            raise ConfigError(f"window must be >= the longest episode, time_limit * dt = "
+                              f"{longest:g} s, got {self.window:g} s")
+        if self.hold_speed > env.scenario.speed_limit:
+            raise ConfigError(f"hold_speed must be in (0, {env.scenario.speed_limit:g}] m/s "
+                              f"(the speed limit), got {self.hold_speed:g}")
+        if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 2:
+            raise ConfigError(f"eval_states (the number of held-out evaluation states) must be "
+                              f">= 2 for paired intervals, got {n_states!r}")
 
 
 # --------------------------------------------------------------------------------------

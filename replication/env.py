@@ -241,6 +241,37 @@ class PlatoonEnv(gym.Env):
             self._sim = None
         self._needs_reset = True
 
+    # -- beyond the episode: the whole road over a fixed window (issue 10) -------------------
+    def _live_sim(self) -> Simulation:
+        if self._sim is None or not self._sim.running:
+            raise RuntimeError("call reset() first: no simulation is running")
+        return self._sim
+
+    def remove_platoon(self) -> None:
+        """Take the platoon off the road now (the "no platoon" reference); the episode is over
+        and the cells keep being observed by :meth:`advance`."""
+        self._live_sim().remove_platoon()
+        self._needs_reset = True
+
+    def release_platoon(self) -> None:
+        """Hand the platoon back to SUMO's car-following (after a timeout, in the window)."""
+        self._live_sim().release_platoon()
+
+    def advance(self) -> NDArray[np.float32]:
+        """Step SUMO one ``dt`` outside the episode (after it ended, or with the platoon
+        removed) and return the observation, laid out as in :meth:`step`."""
+        sim = self._live_sim()
+        sim.step()
+        v_prev = float(self._obs[1]) if self._obs is not None else None
+        self._obs = self._observe(v_prev)
+        self._needs_reset = True
+        return self._obs.copy()
+
+    def network_measures(self) -> dict[str, float]:
+        """What the whole road experienced in the last step
+        (:class:`replication.sumo_sim.NetworkMeasures` as a dict)."""
+        return dict(vars(self._live_sim().network_measures()))
+
 
 def _warmup_main(arg: str) -> None:
     """Entry point of the warm-up worker process (see :meth:`PlatoonEnv.warmup_state`).

@@ -1,70 +1,103 @@
-"""Evaluation of trained policies against the Krauss-driven platoon (Sec. 4.4, Figs. 5-6).
+"""Evaluation of every controller on the same held-out states: the paper's episode measures
+(Sec. 4.4, Figs. 5-6) and what the whole road experiences over a fixed window (issue 10).
 
-Every controller (the Krauss baseline, and each trained run's greedy policy) drives the
-platoon over the same evaluation episodes (the same warm-up states, so the same traffic at
-the start). Each episode is recorded step by step and saved under
-``data/evaluation/<env config hash>/<controller>-ep<i>.csv``; a rerun reuses what exists.
+Every controller (the Krauss baseline, the references that need no learning, and each
+trained run's greedy policy) drives the platoon from the same warm-up states, so the traffic
+at the start is the same and every comparison is paired. Each episode is recorded over a
+fixed window from the platoon's entry (:func:`replication.rollout.window_rollout`): the steps
+of the episode are exactly those of :func:`replication.rollout.rollout`, and SUMO runs on
+until the window ends. The recording is saved under
+``data/evaluation/<env config hash>/<stem>-w<window>-ep<i>.csv`` with the controller's
+identity in its columns (``controller``, ``method``, ``algo``, ``seed``, ``run_dir``); a rerun
+reuses what exists.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+import json
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from replication.baseline import controller_config
+from replication.baseline import krauss_config
 from replication.calibration import congestion_stats
-from replication.config import FUEL_MODES, EnvConfig, config_hash, to_json
-from replication.io import atomic_write_text
+from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, to_json
+from replication.io import atomic_to_csv, atomic_write_text
 from replication.reward import REWARD_KEYS, step_fuel
-from replication.rollout import record_episodes, states_from_table
+from replication.rollout import states_from_table, window_rollout
 from replication.scenario import data_dir
 
-__all__ = ["evaluate_controller", "evaluate_runs", "episode_metrics", "summarise",
-           "fuel_reduction", "reduction_intervals", "random_policy", "RANDOM"]
+__all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
+           "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
+           "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
+           "RANDOM", "BASELINE", "Aggregates"]
 
 Policy = Callable[[np.ndarray], int]
 
-
-def _folder(cfg: EnvConfig, root: Path | None) -> Path:
-    root = Path(root) if root is not None else data_dir() / "evaluation"
-    cfg = dataclasses.replace(cfg, platoon_control="agent")
-    return root / f"{cfg.scenario.variant}-{config_hash(cfg)}"
-
-
-def evaluate_controller(cfg: EnvConfig, name: str, policy: Policy | None,
-                        episodes: Sequence[int], root: Path | None = None,
-                        stem: str | None = None) -> pd.DataFrame:
-    """Record one controller on the evaluation episodes (reusing finished episodes).
-
-    Args:
-        cfg: the environment.
-        name: controller name in the tables (``krauss``, ``dyna-seed0``, ...).
-        policy: greedy policy ``obs -> action``; ``None`` means the Krauss baseline.
-        episodes: warm-up state indices.
-        root: output root (default ``data/evaluation``).
-        stem: file name stem, ``<stem>-ep<i>.csv`` (default ``name``). It must identify the
-            policy, not just its name: a trained run's is its run folder's name, which
-            carries the hash of its training config, so that policies of two profiles with
-            the same ``name`` never share recordings.
-
-    Returns:
-        The per-step tables of all episodes with ``controller`` and ``episode`` columns.
-    """
-    folder = _folder(cfg, root)
-    folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(folder / "config.json", to_json(cfg))
-    paths = record_episodes(controller_config(cfg, policy), name, policy, episodes, folder,
-                            pattern=f"{stem or name}-ep{{i}}.csv")
-    return pd.concat([pd.read_csv(p) for p in paths], ignore_index=True)
-
-
+BASELINE = "krauss"
+"""The controller every other one is compared with (SUMO's car-following, Sec. 4.4)."""
 RANDOM = "random"
 """Controller name of the uniformly random policy (how hard is it not to time out?)."""
+
+NETWORK_MEASURES = ("tts_vehh", "fuel_all_L", "fuel_hdv_L", "kv_window_L", "discharged")
+"""Per-episode measures of the whole road over the window (see :func:`episode_metrics`)."""
+PAIRED_DIFFERENCES = ("fuel_rate_mean", "share_congested", "peak_density",
+                      "window_share_congested", "stand_two")
+"""Measures compared with Krauss as the mean of the paired differences (``<col>_diff``)."""
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Who drives the platoon in an evaluation episode.
+
+    Attributes:
+        name: the ``controller`` column (``krauss``, ``max_accel``, ``dyna-seed0``, ...).
+        method: what is compared across seeds (``krauss``, ``dyna``, ...).
+        kind: ``krauss`` (SUMO drives), ``policy`` (the policy commands) or ``removed``
+            (no platoon: taken off the road at its entry).
+        stem: file name stem of its recordings; a trained run's is its run folder's name,
+            which carries the hash of its training config, so that policies of two profiles
+            never share recordings.
+        algo: ``dqn`` or ``dyna`` for a trained policy, else empty.
+        seed: the training seed of a trained policy, else -1.
+        run_dir: the trained run's folder, else empty.
+    """
+
+    name: str
+    method: str
+    kind: str
+    stem: str
+    algo: str = ""
+    seed: int = -1
+    run_dir: str = ""
+
+    def identity(self) -> dict[str, Any]:
+        """The identity columns written into every recording."""
+        return {"controller": self.name, "method": self.method, "algo": self.algo,
+                "seed": self.seed, "run_dir": self.run_dir}
+
+
+def reference_controllers(ev: EvalConfig) -> list[Controller]:
+    """The controllers of ``ev.references`` (Krauss first)."""
+    kinds = {"krauss": "krauss", "no_platoon": "removed"}
+    names = [BASELINE] + [r for r in ev.references if r != BASELINE]
+    return [Controller(name=r, method=r, kind=kinds.get(r, "policy"), stem=r) for r in names]
+
+
+def trained_controllers(runs: dict[str, Path]) -> list[Controller]:
+    """One controller per finished run; algorithm and seed come from its ``config.json``."""
+    out = []
+    for name, run_dir in runs.items():
+        spec = json.loads((Path(run_dir) / "config.json").read_text())
+        out.append(Controller(name=name, method=spec["algo"], kind="policy",
+                              stem=Path(run_dir).name, algo=spec["algo"],
+                              seed=int(spec["seed"]), run_dir=str(run_dir)))
+    return out
 
 
 def random_policy(n_actions: int, seed: int) -> Policy:
@@ -78,92 +111,249 @@ def random_policy(n_actions: int, seed: int) -> Policy:
     return lambda obs: int(rng.integers(n_actions))
 
 
-def evaluate_runs(cfg: EnvConfig, runs: dict[str, Path], episodes: Sequence[int],
-                  root: Path | None = None, random: bool = True) -> pd.DataFrame:
-    """Evaluate the Krauss baseline, a random policy and the final greedy policy of every run.
+def speed_hold_policy(cfg: EnvConfig, hold_speed: float) -> Policy:
+    """Hold ``hold_speed`` in the three-lane section, then accelerate at the maximum.
 
-    Args:
-        cfg: the environment the policies were trained on.
-        runs: controller name -> finished run folder.
-        episodes: warm-up state indices.
-        root: output root.
-        random: also drive every episode with :func:`random_policy` (seeded by the
-            episode index, so each episode is reproducible on its own): the reference for
-            how often an untrained agent times out (report row F4).
-
-    Returns:
-        All per-step tables, one ``controller`` per policy plus ``krauss`` (and ``random``).
+    The action is the integer acceleration closest to ``(target - v_p) / dt``, clipped to
+    ``[a_min, a_max]``.
     """
+    sc = cfg.scenario
+
+    def policy(obs: np.ndarray) -> int:
+        target = hold_speed if obs[0] < sc.bottleneck_position else sc.speed_limit
+        a = int(np.clip(np.round((target - float(obs[1])) / sc.dt), cfg.a_min, cfg.a_max))
+        return a - cfg.a_min
+
+    return policy
+
+
+def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
+                loaded: dict[str, Policy] | None = None) -> Policy | None:
+    """The policy ``ctrl`` drives episode ``episode`` with (``None`` under Krauss or with no
+    platoon). ``loaded`` caches trained policies between episodes."""
+    if ctrl.kind != "policy":
+        return None
+    if ctrl.name == RANDOM:
+        return random_policy(cfg.n_actions, 7919 + episode)  # each episode on its own
+    if ctrl.name == "max_accel":
+        return lambda obs: cfg.n_actions - 1
+    if ctrl.name == "speed_hold":
+        return speed_hold_policy(cfg, ev.hold_speed)
     from replication.train import load_policy
 
-    frames = [evaluate_controller(cfg, "krauss", None, episodes, root)]
-    if random:
-        frames += [evaluate_controller(cfg, RANDOM, random_policy(cfg.n_actions, 7919 + i),
-                                       [i], root) for i in episodes]
-    for name, run_dir in runs.items():
-        frames.append(evaluate_controller(cfg, name, load_policy(run_dir), episodes, root,
-                                          stem=Path(run_dir).name))
-    return pd.concat(frames, ignore_index=True)
+    cache = loaded if loaded is not None else {}
+    if ctrl.run_dir not in cache:
+        cache[ctrl.run_dir] = load_policy(ctrl.run_dir)
+    return cache[ctrl.run_dir]
 
 
-def episode_metrics(steps: pd.DataFrame, cfg: EnvConfig, threshold: float = 10.0
-                    ) -> pd.DataFrame:
-    """One row per (controller, episode): reward, fuel, travel time, congestion.
+def _folder(cfg: EnvConfig, root: Path | None) -> Path:
+    root = Path(root) if root is not None else data_dir() / "evaluation"
+    cfg = dataclasses.replace(cfg, platoon_control="agent")
+    return root / f"{cfg.scenario.variant}-{config_hash(cfg)}"
+
+
+def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
+                      ev: EvalConfig, root: Path | None = None) -> list[Path]:
+    """Record ``ctrl`` on the warm-up states ``episodes`` over the window, reusing files.
+
+    Returns:
+        One CSV path per episode (columns: the identity of :meth:`Controller.identity`,
+        ``episode``, then those of :func:`replication.rollout.window_rollout`).
+    """
+    from replication.env import PlatoonEnv
+
+    for i in episodes:
+        if not 0 <= i < cfg.n_warmup_states:
+            raise ValueError(f"episodes must be warm-up indices in [0, {cfg.n_warmup_states - 1}]"
+                             f", got {i}")
+    folder = _folder(cfg, root)
+    folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / "config.json").exists():
+        atomic_write_text(folder / "config.json", to_json(cfg))
+    env_cfg = krauss_config(cfg) if ctrl.kind == "krauss" else dataclasses.replace(
+        cfg, platoon_control="agent")
+    steps = round(ev.window / cfg.scenario.dt)
+    paths, loaded, env = [], {}, None
+    try:
+        for i in episodes:
+            path = folder / f"{ctrl.stem}-w{ev.window:g}-ep{i}.csv"
+            if not path.exists():
+                env = env or PlatoonEnv(env_cfg)
+                df = window_rollout(env, make_policy(ctrl, cfg, ev, i, loaded), steps, i,
+                                    seed=i, remove_platoon=ctrl.kind == "removed")
+                for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
+                    df.insert(k, col, value)
+                atomic_to_csv(df, path)
+            paths.append(path)
+    finally:
+        if env is not None:
+            env.close()
+    return paths
+
+
+def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
+                    threshold: float = 10.0) -> dict[str, Any]:
+    """The measures of one recorded episode (one window).
+
+    The paper's measures come from the episode's steps only (as in Sec. 4.4), the network
+    measures from every step of the window.
 
     Args:
-        steps: per-step tables from :func:`evaluate_controller`.
-        cfg: the environment (cell geometry).
+        df: one recording of :func:`record_controller`.
+        cfg: the environment (geometry, reward's fuel mode).
+        ev: the evaluation (standing speed).
         threshold: congestion threshold, veh/cell.
 
     Returns:
-        Columns fuel_<mode> (the episode's fuel under each ``fuel_mode``, whichever the
-        reward used), controller, episode, reward, the reward components, fuel (L), steps,
-        travel_time (s), arrived, timed_out, share_congested (share of steps with any cell
-        above ``threshold``), peak_density, peak_cell, congested_cells, max_cell_share.
+        The identity columns and ``episode``; the paper's: reward and its components, fuel (L,
+        k(v) per step, the reward's fuel mode), fuel_<mode> under each fuel mode, steps,
+        travel_time (s), arrived, timed_out, share_congested (share of the episode's states
+        with some cell above ``threshold``), peak_density, peak_cell, max_cell_share,
+        congested_cells, stand_three / stand_two (episode steps with the platoon below
+        ``ev.standing_speed`` with its front before / past the lane drop); the road's over the
+        window: tts_vehh (total time spent by human-driven vehicles, those waiting to be
+        inserted included, veh h), tts_road_vehh (on the road only), pending_mean,
+        discharged (vehicles that crossed the lane drop), fuel_hdv_L, fuel_platoon_L,
+        fuel_all_L (SUMO's emission model), kv_window_L (k(v) summed over the window),
+        window_share_congested.
     """
-    n = cfg.scenario.n_cells
-    rows: list[dict[str, Any]] = []
-    for (ctrl, ep), df in steps.groupby(["controller", "episode"], sort=False):
-        body = df[df["step"] > 0]
-        rho = df[[f"rho_{i}" for i in range(1, n + 1)]].to_numpy()
-        st = congestion_stats(rho, threshold)
+    sc = cfg.scenario
+    n = sc.n_cells
+    first = df.iloc[0]
+    out: dict[str, Any] = {k: first[k] for k in ("controller", "method", "algo", "seed",
+                                                 "run_dir", "episode")}
+    out["episode"] = int(out["episode"])
+    out["seed"] = int(out["seed"])
+    in_ep = df["in_episode"].astype(bool).to_numpy()
+    rho_cols = [f"rho_{i}" for i in range(1, n + 1)]
+    if in_ep.any():
+        ep = df.iloc[: int(np.flatnonzero(in_ep).max()) + 1]  # state 0 and the episode
+        body = ep[ep["step"] > 0]
+        st = congestion_stats(ep[rho_cols].to_numpy(), threshold)
         states = states_from_table(body, n)
-        by_mode = {f"fuel_{mode}": float(step_fuel(states, mode, cfg.scenario.dt).sum())
-                   for mode in FUEL_MODES}
-        rows.append({**by_mode,
-            "controller": ctrl, "episode": int(ep),
-            "reward": float(body["reward"].sum()),
-            **{k: float(body[k].sum()) for k in REWARD_KEYS},
-            "fuel": float(body["fuel"].sum()),
-            "steps": int(body["step"].max()),
-            "travel_time": float(df["time"].max() - df["time"].min()),
-            "arrived": bool(body["terminated"].astype(bool).any()),
-            "timed_out": bool(body["truncated"].astype(bool).any()),
-            "share_congested": st["any_share"], "peak_density": st["peak"],
-            "peak_cell": st["peak_cell"], "max_cell_share": st["max_share"],
-            "congested_cells": " ".join(map(str, st["congested_cells"])),
-        })
+        slow = body["v_p"].to_numpy() < ev.standing_speed
+        past = body["x_p"].to_numpy() >= sc.bottleneck_position
+        out.update({f"fuel_{m}": float(step_fuel(states, m, sc.dt).sum()) for m in FUEL_MODES})
+        out.update({"reward": float(body["reward"].sum()),
+                    **{k: float(body[k].sum()) for k in REWARD_KEYS},
+                    "fuel": float(body["fuel"].sum()), "steps": int(body["step"].max()),
+                    "travel_time": float(ep["time"].max() - ep["time"].min()),
+                    "arrived": bool(body["terminated"].astype(bool).any()),
+                    "timed_out": bool(body["truncated"].astype(bool).any()),
+                    "share_congested": st["any_share"], "peak_density": st["peak"],
+                    "peak_cell": st["peak_cell"], "max_cell_share": st["max_share"],
+                    "congested_cells": " ".join(map(str, st["congested_cells"])),
+                    "stand_three": int((slow & ~past).sum()),
+                    "stand_two": int((slow & past).sum())})
+    else:  # no platoon: no episode
+        out.update({"steps": 0, "arrived": False, "timed_out": False})
+    win = df[df["step"] > 0]
+    hours = sc.dt / 3600.0
+    fuel_hdv = float(win["fuel_hdv"].sum()) / 1000.0
+    fuel_p = float(win["fuel_platoon"].sum()) / 1000.0
+    out.update({
+        "tts_vehh": float((win["n_hdv"] + win["n_pending"]).sum()) * hours,
+        "tts_road_vehh": float(win["n_hdv"].sum()) * hours,
+        "pending_mean": float(win["n_pending"].mean()),
+        "discharged": int(win["arrived_hdv"].sum() + df["n_hdv_drop"].iloc[-1]
+                          - df["n_hdv_drop"].iloc[0]),
+        "fuel_hdv_L": fuel_hdv, "fuel_platoon_L": fuel_p, "fuel_all_L": fuel_hdv + fuel_p,
+        "kv_window_L": float(step_fuel(states_from_table(win, n), cfg.reward.fuel_mode,
+                                       sc.dt).sum()),
+        "window_share_congested": float((win[rho_cols].to_numpy() > threshold).any(axis=1)
+                                        .mean()),
+        "window_steps": len(win)})
+    return out
+
+
+def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequence[int],
+             ev: EvalConfig, root: Path | None = None,
+             on_episode: Callable[[Controller, pd.DataFrame], None] | None = None
+             ) -> pd.DataFrame:
+    """Record (or reuse) every controller on ``episodes`` and return one row per episode.
+
+    Args:
+        cfg: the environment (held-out warm-up states).
+        controllers: who drives.
+        episodes: warm-up state indices, the same for every controller (paired).
+        ev: the evaluation settings.
+        root: output root (default ``data/evaluation``).
+        on_episode: called with each recording as it is read (figures' aggregates), so the
+            recordings need not all be held in memory.
+
+    Returns:
+        :func:`episode_metrics` rows, with ``inflow`` (the demand, veh/h).
+    """
+    ev.check_env(cfg, len(episodes))
+    rows = []
+    for ctrl in controllers:
+        for path in record_controller(cfg, ctrl, episodes, ev, root):
+            df = pd.read_csv(path, keep_default_na=False, na_values=[""])
+            rows.append({**episode_metrics(df, cfg, ev), "inflow": cfg.scenario.inflow})
+            if on_episode is not None:
+                on_episode(ctrl, df)
     return pd.DataFrame(rows)
 
 
-def fuel_reduction(metrics: pd.DataFrame, baseline: str = "krauss") -> pd.DataFrame:
+def fuel_reduction(metrics: pd.DataFrame, baseline: str = BASELINE) -> pd.DataFrame:
     """Fuel reduction of every controller against ``baseline`` on the same episodes, in %.
 
     Returns:
         ``metrics`` with columns ``fuel_baseline`` and ``fuel_reduction_pct``
-        (``100 * (baseline - fuel) / baseline``), and ``reduction_pct_<mode>`` for the fuel
-        under each ``fuel_mode``.
+        (``100 * (baseline - fuel) / baseline``), ``reduction_pct_<mode>`` for the fuel
+        under each ``fuel_mode``, ``<measure>_baseline`` for every network measure, and the
+        decomposition of the fuel difference (:func:`_decompose`).
     """
     out = metrics.copy()
-    base_rows = metrics[metrics["controller"] == baseline].set_index("episode")
-    out["fuel_baseline"] = out["episode"].map(base_rows["fuel"])
-    out["fuel_reduction_pct"] = 100.0 * (out["fuel_baseline"] - out["fuel"]) / out["fuel_baseline"]
+    keys = ["inflow", "episode"] if "inflow" in metrics else ["episode"]
+    base = metrics[metrics["controller"] == baseline].set_index(keys)
+    idx = pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out["episode"]
+
+    def paired(col: str) -> np.ndarray:
+        return base[col].reindex(idx).to_numpy() if col in base else np.full(len(out), np.nan)
+
+    if "fuel" in metrics:
+        out["fuel_baseline"] = paired("fuel")
+        out["fuel_reduction_pct"] = (100.0 * (out["fuel_baseline"] - out["fuel"])
+                                     / out["fuel_baseline"])
+        if "steps" in metrics:
+            out["steps_baseline"] = paired("steps")
+            out = _decompose(out)
     for mode in FUEL_MODES:
         col = f"fuel_{mode}"
         if col in metrics:
-            base = out["episode"].map(base_rows[col])
-            out[f"reduction_pct_{mode}"] = 100.0 * (base - out[col]) / base
+            b = paired(col)
+            out[f"reduction_pct_{mode}"] = 100.0 * (b - out[col]) / b
+    for col in (*NETWORK_MEASURES, *PAIRED_DIFFERENCES):
+        if col in metrics or col in out:
+            out[f"{col}_baseline"] = paired(col) if col in metrics else _paired_col(out, base,
+                                                                                    col, keys)
     return out
+
+
+def _paired_col(out: pd.DataFrame, base_rows: pd.DataFrame, col: str, keys: list[str]
+                ) -> np.ndarray:
+    """The baseline's value of a column computed after pairing (``fuel_rate_mean``)."""
+    base = out[out["controller"] == BASELINE].set_index(keys)[col]
+    idx = pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out["episode"]
+    return base.reindex(idx).to_numpy()
+
+
+def _decompose(m: pd.DataFrame) -> pd.DataFrame:
+    """Episode fuel = steps x mean rate: split each episode's fuel difference from the
+    baseline, ``F - F_b = (S - S_b) * r_b + S * (r - r_b)``, into ``dfuel_length`` (the
+    episode's length at the baseline's rate; timeouts included) and ``dfuel_rate`` (the
+    rate's difference over this episode's steps), in L; they add up to ``dfuel``."""
+    S, Sb = m["steps"].astype(float), m["steps_baseline"].astype(float)
+    r = m["fuel"] / S.where(S > 0)
+    rb = m["fuel_baseline"] / Sb.where(Sb > 0)
+    m["fuel_rate_mean"] = r
+    m["dfuel"] = m["fuel"] - m["fuel_baseline"]
+    m["dfuel_length"] = (S - Sb) * rb
+    m["dfuel_rate"] = S * (r - rb)
+    m.loc[m["fuel"].isna() | m["fuel_baseline"].isna(), "dfuel_length"] = np.nan
+    return m
 
 
 def _reduction_of_means(fuel: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -174,6 +364,24 @@ def _reduction_of_means(fuel: np.ndarray, base: np.ndarray, axis: int = -1) -> n
 def _mean_of_reductions(fuel: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
     """Mean over episodes of each episode's own ``100 * (base - fuel) / base``."""
     return np.mean(100.0 * (base - fuel) / base, axis=axis)
+
+
+def _mean_difference(x: np.ndarray, base: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Mean over pairs of ``x - base``."""
+    return np.mean(x - base, axis=axis)
+
+
+def _bootstrap(stat: Callable, x: np.ndarray, base: np.ndarray, confidence: float,
+               seed: int) -> tuple[float, float, float]:
+    """The statistic and its paired percentile bootstrap interval (9999 resamples)."""
+    from scipy.stats import bootstrap
+
+    value = float(stat(x, base))
+    if x.size < 2 or np.allclose(x, base):
+        return value, value, value
+    res = bootstrap((x, base), stat, paired=True, vectorized=True, confidence_level=confidence,
+                    method="percentile", rng=np.random.default_rng(seed))
+    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def reduction_intervals(fuel: np.ndarray, base: np.ndarray, confidence: float = 0.95,
@@ -195,46 +403,130 @@ def reduction_intervals(fuel: np.ndarray, base: np.ndarray, confidence: float = 
         ``of_means``, ``of_means_ci_low``, ``of_means_ci_high``, ``mean_of``,
         ``mean_of_ci_low``, ``mean_of_ci_high`` in %.
     """
-    from scipy.stats import bootstrap
-
     fuel, base = np.asarray(fuel, dtype=float), np.asarray(base, dtype=float)
     out: dict[str, float] = {}
     for key, stat in (("of_means", _reduction_of_means), ("mean_of", _mean_of_reductions)):
-        out[key] = float(stat(fuel, base))
-        if fuel.size < 2 or np.allclose(fuel, base):
-            out[f"{key}_ci_low"] = out[f"{key}_ci_high"] = out[key]
-            continue
-        res = bootstrap((fuel, base), stat, paired=True, vectorized=True,
-                        confidence_level=confidence, method="percentile",
-                        rng=np.random.default_rng(seed))
-        out[f"{key}_ci_low"] = float(res.confidence_interval.low)
-        out[f"{key}_ci_high"] = float(res.confidence_interval.high)
+        out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = _bootstrap(
+            stat, fuel, base, confidence, seed)
     return out
 
 
-def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
+def summarise(metrics: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
     """Mean, standard deviation and median over episodes (and seeds) per method.
 
-    The method is the controller name without its ``-seedN`` suffix, so the spread covers
-    both training seeds and evaluation episodes. The fuel reduction against Krauss comes
-    in two definitions (A16), each with a 95 % paired bootstrap interval:
-    ``fuel_reduction_of_means_pct`` (``100 * (1 - mean fuel / mean Krauss fuel)``, the
-    arithmetic of the paper's 10.11 %) and ``fuel_reduction_pct_mean`` (the mean of each
-    episode's own reduction), with ``_ci_low`` / ``_ci_high`` columns.
+    The spread covers both training seeds and evaluation episodes. Against Krauss, each with
+    a paired bootstrap interval (``_ci_low`` / ``_ci_high``): the fuel reduction in two
+    definitions (A16), ``fuel_reduction_of_means_pct`` (``100 * (1 - mean fuel / mean
+    Krauss fuel)``, the arithmetic of the paper's 10.11 %) and ``fuel_reduction_pct_mean``
+    (the mean of each episode's own reduction); ``<measure>_reduction_pct`` of every network
+    measure (positive: less than under Krauss); ``discharged_diff`` (vehicles, mean of the
+    paired differences); and the mean fuel difference split into ``dfuel_length`` and
+    ``dfuel_rate`` (L, :func:`_decompose`).
     """
-    m = fuel_reduction(metrics)
-    m["method"] = m["controller"].str.replace(r"-seed\d+$", "", regex=True)
-    cols = ["reward", "fuel", "fuel_reduction_pct", "travel_time", "share_congested",
-            "peak_density", "timed_out"] + [c for c in m.columns if c.startswith("reduction_pct_")
-                                            or (c.startswith("fuel_") and c[5:] in FUEL_MODES)]
+    m = metrics if "fuel_baseline" in metrics else fuel_reduction(metrics)
+    m = m.copy()
+    cols = [c for c in ["reward", "fuel", "fuel_reduction_pct", "travel_time", "steps",
+                        "share_congested", "peak_density", "timed_out", "stand_three",
+                        "stand_two", "dfuel", "dfuel_length", "dfuel_rate", "fuel_rate_mean",
+                        *NETWORK_MEASURES, "tts_road_vehh", "pending_mean", "fuel_platoon_L",
+                        "window_share_congested"] if c in m]
+    cols += [c for c in m.columns if c.startswith("reduction_pct_")
+             or (c.startswith("fuel_") and c[5:] in FUEL_MODES)]
     m["timed_out"] = m["timed_out"].astype(float)
     agg = m.groupby("method")[cols].agg(["mean", "std", "median"])
     agg.columns = [f"{a}_{b}" for a, b in agg.columns]
     agg["n"] = m.groupby("method").size()
     for method, g in m.groupby("method"):
-        iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy())
-        agg.loc[method, "fuel_reduction_of_means_pct"] = iv["of_means"]
-        for end in ("low", "high"):
-            agg.loc[method, f"fuel_reduction_of_means_pct_ci_{end}"] = iv[f"of_means_ci_{end}"]
-            agg.loc[method, f"fuel_reduction_pct_ci_{end}"] = iv[f"mean_of_ci_{end}"]
+        if "fuel_baseline" in g and g["fuel"].notna().all() and len(g):
+            iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy(),
+                                     confidence)
+            agg.loc[method, "fuel_reduction_of_means_pct"] = iv["of_means"]
+            for end in ("low", "high"):
+                agg.loc[method, f"fuel_reduction_of_means_pct_ci_{end}"] = iv[f"of_means_ci_{end}"]
+                agg.loc[method, f"fuel_reduction_pct_ci_{end}"] = iv[f"mean_of_ci_{end}"]
+            for part in ("dfuel", "dfuel_length", "dfuel_rate"):
+                if part in g:
+                    x = g[part].to_numpy(dtype=float)
+                    _, lo, hi = _bootstrap(_mean_difference, x, np.zeros_like(x), confidence, 0)
+                    agg.loc[method, f"{part}_ci_low"], agg.loc[method, f"{part}_ci_high"] = lo, hi
+        for col in PAIRED_DIFFERENCES:
+            if f"{col}_baseline" not in g or g[col].isna().any():
+                continue
+            x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
+            if np.isnan(b).any():
+                continue
+            v, lo, hi = _bootstrap(_mean_difference, x, b, confidence, 0)
+            agg.loc[method, f"{col}_diff"] = v
+            agg.loc[method, f"{col}_diff_ci_low"], agg.loc[method, f"{col}_diff_ci_high"] = lo, hi
+        for col in NETWORK_MEASURES:
+            if f"{col}_baseline" not in g:
+                continue
+            x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
+            if col == "discharged":
+                v, lo, hi = _bootstrap(_mean_difference, x, b, confidence, 0)
+                key = "discharged_diff"
+            else:
+                v, lo, hi = _bootstrap(_reduction_of_means, x, b, confidence, 0)
+                key = f"{col}_reduction_pct"
+            agg.loc[method, key] = v
+            agg.loc[method, f"{key}_ci_low"], agg.loc[method, f"{key}_ci_high"] = lo, hi
     return agg.reset_index()
+
+
+class Aggregates:
+    """Per-step means over every recorded episode of a method, for Figs. 5 and 6.
+
+    Feed it each recording through :func:`evaluate`'s ``on_episode``; it keeps running sums,
+    not the recordings.
+    """
+
+    def __init__(self, n_cells: int) -> None:
+        self.n = n_cells
+        self._rate: dict[tuple[str, int], list[float]] = {}
+        self._rho: dict[str, np.ndarray] = {}
+        self._rho_count: dict[str, int] = {}
+        self._net: dict[tuple[str, int], list[float]] = {}
+
+    def add(self, ctrl: Controller, df: pd.DataFrame) -> None:
+        """Add one recording of ``ctrl``."""
+        body = df[df["in_episode"].astype(bool)]
+        for step, fuel in zip(body["step"].to_numpy(), body["fuel"].to_numpy(), strict=True):
+            acc = self._rate.setdefault((ctrl.method, int(step)), [0.0, 0.0, 0])
+            acc[0] += fuel
+            acc[1] += fuel * fuel
+            acc[2] += 1
+        for step, fuel in zip(df["step"].to_numpy(), df["fuel_hdv"].to_numpy(), strict=True):
+            acc = self._net.setdefault((ctrl.method, int(step)), [0.0, 0])
+            acc[0] += fuel
+            acc[1] += 1
+        rho = df[[f"rho_{i}" for i in range(1, self.n + 1)]].to_numpy(dtype=float)
+        if ctrl.method in self._rho and self._rho[ctrl.method].shape == rho.shape:
+            self._rho[ctrl.method] += rho
+        else:
+            self._rho[ctrl.method] = rho.copy()
+            self._rho_count[ctrl.method] = 0
+        self._rho_count[ctrl.method] += 1
+
+    def fuel_rate(self) -> pd.DataFrame:
+        """Columns method, step, mean, std, count (k(v) per episode step, L/s; Fig. 5) and
+        hdv_mean (SUMO fuel of all human-driven vehicles per window step, L/s)."""
+        rows = []
+        for (method, step), (s, s2, c) in sorted(self._rate.items()):
+            var = max(s2 / c - (s / c) ** 2, 0.0) * c / (c - 1) if c > 1 else float("nan")
+            rows.append({"method": method, "step": step, "mean": s / c, "std": var ** 0.5,
+                         "count": c})
+        rate = pd.DataFrame(rows, columns=["method", "step", "mean", "std", "count"])
+        net = pd.DataFrame([{"method": m, "step": k, "hdv_mean": s / c / 1000.0}
+                            for (m, k), (s, c) in sorted(self._net.items())])
+        return net.merge(rate, on=["method", "step"], how="left") if len(net) else rate
+
+    def density(self) -> pd.DataFrame:
+        """Mean density per method, window step and cell (Fig. 6 over all episodes)."""
+        frames = []
+        for method, total in sorted(self._rho.items()):
+            mean = total / self._rho_count[method]
+            df = pd.DataFrame(mean, columns=[f"rho_{i}" for i in range(1, self.n + 1)])
+            df.insert(0, "step", np.arange(len(df)))
+            df.insert(0, "method", method)
+            frames.append(df)
+        return pd.concat(frames, ignore_index=True)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from replication.artifacts import Artifacts
 from replication.config import (
     AgentConfig,
     EnvConfig,
@@ -30,7 +31,8 @@ EVAL_SEED_OFFSET = 1000
 
 __all__ = ["EVAL_SEED_OFFSET", "eval_env_config", "env_config", "capacity_sweep",
            "train_configs", "train_all", "run_name", "trained_runs", "results_dir",
-           "training_summary", "evaluate_profile", "policy_model_errors", "with_agent"]
+           "training_summary", "evaluate_profile", "policy_model_errors", "with_agent",
+           "network_sweep", "evaluation_controllers", "recording"]
 
 
 def env_config(profile: Profile | str, **overrides) -> EnvConfig:
@@ -149,6 +151,14 @@ def figures_dir(profile: Profile | str) -> Path:
     return path
 
 
+def artifacts(profile: Profile | str) -> Artifacts:
+    """The profile's result tables and figures by name (:class:`replication.artifacts.Artifacts`);
+    its results folder exists and holds ``profile.json``."""
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    results_dir(p)
+    return Artifacts.of(p.key)
+
+
 def results_dir(profile: Profile | str) -> Path:
     """``data/results/<profile key>/``: the small tables the report is built from (the key
     is the profile's name, plus a hash when it carries overrides), with ``profile.json``
@@ -185,12 +195,13 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
     rows, by_algo = [], {}
     for name, d in runs.items():
         m = load_metrics(d)
-        algo = name.split("-seed")[0]
+        spec = json.loads((Path(d) / "config.json").read_text())
+        algo, seed = spec["algo"], int(spec["seed"])
         by_algo.setdefault(algo, []).append(m)
         tail = m.tail(max(1, len(m) // 10))
         early = m[m["step"] <= EARLY_STEPS]
         done = json.loads((Path(d) / "done.json").read_text())
-        rows.append({"run": name, "algo": algo, "episodes": len(m),
+        rows.append({"run": name, "algo": algo, "seed": seed, "episodes": len(m),
                      "timeout_free_step": timeout_free_step(m),
                      "final_reward": float(tail["reward"].mean()),
                      "final_fuel": float(tail["fuel"].mean()),
@@ -199,77 +210,181 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
                      "early_reward": float(early["reward"].mean()),
                      "wall_time_s": float(done["wall_time"])})
     summary = pd.DataFrame(rows)
-    out = results_dir(p)
-    atomic_to_csv(summary, out / "training_summary.csv")
+    art = artifacts(p)
+    art.write("training_summary", summary)
     for algo, ms in by_algo.items():
-        atomic_to_csv(curves_over_seeds(ms, p.train_steps), out / f"curves_{algo}.csv")
+        art.write("curves", curves_over_seeds(ms, p.train_steps), algo=algo)
     return summary
 
 
-def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bool = True
-                     ) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """Evaluate Krauss and every trained run on the profile's evaluation episodes.
-
-    The episodes start from held-out warm-up states (:data:`EVAL_SEED_OFFSET`), not from the
-    ones the agents trained on; ``held_out=False`` uses the training states instead and
-    writes its tables with the suffix ``_trainstates`` (the sensitivity of A13).
-
-    Writes ``results/<profile>/evaluation_episodes.csv`` (one row per controller and
-    episode), ``evaluation_summary.csv`` (mean and std per method) and ``fuel_rate.csv``
-    (mean fuel rate per step per method).
-
-    Returns:
-        (per-step tables, per-episode metrics, summary).
-    """
-    from replication.evaluation import episode_metrics, evaluate_runs, fuel_reduction, summarise
+def evaluation_controllers(profile: Profile | str, runs: dict[str, Path]) -> list:
+    """The references of the profile's evaluation (Krauss first) and every trained run."""
+    from replication.evaluation import reference_controllers, trained_controllers
 
     p = get_profile(profile) if isinstance(profile, str) else profile
-    cfg = eval_env_config(p) if held_out else env_config(p)
-    steps = evaluate_runs(cfg, runs, list(p.eval_episodes))
-    metrics = fuel_reduction(episode_metrics(steps, cfg))
-    summary = summarise(metrics)
-    out = results_dir(p)
+    return reference_controllers(p.evaluation) + trained_controllers(runs)
+
+
+def _eval_states_config(cfg: EnvConfig, n_states: int) -> EnvConfig:
+    """``cfg`` with a warm-up pool large enough for ``n_states`` evaluation states."""
+    return dataclasses.replace(cfg, n_warmup_states=max(cfg.n_warmup_states, n_states))
+
+
+def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bool = True
+                     ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Evaluate every controller (references and trained runs) on the same states.
+
+    The episodes start from ``eval_states`` held-out warm-up states (:data:`EVAL_SEED_OFFSET`),
+    not from the ones the agents trained on; each is recorded over the evaluation window.
+    ``held_out=False`` uses the training states (``eval_episodes``) instead and writes only
+    ``evaluation_summary_trainstates.csv`` (the sensitivity of A13).
+
+    Writes to ``results/<profile>/``: ``evaluation_episodes.csv`` (one row per controller and
+    episode, every measure), ``evaluation_summary.csv`` (per method: means, spreads and the
+    paired intervals against Krauss), ``fuel_rate.csv`` (mean fuel rate per step and method)
+    and ``density_mean.csv`` (mean density per window step, cell and method).
+
+    Returns:
+        (per-episode metrics with the paired baseline columns, summary).
+    """
+    from replication.evaluation import Aggregates, evaluate, fuel_reduction, summarise
+
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    ev = p.evaluation
+    if held_out:
+        cfg, episodes = eval_env_config(p), list(range(p.eval_states))
+    else:
+        cfg, episodes = env_config(p), list(p.eval_episodes)
+    cfg = _eval_states_config(cfg, len(episodes))
+    agg = Aggregates(cfg.scenario.n_cells)
+    metrics = fuel_reduction(evaluate(cfg, evaluation_controllers(p, runs), episodes, ev,
+                                      on_episode=agg.add))
+    summary = summarise(metrics, ev.confidence)
+    art = artifacts(p)
     if not held_out:
-        atomic_to_csv(summary, out / "evaluation_summary_trainstates.csv")
-        return steps, metrics, summary
-    atomic_to_csv(metrics, out / "evaluation_episodes.csv")
-    atomic_to_csv(summary, out / "evaluation_summary.csv")
-    body = steps[steps["step"] > 0].assign(
-        method=steps["controller"].str.replace(r"-seed\d+$", "", regex=True))
-    rate = body.groupby(["method", "step"])["fuel"].agg(["mean", "count"]).reset_index()
-    atomic_to_csv(rate, out / "fuel_rate.csv")
-    return steps, metrics, summary
+        art.write("evaluation_summary_trainstates", summary)
+        return metrics, summary
+    art.write("evaluation_episodes", metrics)
+    art.write("evaluation_summary", summary)
+    art.write("fuel_rate", agg.fuel_rate())
+    art.write("density_mean", agg.density())
+    return metrics, summary
 
 
-def policy_model_errors(profile: Profile | str, runs: dict[str, Path], steps: pd.DataFrame,
-                        algo: str = "dyna") -> pd.DataFrame:
+def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame:
+    """The network evaluation at every demand of ``evaluation.sweep_inflows``: can any
+    controller lower the road's total time spent below Krauss's anywhere?
+
+    Every controller on the first ``sweep_states`` held-out states of each demand (the
+    demand's own warm-up states; at the profile's demand they are the main evaluation's).
+    Writes ``results/<profile>/network_sweep_episodes.csv`` and ``network_sweep.csv`` (per
+    demand and method: total time spent, fuel of all vehicles and k(v) over the window as
+    reductions against Krauss in %, discharge as a difference in vehicles, each with its
+    paired interval).
+    """
+    from replication.evaluation import evaluate, fuel_reduction, summarise
+
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    ev = p.evaluation
+    base = _eval_states_config(eval_env_config(p), p.eval_states)
+    ctrls = evaluation_controllers(p, runs)
+    episodes = list(range(ev.sweep_states))
+    frames, summaries = [], []
+    for q in ev.sweep_inflows:
+        cfg = base if q == base.scenario.inflow else EnvConfig.from_kwargs(base=base, inflow=q)
+        cfg = _eval_states_config(cfg, ev.sweep_states)
+        m = fuel_reduction(evaluate(cfg, ctrls, episodes, ev))
+        frames.append(m)
+        summaries.append(summarise(m, ev.confidence).assign(inflow=q))
+    episodes_df = pd.concat(frames, ignore_index=True)
+    summary = pd.concat(summaries, ignore_index=True)
+    cols = ["inflow", "method", "n"] + [c for c in summary.columns if c.startswith(
+        ("tts_vehh_reduction", "fuel_all_L_reduction", "kv_window_L_reduction",
+         "discharged_diff"))] + ["tts_vehh_mean", "discharged_mean", "timed_out_mean",
+                                 "stand_two_mean"]
+    summary = summary[[c for c in cols if c in summary]]
+    art = artifacts(p)
+    art.write("network_sweep_episodes", episodes_df)
+    art.write("network_sweep", summary)
+    return summary
+
+
+def recording(profile: Profile | str, controller: str, episode: int,
+              runs: dict[str, Path] | None = None) -> pd.DataFrame:
+    """The recorded window of one controller on one held-out state (for the trajectory
+    figure); recorded now if missing."""
+    from replication.evaluation import record_controller
+
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    ctrl = next(c for c in evaluation_controllers(p, runs or {}) if c.name == controller)
+    cfg = _eval_states_config(eval_env_config(p), p.eval_states)
+    return pd.read_csv(record_controller(cfg, ctrl, [episode], p.evaluation)[0])
+
+
+def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str = "dyna"
+                        ) -> pd.DataFrame:
     """Table 1 on the trained policies' evaluation episodes (as the paper measures it).
 
-    The ``kalman`` parameters start from those the run's model ended training with
-    (``model_params.npz``) and keep updating online; ``untrained`` are the initial ones.
-    Writes ``results/<profile>/table1_policy.csv`` and ``errors_policy.csv``.
+    The episodes are the first ``len(eval_episodes)`` held-out states of the evaluation
+    (their episode steps only). The ``kalman`` parameters start from those the run's model
+    ended training with (``model_params.npz``) and keep updating online; ``untrained`` are
+    the initial ones. Writes ``results/<profile>/table1_policy.csv`` and ``errors_policy.csv``.
     """
     import numpy as np
 
+    from replication.evaluation import record_controller, trained_controllers
     from replication.rollout import states_from_table
     from replication.validation import accels_from_table, one_step_errors, table1
 
     p = get_profile(profile) if isinstance(profile, str) else profile
-    cfg = eval_env_config(p)
+    cfg = _eval_states_config(eval_env_config(p), p.eval_states)
+    episodes = list(range(min(len(p.eval_episodes), p.eval_states)))
     frames = []
-    for name, d in runs.items():
-        if not name.startswith(algo):
+    for ctrl in trained_controllers(runs):
+        if ctrl.algo != algo:
             continue
-        params_path = Path(d) / "model_params.npz"
+        params_path = Path(ctrl.run_dir) / "model_params.npz"
         params = dict(np.load(params_path)) if params_path.exists() else None
-        for ep, df in steps[steps["controller"] == name].groupby("episode"):
-            df = df.sort_values("step")
+        for ep, path in zip(episodes, record_controller(cfg, ctrl, episodes, p.evaluation),
+                            strict=True):
+            df = pd.read_csv(path)
+            df = df[(df["step"] == 0) | df["in_episode"].astype(bool)].sort_values("step")
             err = one_step_errors(states_from_table(df, cfg.scenario.n_cells),
                                   accels_from_table(df), cfg, initial_params=params)
-            frames.append(err.assign(run=name, episode=ep))
+            frames.append(err.assign(run=ctrl.name, episode=ep))
     errors = pd.concat(frames, ignore_index=True)
-    out = results_dir(p)
-    atomic_to_csv(errors, out / "errors_policy.csv")
-    table = table1(errors).reset_index()
-    atomic_to_csv(table, out / "table1_policy.csv")
+    art = artifacts(p)
+    art.write("errors_policy", errors)
+    art.write("table1_policy", table1(errors).reset_index())
     return errors
+
+
+def mean_density_panels(profile: Profile | str, methods: tuple[str, ...] = ("krauss", "dyna",
+                                                                             "dqn")
+                        ) -> dict[str, pd.DataFrame]:
+    """Fig. 6 over every held-out state: title -> mean density (window step x cell) of each
+    method, from ``density_mean.csv``."""
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    dens = artifacts(p).read("density_mean")
+    labels = {"krauss": "Krauss", "dyna": "Dyna-Q", "dqn": "DQN"}
+    out = {}
+    for k, m in enumerate(methods):
+        g = dens[dens["method"] == m].sort_values("step")
+        if len(g):
+            rho = g[[c for c in g.columns if c.startswith("rho_")]].to_numpy()
+            out[f"({chr(97 + k)}) {labels.get(m, m)}: mean of {p.eval_states} states"] = rho
+    return out
+
+
+def trajectory_panels(profile: Profile | str, runs: dict[str, Path], episode: int = 0,
+                      names: tuple[str, ...] = ("krauss", "dyna-seed0", "dqn-seed0")
+                      ) -> dict[str, pd.DataFrame]:
+    """Recordings of Krauss, a Dyna-Q and a DQN policy on the same held-out state, for the
+    trajectory figure (title -> recording)."""
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    labels = {"krauss": "Krauss"}
+    out = {}
+    for k, name in enumerate(n for n in names if n == "krauss" or n in runs):
+        label = labels.get(name, name.replace("dyna", "Dyna-Q").replace("dqn", "DQN"))
+        out[f"({chr(97 + k)}) {label}, state {episode}"] = recording(p, name, episode, runs)
+    return out

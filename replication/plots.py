@@ -17,7 +17,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = ["plot_speed_error", "plot_multistep", "plot_road", "plot_capacity",
-           "plot_density_heatmaps", "plot_learning_curves", "plot_fuel_rate"]
+           "plot_density_heatmaps", "plot_learning_curves", "plot_fuel_rate",
+           "plot_fuel_rate_all", "plot_trajectories", "plot_network_sweep"]
 
 _PARAM_STYLE = {
     "kalman": {"label": "Kalman-updated parameters", "color": "tab:blue"},
@@ -261,5 +262,128 @@ def plot_fuel_rate(series: Mapping[str, Sequence[pd.DataFrame]], path: str | Pat
                   "episodes run")
     ax.set_ylabel("fuel consumption rate (L/s)")
     ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+_METHOD_STYLE = {
+    "krauss": ("Krauss", "k"), "dyna": ("Dyna-Q", "tab:blue"), "dqn": ("DQN", "tab:orange"),
+    "random": ("random", "tab:gray"), "no_platoon": ("no platoon", "tab:green"),
+    "max_accel": ("max. acceleration", "tab:red"), "speed_hold": ("speed hold", "tab:purple"),
+}
+
+
+def _method_label(method: str) -> tuple[str, str | None]:
+    return _METHOD_STYLE.get(method, (method, None))
+
+
+def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
+                       methods: Sequence[str] = ("krauss", "dyna", "dqn"),
+                       min_share: float = 0.5) -> Path:
+    """Fig. 5 over every held-out episode: (a) the paper's k(v) rate per episode step, the mean
+    with a 95 % band of the mean, while at least ``min_share`` of the episodes run; (b) SUMO's
+    fuel rate of all human-driven vehicles over the whole window.
+
+    Args:
+        rate: ``fuel_rate.csv`` of :func:`replication.experiments.evaluate_profile`.
+        path: PNG file to write.
+        methods: the methods drawn.
+        min_share: the share of episodes still running below which (a) stops.
+    """
+    rate = _read(rate)
+    fig = _new_figure(10.0, 3.8)
+    ax1, ax2 = fig.subplots(1, 2)
+    for method in methods:
+        g = rate[rate["method"] == method].sort_values("step")
+        if g.empty:
+            continue
+        label, color = _method_label(method)
+        ep = g.dropna(subset=["mean"])
+        n = ep["count"].max()
+        ep = ep[ep["count"] >= min_share * n]
+        half = 1.96 * ep["std"] / np.sqrt(ep["count"])
+        ax1.plot(ep["step"], ep["mean"], color=color, label=f"{label} ({n:.0f} episodes)")
+        ax1.fill_between(ep["step"], ep["mean"] - half, ep["mean"] + half, color=color, alpha=0.2)
+        ax2.plot(g["step"], g["hdv_mean"], color=color, label=label)
+    ax1.set_xlabel(f"episode step (s), while >= {100 * min_share:.0f} % of the episodes run")
+    ax1.set_ylabel("k(v) fuel rate (L/s)")
+    ax1.set_title("(a) the paper's measure, per episode step", fontsize=9)
+    ax2.set_xlabel("time since the platoon's entry (s)")
+    ax2.set_ylabel("SUMO fuel of all human-driven vehicles (L/s)")
+    ax2.set_title("(b) the whole road over the window", fontsize=9)
+    for ax in (ax1, ax2):
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_trajectories(panels: Mapping[str, pd.DataFrame], path: str | Path, x0: float,
+                      dx: float, threshold: float = 10.0) -> Path:
+    """The platoon's trajectory over the density heat map of one window, side by side.
+
+    Args:
+        panels: title -> recording of :func:`replication.rollout.window_rollout` (columns
+            ``step``, ``in_episode``, ``x_p``, ``v_p``, ``rho_1..n``).
+        path: PNG file to write.
+        x0: position of the first cell's upstream boundary, m.
+        dx: cell length, m.
+        threshold: congestion threshold drawn as a contour, veh/cell.
+    """
+    rhos = {t: df[[c for c in df.columns if c.startswith("rho_")]].to_numpy(dtype=float)
+            for t, df in panels.items()}
+    vmax = max(float(np.nanmax(r)) for r in rhos.values())
+    fig = _new_figure(4.2 * len(panels) + 0.8, 3.8)
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    im = None
+    for ax, (title, df) in zip(axes, panels.items(), strict=True):
+        rho = rhos[title]
+        im = ax.imshow(rho.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=vmax,
+                       extent=(0, rho.shape[0], 0.5, rho.shape[1] + 0.5),
+                       interpolation="nearest")
+        if np.nanmax(rho) > threshold:
+            ax.contour(np.arange(rho.shape[0]) + 0.5, np.arange(1, rho.shape[1] + 1), rho.T,
+                       levels=[threshold], colors="w", linewidths=0.6)
+        ep = df[(df["step"] == 0) | df["in_episode"].astype(bool)]
+        cell = (ep["x_p"].to_numpy(dtype=float) - x0) / dx + 0.5
+        ax.plot(ep["step"], cell, color="r", lw=1.4, label="platoon front")
+        stand = ep["v_p"].to_numpy(dtype=float) < 0.5
+        ax.plot(ep["step"][stand], cell[stand], "o", ms=2, color="orange",
+                label="platoon standing")
+        ax.set_ylim(0.5, rho.shape[1] + 0.5)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("time since the platoon's entry (s)")
+        ax.set_ylabel("cell")
+        ax.legend(fontsize=6, loc="lower right")
+    fig.colorbar(im, ax=list(axes), label="density (veh/cell)")
+    return _save(fig, path)
+
+
+def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
+                       measure: str = "tts_vehh_reduction_pct") -> Path:
+    """The controllability sweep: each controller's reduction of the road's total time spent
+    against Krauss (with its 95 % paired interval) at every demand.
+
+    Args:
+        sweep: ``network_sweep.csv`` of :func:`replication.experiments.network_sweep`.
+        path: PNG file to write.
+        measure: the reduction column drawn (``<measure>_ci_low/high`` give the bars).
+    """
+    sweep = _read(sweep)
+    methods = [m for m in sweep["method"].unique() if m != "krauss"]
+    fig = _new_figure(6.4, 3.8)
+    ax = fig.add_subplot()
+    width = 40.0
+    for k, method in enumerate(methods):
+        g = sweep[sweep["method"] == method].sort_values("inflow")
+        label, color = _method_label(method)
+        x = g["inflow"].to_numpy() + (k - (len(methods) - 1) / 2) * width
+        y = g[measure].to_numpy()
+        err = np.vstack([y - g[f"{measure}_ci_low"].to_numpy(),
+                         g[f"{measure}_ci_high"].to_numpy() - y])
+        ax.errorbar(x, y, yerr=err, fmt="o", ms=3, capsize=2, color=color, label=label)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("demand (veh/h)")
+    ax.set_ylabel("total time spent: reduction vs Krauss (%)")
+    ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     return _save(fig, path)

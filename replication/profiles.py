@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
-from replication.config import ConfigError
+from replication.config import ConfigError, EvalConfig
 
 __all__ = ["Profile", "PROFILES", "get_profile"]
 
@@ -40,6 +40,11 @@ class Profile:
     as (name, value) pairs: a study of another demand, bottleneck or reward."""
     custom: bool = False
     """Whether overrides were given on top of the named profile (see :attr:`key`)."""
+    eval_states: int = 8
+    """Held-out warm-up states (SUMO seeds 1000 + i) on which every controller is evaluated
+    over the window (notebook 04); ``eval_episodes`` serve the baseline and the validation."""
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    """How the controllers are evaluated (window, references, demand sweep)."""
 
     @property
     def key(self) -> str:
@@ -49,7 +54,15 @@ class Profile:
         import hashlib
         import json
 
-        blob = json.dumps({"env": self.env, "agent": self.agent}, sort_keys=True, default=str)
+        spec: dict[str, object] = {"env": self.env, "agent": self.agent}
+        named = PROFILES[self.name]
+        changed = {f.name: getattr(self.evaluation, f.name) for f in fields(EvalConfig)
+                   if getattr(self.evaluation, f.name) != getattr(named.evaluation, f.name)}
+        if self.eval_states != named.eval_states:
+            changed["eval_states"] = self.eval_states
+        if changed:  # only then: the keys of studies without evaluation overrides stay
+            spec["evaluation"] = sorted(changed.items())
+        blob = json.dumps(spec, sort_keys=True, default=str)
         return f"{self.name}-{hashlib.sha256(blob.encode()).hexdigest()[:8]}"
 
 
@@ -60,17 +73,21 @@ PROFILES: dict[str, Profile] = {
                      sweep_duration=900.0,
                      # a short budget: explore for half of it and learn from step 500
                      agent=(("eps_decay_steps", 1_500), ("learning_starts", 500),
-                            ("target_update", 250))),
+                            ("target_update", 250)),
+                     eval_states=2,
+                     evaluation=EvalConfig(sweep_inflows=(3000.0,), sweep_states=2)),
     "short": Profile(name="short", variant="calibrated", seeds=(0, 1, 2), train_steps=50_000,
                      checkpoint_every=5_000, eval_episodes=(0, 1, 2, 3, 4, 5, 6, 7),
                      sweep_inflows=(1800.0, 2400.0, 2800.0, 3000.0, 3200.0, 3600.0, 4000.0,
                                     4800.0),
-                     sweep_seeds=(0, 1, 2), sweep_duration=1200.0),
+                     sweep_seeds=(0, 1, 2), sweep_duration=1200.0, eval_states=16,
+                     evaluation=EvalConfig(sweep_states=8)),
     "paper": Profile(name="paper", variant="calibrated", seeds=(0, 1, 2), train_steps=200_000,
                      checkpoint_every=10_000, eval_episodes=(0, 1, 2, 3, 4, 5, 6, 7),
                      sweep_inflows=(1200.0, 1800.0, 2400.0, 3000.0, 3300.0, 3600.0, 3900.0,
                                     4200.0, 4800.0, 5400.0),
-                     sweep_seeds=(0, 1, 2), sweep_duration=1800.0),
+                     sweep_seeds=(0, 1, 2), sweep_duration=1800.0, eval_states=64,
+                     evaluation=EvalConfig(sweep_states=16)),  # issue 10: 64 paired states
 }
 """``quick``: small enough for CI, still real SUMO and real training; ``short``: the paper's
 seeds and hyperparameters with a quarter of its budget (50k steps, about an hour on one core);
@@ -99,13 +116,36 @@ def get_profile(name: str, env_overrides: dict[str, object] | None = None,
         raise ConfigError(f"profile must be one of {', '.join(map(repr, PROFILES))}; got {name!r}")
     base = PROFILES[name]
     if not env_overrides and not agent_overrides:
+        _check_evaluation(base)
         return base
-    env = tuple(sorted({**dict(base.env), **(env_overrides or {})}.items()))
+    eval_names = {f.name for f in fields(EvalConfig)}
+    env_over = {k: v for k, v in (env_overrides or {}).items() if k not in eval_names}
+    eval_over = {k: v for k, v in (env_overrides or {}).items() if k in eval_names}
+    if "eval_states" in env_over:
+        eval_over["eval_states"] = env_over.pop("eval_states")
+    env = tuple(sorted({**dict(base.env), **env_over}.items()))
     agent = tuple(sorted({**dict(base.agent), **(agent_overrides or {})}.items()))
-    fields = dict(env)
-    EnvConfig.from_kwargs(variant=fields.pop("variant", base.variant), **fields)  # validate now
+    fields_ = dict(env)
+    EnvConfig.from_kwargs(variant=fields_.pop("variant", base.variant), **fields_)  # validate now
     try:
         AgentConfig(**dict(agent))
     except TypeError as exc:
         raise ConfigError(f"unknown agent parameter: {exc}") from exc
-    return dataclasses.replace(base, env=env, agent=agent, custom=True)
+    states = eval_over.pop("eval_states", base.eval_states)
+    for key in ("references", "sweep_inflows"):
+        if key in eval_over and isinstance(eval_over[key], list):
+            eval_over[key] = tuple(eval_over[key])
+    evaluation = dataclasses.replace(base.evaluation, **eval_over)
+    p = dataclasses.replace(base, env=env, agent=agent, custom=True, eval_states=states,
+                            evaluation=evaluation)
+    _check_evaluation(p)
+    return p
+
+
+def _check_evaluation(p: Profile) -> None:
+    """The evaluation settings against the profile's environment, before anything runs."""
+    from replication.config import EnvConfig
+
+    fields_ = dict(p.env)
+    env = EnvConfig.from_kwargs(variant=fields_.pop("variant", p.variant), **fields_)
+    p.evaluation.check_env(env, p.eval_states)

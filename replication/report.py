@@ -1,8 +1,10 @@
-"""The replication report: one row per number of READING.md, paper against this run.
+"""The replication report: one row per number of the paper, the paper's value against this run.
 
-:func:`build_report` only reads the small result tables the notebooks wrote under
-``data/results/<profile>/``; every number in the report is computed from them here, and
-every verdict follows a rule stated in the row.
+Each row is one small function in :data:`ROWS` that reads the result tables it needs through
+:class:`Context` (a missing table is an error naming it and its notebook) and returns a typed
+:class:`Row`; every threshold is a named constant used both by the check and by the rule's
+text. :func:`build_report` renders the rows as markdown. The paper's values come from
+``data/paper/numbers.json``.
 """
 
 from __future__ import annotations
@@ -10,21 +12,131 @@ from __future__ import annotations
 import json
 import platform
 import subprocess
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from replication.artifacts import Artifacts
 from replication.profiles import Profile, get_profile
 
-__all__ = ["build_report", "provenance"]
+__all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
+           "report_rows"]
+
+# -- the rules' constants: each feeds the check and the rule's text -------------------------
+T1_TOLERANCE = 0.5
+"""T1 rows agree if ours is within this fraction of the paper's value."""
+F3_KALMAN_MAX = 1.5
+"""F3: the Kalman-updated error must stay below this, m/s."""
+F3_UNTRAINED_MIN = 2.0
+"""F3: the untrained error must stay above this, m/s."""
+F4_DYNA_BY = 30_000
+"""F4: every Dyna-Q seed must be timeout-free by this many steps."""
+F4_DQN_BY = 100_000
+"""F4: some DQN seed must not be timeout-free by this many steps (and the budget reach it)."""
+F4_MIN_BUDGET = 20_000
+"""F4 is not testable below this training budget."""
+FUEL_TOLERANCE_PP = 5.0
+"""R-fuel agrees if within this many percentage points of the paper's reduction."""
+F5_SHARE = 0.9
+"""F5 agrees if Dyna-Q's rate is below Krauss's at this share of the common steps."""
+F5_RUNNING = 0.5
+"""F5 compares the steps at which at least this share of the episodes still run."""
+RANDOM_HARD = 0.5
+"""F4's explanation: reaching the end is hard if the random policy times out this often."""
 
 
-def _read(folder: Path, name: str) -> pd.DataFrame | None:
-    path = folder / name
-    return pd.read_csv(path) if path.exists() else None
+@cache
+def paper_numbers() -> dict[str, dict[str, Any]]:
+    """The paper's numbers by id (``data/paper/numbers.json``, part of the repository)."""
+    path = Path(__file__).resolve().parent.parent / "data" / "paper" / "numbers.json"
+    return {n["id"]: n for n in json.loads(path.read_text())["numbers"]}
+
+
+def _paper(qid: str) -> str:
+    return paper_numbers()[qid]["paper"]
+
+
+def _value(qid: str, key: str) -> float:
+    return float(paper_numbers()[qid]["values"][key])
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the report.
+
+    Attributes:
+        id: the number's id (``T1-density``, ``R-fuel``, ...).
+        paper: the paper's value as the report shows it.
+        ours: this run's value, with its spread or interval.
+        verdict: ``agree``, ``differ ...``, ``see A3`` ...
+        rule: how the verdict follows from the numbers.
+        rests_on: the assumptions it depends on.
+        figure: the figure's link, if any.
+        why_key: which interpretation of :data:`_WHY` applies (default: by the verdict).
+        why: a measured interpretation, used instead of :data:`_WHY` when given.
+    """
+
+    id: str
+    paper: str
+    ours: str
+    verdict: str
+    rule: str
+    rests_on: str
+    figure: str = ""
+    why_key: str = ""
+    why: str = ""
+
+
+@dataclass
+class Context:
+    """What a row function reads: the profile and its result tables (each read once).
+
+    Attributes:
+        profile: the profile the results come from.
+        art: where its tables and figures are.
+        tables: tables already read (or given, in tests), by name.
+    """
+
+    profile: Profile
+    art: Artifacts
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+
+    def read(self, name: str, **fmt: str) -> pd.DataFrame:
+        """Table ``name`` (raises :class:`MissingArtifact` naming it if it does not exist)."""
+        key = name + "".join(f":{v}" for v in fmt.values())
+        if key not in self.tables:
+            self.tables[key] = self.art.read(name, **fmt)
+        return self.tables[key]
+
+    def has(self, name: str) -> bool:
+        """Whether table ``name`` exists (or was given)."""
+        return name in self.tables or self.art.has(name)
+
+    def method(self, name: str, method: str) -> dict[str, Any] | None:
+        """The row of ``method`` in summary table ``name``, as a dict (None if absent)."""
+        rows = self.read(name)
+        rows = rows[rows["method"] == method]
+        return None if rows.empty else rows.iloc[0].to_dict()
+
+    def figure(self, name: str) -> str:
+        """The link of figure ``name``."""
+        return self.art.figure_ref(name)
+
+    @property
+    def literal(self) -> bool:
+        """Whether the profile runs the literal (``paper``) variant."""
+        return dict(self.profile.env).get("variant", self.profile.variant) == "paper"
+
+    @property
+    def algos(self) -> tuple[str, ...]:
+        """The trained algorithms."""
+        return self.profile.algos
 
 
 def provenance(profile: str, wall_time_s: float | None = None) -> dict[str, str]:
@@ -60,13 +172,6 @@ def _fmt(mean: float, std: float | None = None, digits: int = 2, unit: str = "")
     return s + (f" {unit}" if unit else "")
 
 
-def _method_row(summary: pd.DataFrame | None, method: str) -> dict[str, Any] | None:
-    if summary is None:
-        return None
-    rows = summary[summary["method"] == method]
-    return None if rows.empty else rows.iloc[0].to_dict()
-
-
 def _ci(row: dict[str, Any], key: str) -> str:
     lo, hi = row.get(f"{key}_ci_low", float("nan")), row.get(f"{key}_ci_high", float("nan"))
     return "" if not np.isfinite(lo) else f" [95 % CI {lo:.1f}, {hi:.1f}]"
@@ -79,54 +184,8 @@ def _less(pct: float) -> str:
     return f"{pct:.1f} % less" if pct >= 0 else f"{-pct:.1f} % more"
 
 
-def _seed_details(ep: pd.DataFrame | None, method: str = "dyna") -> str:
-    """Per-seed reduction of the mean fuel and the baseline's timeouts, from the episodes."""
-    if ep is None or "fuel_baseline" not in ep:
-        return ""
-    g = ep[ep["controller"].str.match(rf"{method}-seed\d+$")]
-    if g.empty:
-        return ""
-    per = g.groupby("controller").apply(
-        lambda d: 100 * (1 - d["fuel"].mean() / d["fuel_baseline"].mean()), include_groups=False)
-    txt = "; per seed " + ", ".join(f"{v:.1f}" for v in per) + " %"
-    kr = ep[ep["controller"] == "krauss"]
-    if not kr.empty and "timed_out" in kr:
-        txt += (f"; Krauss timed out in {int(kr['timed_out'].astype(bool).sum())} of "
-                f"{len(kr)} episodes")
-    return txt
-
-
-def _fuel_row(dy: dict[str, Any], kr: dict[str, Any], dq: dict[str, Any] | None,
-              paper: float = 10.11, details: str = "") -> dict[str, str]:
-    """Row R-fuel: the paper's 1 - 395.60 / 440.12 against ours under both definitions (A16)."""
-    red = dy.get("fuel_reduction_of_means_pct", float("nan"))
-    lo = dy.get("fuel_reduction_of_means_pct_ci_low", float("nan"))
-    hi = dy.get("fuel_reduction_of_means_pct_ci_high", float("nan"))
-    median = _fmt(dy.get("fuel_reduction_pct_median", float("nan")), None, 1)
-    txt = (f"Dyna-Q {_fmt(dy['fuel_mean'], dy['fuel_std'], 1)} L vs Krauss "
-           f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L: {_less(red)}"
-           f"{_ci(dy, 'fuel_reduction_of_means_pct')}{details}; mean of the per-episode "
-           f"reductions {_fmt(dy['fuel_reduction_pct_mean'], dy['fuel_reduction_pct_std'], 1)} %"
-           f"{_ci(dy, 'fuel_reduction_pct')}, median {median} %")
-    if dq:
-        txt += (f"; DQN {_less(dq.get('fuel_reduction_of_means_pct', float('nan')))}"
-                f"{_ci(dq, 'fuel_reduction_of_means_pct')}")
-    significant = bool(np.isfinite(lo) and lo > 0.0)
-    if abs(red - paper) <= 5.0 and significant:
-        verdict, key = "agree", "agree"
-    elif significant and lo <= paper <= hi:
-        verdict, key = "differ in size (the paper's value is inside our 95 % interval)", "size"
-    elif not significant and np.isfinite(lo):
-        verdict = "differ (no reduction distinguishable from 0)"
-        key = "zero_timeout" if kr.get("timed_out_mean", 0.0) > 0 else "zero"
-    else:
-        verdict, key = "differ", "differ"
-    return {"id": "R-fuel", "paper": "395.60 L vs 440.12 L, 10.11 % less", "ours": txt,
-            "verdict": verdict, "why_key": key,
-            "rule": "reduction of the mean fuel (the paper's arithmetic, A16); agree if within "
-                    "±5 percentage points of 10.11 % and its 95 % paired bootstrap interval "
-                    "excludes 0",
-            "rests on": "A3 (fuel total), A11 (calibration), A16 (definition)", "figure": ""}
+def _k(steps: float) -> str:
+    return f"{steps / 1000:.0f}k"
 
 
 _WHY: dict[str, dict[str, str]] = {
@@ -216,197 +275,602 @@ _WHY_LITERAL: dict[str, dict[str, str]] = {
 """Explanations that replace those of :data:`_WHY` on the literal (``paper``) variant."""
 
 
-def _why(row: dict[str, str], literal: bool = False) -> str:
-    texts = {**_WHY.get(row["id"], {}), **(_WHY_LITERAL.get(row["id"], {}) if literal else {})}
-    if row["verdict"].startswith("not "):  # not run, not testable at this budget
+def _why(row: Row, literal: bool = False) -> str:
+    if row.why:
+        return row.why
+    texts = {**_WHY.get(row.id, {}), **(_WHY_LITERAL.get(row.id, {}) if literal else {})}
+    if row.verdict.startswith("not "):  # not run, not testable at this budget
         return "this run's budget or tables do not allow the comparison"
-    key = row.get("why_key") or ("agree" if row["verdict"] == "agree" else "differ")
+    key = row.why_key or ("agree" if row.verdict == "agree" else "differ")
     return texts.get(key, texts.get("differ", ""))
 
 
-def _figure(p: Profile, name: str) -> str:
-    """The figure's path as :func:`replication.experiments.figures_dir` places it."""
-    return f"figures/{name}" if p.key == "paper" else f"figures/{p.key}/{name}"
+# -- the rows -------------------------------------------------------------------------------
+
+def _t1(ctx: Context, qid: str, quantity: str) -> Row:
+    paper = _value(qid, "value")
+    unit = paper_numbers()[qid]["values"]["unit"]
+    if "dyna" in ctx.algos and ctx.has("table1_policy"):
+        t1, src = ctx.read("table1_policy"), "the Dyna-Q policies' evaluation episodes"
+    else:
+        t1, src = ctx.read("table1_krauss"), "the Krauss-driven platoon"
+    r = t1[t1["quantity"] == quantity].iloc[0]
+    ours = r["kalman_abs"]
+    verdict = "agree" if abs(ours - paper) <= T1_TOLERANCE * paper else "differ"
+    return Row(id=qid, paper=_paper(qid),
+               ours=f"{ours:.3f} {unit} ({100 * r['kalman_rel_max']:.1f} % of R0/V0; "
+                    f"untrained {r['untrained_abs']:.3f}), on {src}",
+               verdict=verdict,
+               rule=f"agree if within ±{100 * T1_TOLERANCE:.0f} % of the paper's value",
+               why_key="" if verdict == "agree" or qid != "T1-speed"
+               else ("lower" if ours < paper else "higher"),
+               rests_on="A7, M4-M7, docs/validation.md")
 
 
-def _rows(folder: Path, profile: Profile | str) -> list[dict[str, str]]:
-    p = get_profile(profile) if isinstance(profile, str) else profile
-    rows: list[dict[str, str]] = []
-    t1 = _read(folder, "table1_policy.csv")
-    t1_src = "the Dyna-Q policies' evaluation episodes"
-    if t1 is None:
-        t1, t1_src = _read(folder, "table1_krauss.csv"), "the Krauss-driven platoon"
-    for qid, quantity, paper, unit, paper_rel in (("T1-density", "Density", 0.12, "veh/cell",
-                                                    "0.6 %"),
-                                                   ("T1-speed", "Speed", 1.5, "m/s", "10 %")):
-        if t1 is None:
-            rows.append({"id": qid, "paper": f"{paper} {unit} ({paper_rel})", "ours": "not run",
-                         "verdict": "not run", "rule": "", "rests on": "A7, M5", "figure": ""})
+def row_t1_density(ctx: Context) -> Row:
+    """T1-density: the model's density error (Table 1)."""
+    return _t1(ctx, "T1-density", "Density")
+
+
+def row_t1_speed(ctx: Context) -> Row:
+    """T1-speed: the model's speed error (Table 1)."""
+    return _t1(ctx, "T1-speed", "Speed")
+
+
+def row_f3(ctx: Context) -> Row:
+    """F3: the speed error over time, Kalman-updated against untrained parameters."""
+    name = "errors_policy" if "dyna" in ctx.algos and ctx.has("errors_policy") else "errors_krauss"
+    err = ctx.read(name)
+    per_step = err.groupby(["params", "step"])["speed_abs"].mean().unstack(0)
+    kal_max = float(per_step["kalman"].max())
+    unt_min, unt_max = float(per_step["untrained"].min()), float(per_step["untrained"].max())
+    ok = kal_max < F3_KALMAN_MAX and unt_min > F3_UNTRAINED_MIN
+    return Row(id="F3", paper=_paper("F3"),
+               ours=f"Kalman max {kal_max:.2f} m/s; untrained {unt_min:.2f}-{unt_max:.2f} m/s",
+               verdict="agree" if ok else "differ",
+               rule=f"agree if Kalman max < {F3_KALMAN_MAX:g} and untrained min > "
+                    f"{F3_UNTRAINED_MIN:g} m/s",
+               rests_on="M5", figure=ctx.figure("speed_error"))
+
+
+def _timeout_free(tr: pd.DataFrame) -> tuple[list[str], dict[str, np.ndarray]]:
+    parts, free = [], {}
+    for algo in ("dyna", "dqn"):
+        g = tr[tr["algo"] == algo]
+        if g.empty:
             continue
-        r = t1[t1["quantity"] == quantity].iloc[0]
-        ours = r["kalman_abs"]
-        verdict = "agree" if abs(ours - paper) <= 0.5 * paper else "differ"
-        rows.append({
-            "id": qid, "paper": f"{paper} {unit} ({paper_rel})",
-            "ours": f"{ours:.3f} {unit} ({100 * r['kalman_rel_max']:.1f} % of R0/V0; "
-                    f"untrained {r['untrained_abs']:.3f}), on {t1_src}",
-            "verdict": verdict, "rule": "agree if within ±50 % of the paper's value",
-            "why_key": "" if verdict == "agree" or qid != "T1-speed"
-            else ("lower" if ours < paper else "higher"),
-            "rests on": "A7, M4-M7, docs/validation.md", "figure": ""})
-    err = _read(folder, "errors_policy.csv")
-    if err is None:
-        err = _read(folder, "errors_krauss.csv")
-    if err is not None:
-        per_step = err.groupby(["params", "step"])["speed_abs"].mean().unstack(0)
-        kal_max = float(per_step["kalman"].max())
-        unt_min = float(per_step["untrained"].min())
-        unt_max = float(per_step["untrained"].max())
-        ok = kal_max < 1.5 and unt_min > 2.0
-        rows.append({"id": "F3", "paper": "Kalman < 1.5 m/s throughout; untrained > 2 m/s, "
-                                          "peaks > 4 m/s",
-                     "ours": f"Kalman max {kal_max:.2f} m/s; untrained {unt_min:.2f}-"
-                             f"{unt_max:.2f} m/s",
-                     "verdict": "agree" if ok else "differ",
-                     "rule": "agree if Kalman max < 1.5 and untrained min > 2 m/s",
-                     "rests on": "M5", "figure": _figure(p, "fig3_speed_error.png")})
-    summ = _read(folder, "evaluation_summary.csv")
-    ep = _read(folder, "evaluation_episodes.csv")
-    tr = _read(folder, "training_summary.csv")
-    if tr is not None:
-        parts, free = [], {}
-        for algo in ("dyna", "dqn"):
-            g = tr[tr["algo"] == algo]
-            if g.empty:
-                continue
-            steps = g["timeout_free_step"].to_numpy(dtype=float)
-            free[algo] = steps
-            txt = ", ".join("never" if np.isnan(s) else f"{s / 1000:.1f}k" for s in steps)
-            early = ""
-            if "early_timeout_share" in g:
-                early = (f", {100 * g['early_timeout_share'].mean():.0f} % of its episodes in "
-                         f"the first 20k steps timed out (mean reward "
-                         f"{g['early_reward'].mean():.0f})")
-            parts.append(f"{algo}: timeout-free from {txt}{early}")
-        budget = f"budget {p.train_steps / 1000:.0f}k steps x {len(p.seeds)} seeds"
-        dyna_ok = "dyna" in free and bool(np.all(free["dyna"] <= 30_000))
-        dqn = free.get("dqn", np.array([]))
-        dqn_fails = bool(np.any(np.isnan(dqn) | (dqn > 100_000))) if dqn.size else False
-        dqn_fast = bool(dqn.size and np.all(dqn <= 30_000))
-        if p.train_steps < 20_000:
-            verdict = "not testable at this budget"
-        elif dyna_ok and dqn_fails and p.train_steps >= 100_000:
-            verdict = "agree"
-        elif dyna_ok and dqn_fast:
-            verdict = "differ (Dyna-Q as claimed, but DQN learns as fast)"
-        else:
-            verdict = "differ"
-        rnd = _method_row(summ, "random")
-        why_key = ""
-        if rnd and "timed_out_mean" in rnd and verdict.startswith("differ"):
-            why_key = "differ_hard" if rnd["timed_out_mean"] >= 0.5 else "differ_easy"
-        if rnd and "timed_out_mean" in rnd:
-            parts.append(f"a uniformly random policy times out in "
-                         f"{100 * rnd['timed_out_mean']:.0f} % of the {int(rnd['n'])} held-out "
-                         f"episodes (mean reward {rnd['reward_mean']:.0f})")
-        rows.append({"id": "F4", "paper": "Dyna-Q stops timing out by ~20k steps; DQN not "
-                                          "stable within 100k (200k x 3 seeds)",
-                     "ours": "; ".join(parts) + f" ({budget})", "verdict": verdict,
-                     "why_key": why_key,
-                     "rule": "agree if every Dyna-Q seed is timeout-free by 30k and some DQN "
-                             "seed is not by 100k (needs a budget >= 100k)",
-                     "rests on": "A4, A5, docs/assumptions.md (agents)",
-                     "figure": _figure(p, "fig4_learning_curves.png")})
-    kr, dy = _method_row(summ, "krauss"), _method_row(summ, "dyna")
-    dq = _method_row(summ, "dqn")
-    if kr and dy:
-        better = dy["reward_mean"] > kr["reward_mean"]
-        mean_only = better and dy.get("reward_median", 0.0) < kr.get("reward_median", 0.0)
-        dqn_txt = (f"; DQN {_fmt(dq['reward_mean'], dq['reward_std'])}" if dq else "")
-        rows.append({"id": "R-reward", "paper": "Dyna-Q -496.07 vs Krauss -1052.04",
-                     "ours": f"Dyna-Q {_fmt(dy['reward_mean'], dy['reward_std'])} vs Krauss "
-                             f"{_fmt(kr['reward_mean'], kr['reward_std'])}{dqn_txt} "
-                             f"(mean ± std over {int(dy['n'])} policy-episodes and "
-                             f"{int(kr['n'])} Krauss episodes; medians "
-                             f"{_fmt(dy.get('reward_median', float('nan')))} vs "
-                             f"{_fmt(kr.get('reward_median', float('nan')))})",
-                     "verdict": ("differ" if not better else
-                                 "agree by the mean, not by the median" if mean_only
-                                 else "agree"),
-                     "why_key": "mean_only" if mean_only else "",
-                     "rule": "agree if Dyna-Q's mean reward is above Krauss's (the constants "
-                             "of the reward are not the paper's, so magnitudes differ)",
-                     "rests on": "A3, A4", "figure": ""})
-        rows.append(_fuel_row(dy, kr, dq,
-                              details=_seed_details(ep)))
-        modes = [c[len("reduction_pct_"):-len("_mean")] for c in summ.columns
-                 if c.startswith("reduction_pct_") and c.endswith("_mean")]
-        if modes:
-            rows.append({"id": "R-fuel by convention", "paper": "10.11 % (convention unstated)",
-                         "ours": "; ".join(
-                             f"{m}: " + _fmt(100 * (1 - dy[f"fuel_{m}_mean"]
-                                                    / kr[f"fuel_{m}_mean"]), None, 1)
-                             + " % (per-episode mean " + _fmt(dy[f"reduction_pct_{m}_mean"],
-                                                               dy[f"reduction_pct_{m}_std"], 1)
-                             + " %)" for m in modes if f"fuel_{m}_mean" in dy),
-                         "verdict": "see A3", "rule": "the same episodes, fuel summed under "
-                                                      "each fuel_mode; reduction of the mean "
-                                                      "fuel (A16)",
-                         "rests on": "A3", "figure": ""})
-    tst = _read(folder, "evaluation_summary_trainstates.csv")
-    kr_t, dy_t = _method_row(tst, "krauss"), _method_row(tst, "dyna")
-    if kr_t and dy_t:
-        rows.append({"id": "R-fuel on training states", "paper": "10.11 % (states unstated)",
-                     "ours": "Dyna-Q's reduction of the mean fuel against Krauss "
-                             + _fmt(dy_t.get("fuel_reduction_of_means_pct", float("nan")),
-                                    None, 1) + " %"
-                             + _ci(dy_t, "fuel_reduction_of_means_pct")
-                             + " (negative: more fuel; mean of the per-episode reductions "
-                             + _fmt(dy_t["fuel_reduction_pct_mean"],
-                                    dy_t["fuel_reduction_pct_std"], 1)
-                             + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
-                               f"{_fmt(kr_t['reward_mean'])}",
-                     "verdict": "see A13", "rule": "the same policies on the warm-up states "
-                                                   "they trained on",
-                     "rests on": "A13", "figure": ""})
-    fr = _read(folder, "fuel_rate.csv")
-    if fr is not None and {"krauss", "dyna"} <= set(fr["method"]):
-        def running(method: str) -> pd.Series:  # steps where >= half of the episodes run
-            g = fr[fr["method"] == method].set_index("step")
-            return g.loc[g["count"] >= 0.5 * g["count"].max(), "mean"]
+        steps = g["timeout_free_step"].to_numpy(dtype=float)
+        free[algo] = steps
+        txt = ", ".join("never" if np.isnan(s) else f"{s / 1000:.1f}k" for s in steps)
+        early = ""
+        if "early_timeout_share" in g:
+            early = (f", {100 * g['early_timeout_share'].mean():.0f} % of its episodes in "
+                     f"the first 20k steps timed out (mean reward "
+                     f"{g['early_reward'].mean():.0f})")
+        parts.append(f"{algo}: timeout-free from {txt}{early}")
+    return parts, free
 
-        a, b = running("krauss"), running("dyna")
-        common = a.index.intersection(b.index)
-        share = float((b[common] < a[common]).mean()) if len(common) else float("nan")
-        rows.append({"id": "F5", "paper": "Dyna-Q's fuel rate below Krauss's throughout",
-                     "ours": f"below at {100 * share:.0f} % of the steps at which at least half "
-                             f"of the episodes of both still run",
-                     "verdict": "agree" if share >= 0.9 else "differ",
-                     "rule": "agree if below at >= 90 % of the common steps",
-                     "rests on": "A3", "figure": _figure(p, "fig5_fuel_rate.png")})
-    if ep is not None:
-        ep = ep.assign(method=ep["controller"].str.replace(r"-seed\d+$", "", regex=True))
 
-        def cong(method: str) -> str:
-            g = ep[ep["method"] == method]
-            if g.empty:
-                return "n/a"
-            cells = g["congested_cells"].dropna()
-            return (f"{method}: some cell > 10 veh/cell {100 * g['share_congested'].mean():.0f} "
-                    f"% of the time, peak {g['peak_density'].mean():.1f} veh/cell, "
-                    f"cells {cells.mode().iloc[0] if len(cells) else '-'}")
+def _f4_verdict(train_steps: int, free: dict[str, np.ndarray]) -> str:
+    dyna_ok = "dyna" in free and bool(np.all(free["dyna"] <= F4_DYNA_BY))
+    dqn = free.get("dqn", np.array([]))
+    dqn_fails = bool(np.any(np.isnan(dqn) | (dqn > F4_DQN_BY))) if dqn.size else False
+    dqn_fast = bool(dqn.size and np.all(dqn <= F4_DYNA_BY))
+    if train_steps < F4_MIN_BUDGET:
+        return "not testable at this budget"
+    if dyna_ok and dqn_fails and train_steps >= F4_DQN_BY:
+        return "agree"
+    if dyna_ok and dqn_fast:
+        return "differ (Dyna-Q as claimed, but DQN learns as fast)"
+    return "differ"
 
-        k, d = ep[ep["method"] == "krauss"], ep[ep["method"] == "dyna"]
-        ok = (not k.empty and not d.empty
-              and d["share_congested"].mean() < k["share_congested"].mean()
-              and d["peak_density"].mean() <= k["peak_density"].mean())
-        rows.append({"id": "F6", "paper": "Krauss: cells 4-7 > 10 veh/cell for 65 % of the time,"
-                                          " peak ~17; Dyna-Q: cells 6-7 for 30 %, peak ~14",
-                     "ours": cong("krauss") + "; " + cong("dyna"),
-                     "verdict": "agree" if ok else "differ",
-                     "rule": "agree if Dyna-Q's congestion is shorter and its peak not higher",
-                     "rests on": "A2, A11", "figure": _figure(p, "fig6_density.png")})
-    return rows
+
+def row_f4(ctx: Context) -> Row:
+    """F4: how soon each algorithm stops timing out."""
+    p = ctx.profile
+    parts, free = _timeout_free(ctx.read("training_summary"))
+    verdict = _f4_verdict(p.train_steps, free)
+    rnd = ctx.method("evaluation_summary", "random")
+    why_key = ""
+    if rnd and "timed_out_mean" in rnd and verdict.startswith("differ"):
+        why_key = "differ_hard" if rnd["timed_out_mean"] >= RANDOM_HARD else "differ_easy"
+    if rnd and "timed_out_mean" in rnd:
+        parts.append(f"a uniformly random policy times out in "
+                     f"{100 * rnd['timed_out_mean']:.0f} % of the {int(rnd['n'])} held-out "
+                     f"episodes (mean reward {rnd['reward_mean']:.0f})")
+    budget = f"budget {p.train_steps / 1000:.0f}k steps x {len(p.seeds)} seeds"
+    return Row(id="F4", paper=_paper("F4"), ours="; ".join(parts) + f" ({budget})",
+               verdict=verdict, why_key=why_key,
+               rule=f"agree if every Dyna-Q seed is timeout-free by {_k(F4_DYNA_BY)} and some "
+                    f"DQN seed is not by {_k(F4_DQN_BY)} (needs a budget >= {_k(F4_DQN_BY)})",
+               rests_on="A4, A5, docs/assumptions.md (agents)",
+               figure=ctx.figure("learning_curves"))
+
+
+def _headline(ctx: Context) -> tuple[dict | None, dict | None, dict | None]:
+    return tuple(ctx.method("evaluation_summary", m) for m in ("krauss", "dyna", "dqn"))
+
+
+def row_r_reward(ctx: Context) -> Row | None:
+    """R-reward: Dyna-Q's episode reward against Krauss's."""
+    kr, dy, dq = _headline(ctx)
+    if not (kr and dy):
+        return None
+    better = dy["reward_mean"] > kr["reward_mean"]
+    mean_only = better and dy.get("reward_median", 0.0) < kr.get("reward_median", 0.0)
+    dqn_txt = (f"; DQN {_fmt(dq['reward_mean'], dq['reward_std'])}" if dq else "")
+    return Row(id="R-reward", paper=_paper("R-reward"),
+               ours=f"Dyna-Q {_fmt(dy['reward_mean'], dy['reward_std'])} vs Krauss "
+                    f"{_fmt(kr['reward_mean'], kr['reward_std'])}{dqn_txt} "
+                    f"(mean ± std over {int(dy['n'])} policy-episodes and "
+                    f"{int(kr['n'])} Krauss episodes; medians "
+                    f"{_fmt(dy.get('reward_median', float('nan')))} vs "
+                    f"{_fmt(kr.get('reward_median', float('nan')))})",
+               verdict=("differ" if not better else
+                        "agree by the mean, not by the median" if mean_only else "agree"),
+               why_key="mean_only" if mean_only else "",
+               rule="agree if Dyna-Q's mean reward is above Krauss's (the constants "
+                    "of the reward are not the paper's, so magnitudes differ)",
+               rests_on="A3, A4")
+
+
+def _seed_details(ep: pd.DataFrame, method: str = "dyna") -> str:
+    """Per-seed reduction of the mean fuel and the baseline's timeouts, from the episodes."""
+    if "fuel_baseline" not in ep:
+        return ""
+    g = ep[ep["method"] == method]
+    if g.empty:
+        return ""
+    per = g.groupby("seed").apply(
+        lambda d: 100 * (1 - d["fuel"].mean() / d["fuel_baseline"].mean()), include_groups=False)
+    txt = "; per seed " + ", ".join(f"{v:.1f}" for v in per) + " %"
+    kr = ep[ep["method"] == "krauss"]
+    if not kr.empty and "timed_out" in kr:
+        txt += (f"; Krauss timed out in {int(kr['timed_out'].astype(bool).sum())} of "
+                f"{len(kr)} episodes")
+    return txt
+
+
+def _fuel_verdict(red: float, lo: float, hi: float, paper: float, krauss_timeouts: float
+                  ) -> tuple[str, str]:
+    significant = bool(np.isfinite(lo) and lo > 0.0)
+    if abs(red - paper) <= FUEL_TOLERANCE_PP and significant:
+        return "agree", "agree"
+    if significant and lo <= paper <= hi:
+        return "differ in size (the paper's value is inside our 95 % interval)", "size"
+    if not significant and np.isfinite(lo):
+        return ("differ (no reduction distinguishable from 0)",
+                "zero_timeout" if krauss_timeouts > 0 else "zero")
+    return "differ", "differ"
+
+
+def row_r_fuel(ctx: Context) -> Row | None:
+    """R-fuel: Dyna-Q's fuel against Krauss's, the paper's 1 - 395.60 / 440.12 (A16)."""
+    kr, dy, dq = _headline(ctx)
+    if not (kr and dy):
+        return None
+    paper = _value("R-fuel", "reduction_pct")
+    red = dy.get("fuel_reduction_of_means_pct", float("nan"))
+    lo = dy.get("fuel_reduction_of_means_pct_ci_low", float("nan"))
+    hi = dy.get("fuel_reduction_of_means_pct_ci_high", float("nan"))
+    median = _fmt(dy.get("fuel_reduction_pct_median", float("nan")), None, 1)
+    txt = (f"Dyna-Q {_fmt(dy['fuel_mean'], dy['fuel_std'], 1)} L vs Krauss "
+           f"{_fmt(kr['fuel_mean'], kr['fuel_std'], 1)} L: {_less(red)}"
+           f"{_ci(dy, 'fuel_reduction_of_means_pct')}"
+           f"{_seed_details(ctx.read('evaluation_episodes'))}; mean of the per-episode "
+           f"reductions {_fmt(dy['fuel_reduction_pct_mean'], dy['fuel_reduction_pct_std'], 1)} %"
+           f"{_ci(dy, 'fuel_reduction_pct')}, median {median} %")
+    if dq:
+        txt += (f"; DQN {_less(dq.get('fuel_reduction_of_means_pct', float('nan')))}"
+                f"{_ci(dq, 'fuel_reduction_of_means_pct')}")
+    verdict, key = _fuel_verdict(red, lo, hi, paper, kr.get("timed_out_mean", 0.0))
+    return Row(id="R-fuel", paper=_paper("R-fuel"), ours=txt, verdict=verdict, why_key=key,
+               rule=f"reduction of the mean fuel (the paper's arithmetic, A16); agree if within "
+                    f"±{FUEL_TOLERANCE_PP:g} percentage points of {paper:.2f} % and its 95 % "
+                    f"paired bootstrap interval excludes 0",
+               rests_on="A3 (fuel total), A11 (calibration), A16 (definition)")
+
+
+def row_r_fuel_convention(ctx: Context) -> Row | None:
+    """R-fuel by convention: the same episodes with the fuel summed under each fuel_mode."""
+    kr, dy, _ = _headline(ctx)
+    if not (kr and dy):
+        return None
+    summ = ctx.read("evaluation_summary")
+    modes = [c[len("reduction_pct_"):-len("_mean")] for c in summ.columns
+             if c.startswith("reduction_pct_") and c.endswith("_mean")]
+    if not modes:
+        return None
+    paper = _value("R-fuel", "reduction_pct")
+    return Row(id="R-fuel by convention", paper=f"{paper:.2f} % (convention unstated)",
+               ours="; ".join(
+                   f"{m}: " + _fmt(100 * (1 - dy[f"fuel_{m}_mean"] / kr[f"fuel_{m}_mean"]),
+                                   None, 1)
+                   + " % (per-episode mean " + _fmt(dy[f"reduction_pct_{m}_mean"],
+                                                     dy[f"reduction_pct_{m}_std"], 1)
+                   + " %)" for m in modes if f"fuel_{m}_mean" in dy),
+               verdict="see A3", rule="the same episodes, fuel summed under each fuel_mode; "
+                                      "reduction of the mean fuel (A16)",
+               rests_on="A3")
+
+
+def row_r_fuel_trainstates(ctx: Context) -> Row | None:
+    """R-fuel on training states: the same policies on the states they trained on (A13)."""
+    kr_t = ctx.method("evaluation_summary_trainstates", "krauss")
+    dy_t = ctx.method("evaluation_summary_trainstates", "dyna")
+    if not (kr_t and dy_t):
+        return None
+    paper = _value("R-fuel", "reduction_pct")
+    return Row(id="R-fuel on training states", paper=f"{paper:.2f} % (states unstated)",
+               ours="Dyna-Q's reduction of the mean fuel against Krauss "
+                    + _fmt(dy_t.get("fuel_reduction_of_means_pct", float("nan")), None, 1)
+                    + " %" + _ci(dy_t, "fuel_reduction_of_means_pct")
+                    + " (negative: more fuel; mean of the per-episode reductions "
+                    + _fmt(dy_t["fuel_reduction_pct_mean"], dy_t["fuel_reduction_pct_std"], 1)
+                    + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
+                      f"{_fmt(kr_t['reward_mean'])}",
+               verdict="see A13", rule="the same policies on the warm-up states they trained on",
+               rests_on="A13")
+
+
+def row_f5(ctx: Context) -> Row | None:
+    """F5: Dyna-Q's fuel rate below Krauss's over the episode."""
+    fr = ctx.read("fuel_rate")
+    if not {"krauss", "dyna"} <= set(fr["method"]):
+        return None
+
+    def running(method: str) -> pd.Series:  # steps where enough of the episodes still run
+        g = fr[fr["method"] == method].set_index("step")
+        return g.loc[g["count"] >= F5_RUNNING * g["count"].max(), "mean"]
+
+    a, b = running("krauss"), running("dyna")
+    common = a.index.intersection(b.index)
+    share = float((b[common] < a[common]).mean()) if len(common) else float("nan")
+    half = "half" if F5_RUNNING == 0.5 else f"{100 * F5_RUNNING:.0f} %"
+    extra = ""
+    dy, kr = ctx.method("evaluation_summary", "dyna"), ctx.method("evaluation_summary", "krauss")
+    if _finite(dy, "fuel_rate_mean_diff"):
+        extra = (f"; the mean k(v) rate of an episode, over all {int(dy['n'])} policy-episodes: "
+                 f"Dyna-Q {dy['fuel_rate_mean_mean']:.4f} vs Krauss "
+                 f"{kr['fuel_rate_mean_mean']:.4f} L/s, paired difference "
+                 f"{dy['fuel_rate_mean_diff']:+.4f} [95 % CI "
+                 f"{dy['fuel_rate_mean_diff_ci_low']:+.4f}, "
+                 f"{dy['fuel_rate_mean_diff_ci_high']:+.4f}]")
+    return Row(id="F5", paper=_paper("F5"),
+               ours=f"below at {100 * share:.0f} % of the steps at which at least {half} "
+                    f"of the episodes of both still run{extra}",
+               verdict="agree" if share >= F5_SHARE else "differ",
+               rule=f"agree if below at >= {100 * F5_SHARE:.0f} % of the common steps",
+               rests_on="A3", figure=ctx.figure("fuel_rate"))
+
+
+def row_f6(ctx: Context) -> Row:
+    """F6: how long and how dense the congestion is under Krauss and Dyna-Q."""
+    ep = ctx.read("evaluation_episodes")
+
+    def cong(method: str) -> str:
+        g = ep[ep["method"] == method]
+        if g.empty:
+            return "n/a"
+        cells = g["congested_cells"].dropna()
+        return (f"{method}: some cell > 10 veh/cell {100 * g['share_congested'].mean():.0f} "
+                f"% of the time, peak {g['peak_density'].mean():.1f} veh/cell, "
+                f"cells {cells.mode().iloc[0] if len(cells) else '-'}")
+
+    k, d = ep[ep["method"] == "krauss"], ep[ep["method"] == "dyna"]
+    ok = (not k.empty and not d.empty
+          and d["share_congested"].mean() < k["share_congested"].mean()
+          and d["peak_density"].mean() <= k["peak_density"].mean())
+    ours, rule = cong("krauss") + "; " + cong("dyna"), ("agree if Dyna-Q's congestion is "
+                                                         "shorter and its peak not higher")
+    dy = ctx.method("evaluation_summary", "dyna")
+    if _finite(dy, "share_congested_diff") and _finite(dy, "peak_density_diff"):
+        ours += (f"; paired differences Dyna-Q - Krauss over {int(dy['n'])} policy-episodes: "
+                 f"congested share {100 * dy['share_congested_diff']:+.1f} pp [95 % CI "
+                 f"{100 * dy['share_congested_diff_ci_low']:+.1f}, "
+                 f"{100 * dy['share_congested_diff_ci_high']:+.1f}], peak "
+                 f"{dy['peak_density_diff']:+.2f} [{dy['peak_density_diff_ci_low']:+.2f}, "
+                 f"{dy['peak_density_diff_ci_high']:+.2f}] veh/cell")
+        ok = bool(dy["share_congested_diff_ci_high"] < 0 and dy["peak_density_diff"] <= 0)
+        rule = ("agree if the 95 % paired interval of Dyna-Q's congested share minus Krauss's "
+                "is below 0 and its peak is not higher on average")
+    return Row(id="F6", paper=_paper("F6"), ours=ours,
+               verdict="agree" if ok else "differ", rule=rule,
+               rests_on="A2, A11", figure=ctx.figure("density"))
+
+
+_LABELS = {"dyna": "Dyna-Q", "dqn": "DQN", "no_platoon": "no platoon",
+           "max_accel": "max. acceleration", "speed_hold": "speed hold", "random": "random",
+           "krauss": "Krauss"}
+_ORDER = ("dyna", "dqn", "no_platoon", "max_accel", "speed_hold", "random")
+
+
+def _methods(ctx: Context) -> list[tuple[str, dict[str, Any]]]:
+    """(method, summary row) of every method but Krauss, in the report's order."""
+    out = []
+    for m in _ORDER:
+        r = ctx.method("evaluation_summary", m)
+        if r is not None:
+            out.append((m, r))
+    return out
+
+
+def _finite(r: dict[str, Any] | None, key: str) -> bool:
+    return bool(r) and key in r and r[key] is not None and np.isfinite(r[key])
+
+
+def _change(r: dict[str, Any], key: str) -> str:
+    """``2.1 % less [95 % CI 0.3, 3.9]`` or ``1.7 % more [95 % CI 0.6, 2.7]`` of a reduction
+    column (the interval is of the saving, or of the increase)."""
+    pct, lo, hi = r[key], r.get(f"{key}_ci_low"), r.get(f"{key}_ci_high")
+    if pct >= 0 or lo is None or not np.isfinite(lo):
+        return _less(pct) + _ci(r, key)
+    return f"{-pct:.1f} % more [95 % CI {-hi:.1f}, {-lo:.1f}]"
+
+
+def _sign_verdict(r: dict[str, Any] | None, key: str, worse: str) -> tuple[str, str]:
+    """Agree if the reduction's interval is above 0; say which way it differs otherwise."""
+    if not _finite(r, key):
+        return "not run", ""
+    lo, hi = r[f"{key}_ci_low"], r[f"{key}_ci_high"]
+    if lo > 0:
+        return "agree", ""
+    if hi < 0:
+        return f"differ ({worse})", "worse"
+    return "differ (no change distinguishable from 0)", "zero"
+
+
+def _window_text(ctx: Context) -> str:
+    ev = ctx.profile.evaluation
+    return (f"over the {ev.window:g} s window from the platoon's entry, "
+            f"{ctx.profile.eval_states} paired held-out states")
+
+
+def _standing(ctx: Context) -> str:
+    parts = []
+    for m in ("dyna", "dqn", "krauss", "speed_hold", "max_accel"):
+        r = ctx.method("evaluation_summary", m)
+        if _finite(r, "stand_two_mean"):
+            parts.append(f"{_LABELS[m]} {r['stand_two_mean']:.1f}")
+    return ", ".join(parts)
+
+
+def row_n_tts(ctx: Context) -> Row | None:
+    """N-TTS: the road's total time spent over the window, every controller against Krauss."""
+    dy = ctx.method("evaluation_summary", "dyna")
+    if not _finite(dy, "tts_vehh_reduction_pct"):
+        return None
+    kr = ctx.method("evaluation_summary", "krauss")
+    verdict, _ = _sign_verdict(dy, "tts_vehh_reduction_pct",
+                               "the road spends more time under Dyna-Q than under Krauss")
+    parts = [f"{_LABELS[m]} {_change(r, 'tts_vehh_reduction_pct')}" for m, r in _methods(ctx)
+             if _finite(r, "tts_vehh_reduction_pct")]
+    nop = ctx.method("evaluation_summary", "no_platoon")
+    why = []
+    if _finite(nop, "tts_vehh_reduction_pct"):
+        why.append(f"the road's time is set by the queue of a demand above the drop's discharge "
+                   f"(a mean of {kr['pending_mean_mean']:.0f} vehicles wait to enter under "
+                   f"Krauss): even removing the platoon changes it by only "
+                   f"{_change(nop, 'tts_vehh_reduction_pct')}, so no platoon controller has "
+                   f"more to gain")
+    if _standing(ctx):
+        why.append(f"platoon steps standing past the lane drop per episode (one of the two "
+                   f"remaining lanes blocked): {_standing(ctx)}")
+    return Row(id="N-TTS", paper=_paper("N-road") + " (congestion)",
+               ours=f"total time spent by all human-driven vehicles (those waiting to enter "
+                    f"included) {_window_text(ctx)}: Krauss {kr['tts_vehh_mean']:.1f} veh h; "
+                    + "; ".join(parts),
+               verdict=verdict,
+               rule="reduction of the mean total time spent against Krauss; agree if Dyna-Q's "
+                    "95 % paired bootstrap interval is above 0",
+               rests_on="A17, A18, A19", figure=ctx.figure("trajectories"), why="; ".join(why))
+
+
+def row_n_fuel(ctx: Context) -> Row | None:
+    """N-fuel: SUMO's fuel of every vehicle over the window, against Krauss."""
+    dy = ctx.method("evaluation_summary", "dyna")
+    if not _finite(dy, "fuel_all_L_reduction_pct"):
+        return None
+    kr = ctx.method("evaluation_summary", "krauss")
+    verdict, _ = _sign_verdict(dy, "fuel_all_L_reduction_pct",
+                               "the road burns more fuel under Dyna-Q than under Krauss")
+    parts = [f"{_LABELS[m]} {_change(r, 'fuel_all_L_reduction_pct')}" for m, r in _methods(ctx)
+             if _finite(r, "fuel_all_L_reduction_pct")]
+    kv = [f"{_LABELS[m]} {_change(r, 'kv_window_L_reduction_pct')}" for m, r in _methods(ctx)
+          if _finite(r, "kv_window_L_reduction_pct")]
+    return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)",
+               ours=f"fuel of all vehicles from SUMO's emission model {_window_text(ctx)}: "
+                    f"Krauss {kr['fuel_all_L_mean']:.1f} L; " + "; ".join(parts)
+                    + "; the paper's k(v) summed over the same window: " + "; ".join(kv),
+               verdict=verdict,
+               rule="reduction of the mean fuel of all vehicles against Krauss; agree if "
+                    "Dyna-Q's 95 % paired bootstrap interval is above 0",
+               rests_on="A17 (emission class), A18", figure=ctx.figure("fuel_rate"),
+               why=f"what the road burns follows its vehicle hours (N-TTS), which no controller "
+                   f"moves by more than the platoon's own presence; the platoon's own fuel is "
+                   f"{kr['fuel_platoon_L_mean']:.2f} L of {kr['fuel_all_L_mean']:.1f} L under "
+                   f"Krauss")
+
+
+def row_n_discharge(ctx: Context) -> Row | None:
+    """N-discharge: vehicles discharged past the lane drop over the window."""
+    dy = ctx.method("evaluation_summary", "dyna")
+    if not _finite(dy, "discharged_diff"):
+        return None
+    kr = ctx.method("evaluation_summary", "krauss")
+
+    def diff(r: dict[str, Any]) -> str:
+        return (f"{r['discharged_diff']:+.1f} [95 % CI {r['discharged_diff_ci_low']:+.1f}, "
+                f"{r['discharged_diff_ci_high']:+.1f}]")
+
+    parts = [f"{_LABELS[m]} {diff(r)}" for m, r in _methods(ctx) if _finite(r, "discharged_diff")]
+    lo, hi = dy["discharged_diff_ci_low"], dy["discharged_diff_ci_high"]
+    verdict = ("agree" if lo > 0 else "differ (fewer vehicles discharged)" if hi < 0
+               else "differ (no change distinguishable from 0)")
+    return Row(id="N-discharge", paper=_paper("N-road") + " (throughput)",
+               ours=f"vehicles past the lane drop {_window_text(ctx)}: Krauss "
+                    f"{kr['discharged_mean']:.1f}; difference from Krauss: " + "; ".join(parts),
+               verdict=verdict,
+               rule="mean paired difference from Krauss; agree if Dyna-Q's 95 % interval is "
+                    "above 0 (more vehicles through the bottleneck)",
+               rests_on="A18",
+               why="the drop discharges at its capacity whenever a queue stands before it; a "
+                   "platoon standing past the drop lowers it")
+
+
+def row_n_sweep(ctx: Context) -> Row | None:
+    """N-sweep: at which demand, if any, a controller lowers the road's total time spent."""
+    if not ctx.has("network_sweep"):
+        return None
+    sw = ctx.read("network_sweep")
+    sw = sw[sw["method"] != "krauss"]
+    key = "tts_vehh_reduction_pct"
+    parts, wins = [], []
+    for q, g in sw.groupby("inflow"):
+        best = g.loc[g[key].idxmax()]
+        parts.append(f"{q:.0f} veh/h: best {_LABELS.get(best['method'], best['method'])} "
+                     f"{_change(best.to_dict(), key)}")
+        wins += [f"{_LABELS.get(m, m)} at {q:.0f} veh/h"
+                 for m, lo in zip(g["method"], g[f"{key}_ci_low"], strict=True) if lo > 0]
+    dyna_wins = [w for w in wins if w.startswith("Dyna-Q")]
+    verdict = ("agree" if dyna_wins else
+               "differ (no controller lowers it anywhere)" if not wins else
+               "differ (only controllers that need no learning lower it)")
+    n = int(sw["n"].iloc[0]) if len(sw) else 0
+    return Row(id="N-sweep", paper=_paper("N-road") + " (at any demand)",
+               ours=f"total time spent against Krauss, {n} states per demand: "
+                    + "; ".join(parts) + ("; intervals above 0: " + ", ".join(wins) if wins
+                                          else "; no interval above 0"),
+               verdict=verdict,
+               rule="agree if Dyna-Q's 95 % paired interval of the reduction is above 0 at some "
+                    "demand",
+               rests_on="A18, A19", figure=ctx.figure("network_sweep"),
+               why="below the drop's discharge the road does not jam, so there is nothing to "
+                   "alleviate, and a platoon that stands or drives slowly only adds delay; at "
+                   "and above it the queue is set by the demand (N-TTS)")
+
+
+def row_r_fuel_references(ctx: Context) -> Row | None:
+    """R-fuel against the references: does a controller that needs no learning save as much?"""
+    dy = ctx.method("evaluation_summary", "dyna")
+    if not _finite(dy, "fuel_reduction_of_means_pct"):
+        return None
+    key = "fuel_reduction_of_means_pct"
+    parts = [f"{_LABELS[m]} {_change(r, key)}" for m, r in _methods(ctx) if _finite(r, key)]
+    refs = [(m, r) for m, r in _methods(ctx) if m in ("max_accel", "speed_hold", "random")
+            and _finite(r, key)]
+    beaten = [_LABELS[m] for m, r in refs if r[key] >= dy[key]]
+    verdict = (f"a reference saves as much ({', '.join(beaten)})" if beaten
+               else "Dyna-Q saves more than every reference")
+    return Row(id="R-fuel vs references", paper=_paper("R-fuel") + " (against Krauss only)",
+               ours="the paper's episode fuel against Krauss, the same states: " + "; ".join(parts),
+               verdict=verdict,
+               rule="reduction of the mean episode fuel against Krauss (A16), each with its 95 % "
+                    "paired interval; compared with the controllers that need no learning",
+               rests_on="A3, A16, A19",
+               why="the episode's fuel is mostly its number of steps (k(v) lies between 0.99 and "
+                   "1.49 L/s), so any controller that leaves the road sooner than the "
+                   "Krauss-driven platoon, which sometimes times out, 'saves' fuel (R-fuel "
+                   "decomposed)")
+
+
+def row_r_fuel_decomposed(ctx: Context) -> Row | None:
+    """R-fuel decomposed: episode fuel = steps x mean rate; length or rate?"""
+    dy = ctx.method("evaluation_summary", "dyna")
+    if not _finite(dy, "dfuel_length_mean"):
+        return None
+
+    def split(r: dict[str, Any]) -> str:
+        return (f"{r['dfuel_mean']:+.1f} L = length {r['dfuel_length_mean']:+.1f} "
+                f"[{r['dfuel_length_ci_low']:+.1f}, {r['dfuel_length_ci_high']:+.1f}] + rate "
+                f"{r['dfuel_rate_mean']:+.1f} [{r['dfuel_rate_ci_low']:+.1f}, "
+                f"{r['dfuel_rate_ci_high']:+.1f}]")
+
+    parts = [f"{_LABELS[m]} {split(r)}" for m, r in _methods(ctx)
+             if _finite(r, "dfuel_length_mean") and _finite(r, "dfuel_length_ci_low")]
+    length_led = abs(dy["dfuel_length_mean"]) >= abs(dy["dfuel_rate_mean"])
+    kr = ctx.method("evaluation_summary", "krauss")
+    return Row(id="R-fuel decomposed", paper="(not in the paper)",
+               ours="mean episode fuel difference from Krauss, F - F_K = (S - S_K) r_K + "
+                    "S (r - r_K), with 95 % intervals: " + "; ".join(parts)
+                    + f"; Krauss times out in {100 * kr['timed_out_mean']:.0f} % of the states",
+               verdict=("mostly the episode's length" if length_led else "mostly the rate"),
+               rule="the larger in size of the two parts of Dyna-Q's difference",
+               rests_on="A3, A16",
+               why="the rate k(v) moves little between controllers; the length (and every "
+                   "Krauss timeout, a whole time limit of fuel) moves the total")
+
+
+def row_behaviour(ctx: Context) -> Row | None:
+    """B-standing: where each controller makes the platoon stand."""
+    parts = []
+    for m in ("krauss", *_ORDER):
+        r = ctx.method("evaluation_summary", m)
+        if _finite(r, "stand_two_mean"):
+            parts.append(f"{_LABELS[m]} {r['stand_three_mean']:.1f} / {r['stand_two_mean']:.1f}"
+                         f" (timeouts {100 * r['timed_out_mean']:.0f} %)")
+    if not parts:
+        return None
+    sp = ctx.profile.evaluation.standing_speed
+    return Row(id="B-standing", paper="(not in the paper)",
+               ours=f"steps per episode with the platoon below {sp:g} m/s, front before / past "
+                    "the lane drop: " + "; ".join(parts),
+               verdict="see N-TTS", rule="mean over the held-out states (and seeds)",
+               rests_on="A19", figure=ctx.figure("trajectories"),
+               why="a platoon standing past the drop blocks one of the two remaining lanes; "
+                   "its cost to the road is in N-TTS and N-sweep")
+
+
+ROWS: list[Callable[[Context], Row | None]] = [
+    row_t1_density, row_t1_speed, row_f3, row_f4, row_r_reward, row_r_fuel,
+    row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
+    row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
+    row_n_sweep, row_behaviour,
+]
+"""The report's rows in order; each returns None where it does not apply to the profile."""
+
+
+def report_rows(ctx: Context) -> list[Row]:
+    """Every row of :data:`ROWS` that applies."""
+    return [r for r in (f(ctx) for f in ROWS) if r is not None]
+
+
+def _provenance(ctx: Context, wall_time_s: float | None) -> dict[str, str]:
+    p = ctx.profile
+    prov = provenance(p.key, wall_time_s)
+    if p.custom:
+        prov["overrides"] = ", ".join(f"{k}={v}" for k, v in (*p.env, *p.agent))
+    tr = ctx.read("training_summary") if ctx.has("training_summary") else None
+    if tr is not None and "wall_time_s" in tr:
+        prov["training compute"] = (f"{tr['wall_time_s'].sum() / 60:.1f} min over "
+                                    f"{len(tr)} runs (from each run's done.json; finished runs "
+                                    f"are reused, not recomputed)")
+    return prov
+
+
+def _header(p: Profile, prov: dict[str, str]) -> list[str]:
+    lines = ["# Replication report", "",
+             "Zou, Jin, Xiong, *Dyna-Style Learning with A Macroscopic Model for Vehicle "
+             "Platooning in Mixed-Autonomy Traffic*: each number of the paper against this "
+             "run. Regenerated by `notebooks/05_report.ipynb`; every value below was computed "
+             "in the run described here. Assumptions: [docs/assumptions.md](docs/assumptions.md).",
+             ""]
+    if p.name != "paper":
+        paper = get_profile("paper")
+        lines += [f"**This run used the `{p.name}` profile**: {p.train_steps:,} training steps x "
+                  f"{len(p.seeds)} seeds per algorithm, {len(p.eval_episodes)} evaluation "
+                  f"episodes, against the paper's {paper.train_steps:,} x {len(paper.seeds)}. "
+                  "`make reproduce` runs the `paper` profile and rewrites this file.", ""]
+    return lines + ["## Provenance", ""] + [f"- **{k}**: {v}" for k, v in prov.items()]
+
+
+def _table(rows: list[Row], literal: bool) -> list[str]:
+    lines = ["", "## Results", "",
+             "| id | paper | this run | verdict | rule | why (interpretation) | rests on | "
+             "figure |",
+             "|---|---|---|---|---|---|---|---|"]
+    return lines + [f"| {r.id} | {r.paper} | {r.ours} | **{r.verdict}** | {r.rule} | "
+                    f"{_why(r, literal)} | {r.rests_on} | {r.figure} |" for r in rows]
 
 
 def build_report(profile: Profile | str, results: Path, out: Path | None = None,
@@ -421,42 +885,16 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
 
     Returns:
         The markdown text.
+
+    Raises:
+        MissingArtifact: a table a row needs is missing (named, with its notebook).
     """
     from replication.io import atomic_write_json, atomic_write_text
 
     p = get_profile(profile) if isinstance(profile, str) else profile
-    prov = provenance(p.key, wall_time_s)
-    if p.custom:
-        prov["overrides"] = ", ".join(f"{k}={v}" for k, v in (*p.env, *p.agent))
-    tr = _read(Path(results), "training_summary.csv")
-    if tr is not None and "wall_time_s" in tr:
-        prov["training compute"] = (f"{tr['wall_time_s'].sum() / 60:.1f} min over "
-                                    f"{len(tr)} runs (from each run's done.json; finished runs "
-                                    f"are reused, not recomputed)")
-    rows = _rows(Path(results), p)
-    literal = dict(p.env).get("variant", p.variant) == "paper"
-    lines = ["# Replication report", "",
-             "Zou, Jin, Xiong, *Dyna-Style Learning with A Macroscopic Model for Vehicle "
-             "Platooning in Mixed-Autonomy Traffic*: each number of the paper against this "
-             "run. Regenerated by `notebooks/05_report.ipynb`; every value below was computed "
-             "in the run described here. Assumptions: [docs/assumptions.md](docs/assumptions.md).",
-             ""]
-    if p.name != "paper":
-        paper = get_profile("paper")
-        lines += [f"**This run used the `{p.name}` profile**: {p.train_steps:,} training steps x "
-                  f"{len(p.seeds)} seeds per algorithm, {len(p.eval_episodes)} evaluation "
-                  f"episodes, against the paper's {paper.train_steps:,} x {len(paper.seeds)}. "
-                  "`make reproduce` runs the `paper` profile and rewrites this file.", ""]
-    lines += ["## Provenance", ""]
-    lines += [f"- **{k}**: {v}" for k, v in prov.items()]
-    lines += ["", "## Results", "",
-              "| id | paper | this run | verdict | rule | why (interpretation) | rests on | "
-              "figure |",
-              "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['id']} | {r['paper']} | {r['ours']} | **{r['verdict']}** | "
-                     f"{r['rule']} | {_why(r, literal)} | {r['rests on']} | "
-                     f"{r['figure']} |")
+    ctx = Context(p, Artifacts.of(p.key, Path(results)))
+    prov = _provenance(ctx, wall_time_s)
+    lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)
     lines += _studies_section(Path(results))
     notes = Path(results) / "notes.json"
     if notes.exists():
@@ -468,6 +906,43 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     return text
 
 
+def _studies(results: Path) -> list[tuple[Path, dict[str, Any], pd.DataFrame]]:
+    """The study folders beside ``results`` whose evaluation finished."""
+    found = []
+    for folder in sorted(results.parent.iterdir()) if results.parent.exists() else []:
+        prof, summ = folder / "profile.json", folder / "evaluation_summary.csv"
+        if folder == results or not prof.exists() or not summ.exists():
+            continue
+        desc = json.loads(prof.read_text())
+        if desc.get("custom"):
+            found.append((folder, desc, pd.read_csv(summ)))
+    return found
+
+
+def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame) -> str:
+    def row(method: str) -> dict[str, Any] | None:
+        r = summ[summ["method"] == method]
+        return None if r.empty else r.iloc[0].to_dict()
+
+    def red(r: dict[str, Any] | None) -> str:
+        if not r or "fuel_reduction_of_means_pct" not in r:
+            return "n/a"
+        return _less(r["fuel_reduction_of_means_pct"]) + _ci(r, "fuel_reduction_of_means_pct")
+
+    changes = ", ".join(f"{k}={v}" for k, v in (*desc.get("env", []), *desc.get("agent", [])))
+    budget = (f"{desc['train_steps'] / 1000:.0f}k x {len(desc['seeds'])} seeds, "
+              f"{len(desc['eval_episodes'])} episodes")
+    kr, dy, dq = row("krauss"), row("dyna"), row("dqn")
+    reward = f"{_fmt(dy['reward_mean'])} / {_fmt(kr['reward_mean'])}" if dy and kr else "n/a"
+    cong = (f"{100 * kr['share_congested_mean']:.0f} % / {100 * dy['share_congested_mean']:.0f} %"
+            if dy and kr and "share_congested_mean" in dy else "n/a")
+    prov_path = folder / "provenance.json"
+    prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
+    run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
+    return (f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | {reward} | "
+            f"{cong} | {run} |")
+
+
 def _studies_section(results: Path) -> list[str]:
     """Headline numbers of the studies with overrides found beside ``results``.
 
@@ -476,15 +951,7 @@ def _studies_section(results: Path) -> list[str]:
     its numbers are recomputed here from its own tables, and its provenance is the one its
     own notebook 05 recorded.
     """
-    studies = []
-    for folder in sorted(results.parent.iterdir()) if results.parent.exists() else []:
-        prof, summ = folder / "profile.json", _read(folder, "evaluation_summary.csv")
-        if folder == results or not prof.exists() or summ is None:
-            continue
-        desc = json.loads(prof.read_text())
-        if not desc.get("custom"):
-            continue
-        studies.append((folder, desc, summ))
+    studies = _studies(results)
     if not studies:
         return []
     lines = ["", "## Under other choices", "",
@@ -495,26 +962,4 @@ def _studies_section(results: Path) -> list[str]:
              "| study | changes | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
              "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | run |",
              "|---|---|---|---|---|---|---|---|"]
-    for folder, desc, summ in studies:
-        changes = ", ".join(f"{k}={v}" for k, v in (*desc.get("env", []), *desc.get("agent", [])))
-        budget = (f"{desc['train_steps'] / 1000:.0f}k x {len(desc['seeds'])} seeds, "
-                  f"{len(desc['eval_episodes'])} episodes")
-        kr, dy, dq = (_method_row(summ, m) for m in ("krauss", "dyna", "dqn"))
-
-        def red(row: dict[str, Any] | None) -> str:
-            if not row or "fuel_reduction_of_means_pct" not in row:
-                return "n/a"
-            return (_less(row["fuel_reduction_of_means_pct"])
-                    + _ci(row, "fuel_reduction_of_means_pct"))
-
-        reward = (f"{_fmt(dy['reward_mean'])} / {_fmt(kr['reward_mean'])}" if dy and kr
-                  else "n/a")
-        cong = (f"{100 * kr['share_congested_mean']:.0f} % / "
-                f"{100 * dy['share_congested_mean']:.0f} %"
-                if dy and kr and "share_congested_mean" in dy else "n/a")
-        prov_path = folder / "provenance.json"
-        prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
-        run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
-        lines.append(f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | "
-                     f"{reward} | {cong} | {run} |")
-    return lines
+    return lines + [_study_line(*s) for s in studies]

@@ -14,7 +14,11 @@ from replication.env import PlatoonEnv
 from replication.io import atomic_to_csv
 from replication.reward import REWARD_KEYS
 
-__all__ = ["rollout", "record_episodes", "state_columns", "states_from_table"]
+__all__ = ["rollout", "record_episodes", "state_columns", "states_from_table", "window_rollout",
+           "NETWORK_KEYS"]
+
+NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
+"""Columns of :func:`window_rollout` from :class:`replication.sumo_sim.NetworkMeasures`."""
 
 Policy = Callable[[np.ndarray], int]
 
@@ -112,3 +116,61 @@ def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: 
         if env is not None:
             env.close()
     return paths
+
+
+def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, warmup_index: int,
+                   seed: int | None = None, remove_platoon: bool = False) -> pd.DataFrame:
+    """One episode and the whole road over a fixed window from the platoon's entry.
+
+    SUMO runs ``window_steps`` steps from the reset whatever the platoon does: while the
+    episode runs the policy commands the platoon exactly as in :func:`rollout` (the same
+    trajectory, step for step); after it terminates SUMO runs on without the platoon; after a
+    timeout the platoon is handed back to SUMO's car-following; with ``remove_platoon`` it is
+    taken off the road at the reset and there is no episode.
+
+    Args:
+        env: the environment (``platoon_control="krauss"`` ignores the policy).
+        policy: observation -> action index; ``None`` sends action 0.
+        window_steps: steps of the window (>= the environment's ``time_limit``).
+        warmup_index: warm-up state to start from.
+        seed: seed passed to ``reset``.
+        remove_platoon: the "no platoon" reference.
+
+    Returns:
+        ``window_steps + 1`` rows: the columns of :func:`rollout` (NaN outside the episode),
+        ``in_episode`` (the step belongs to the episode) and :data:`NETWORK_KEYS` (the step's
+        network measures; row 0 holds those of the warm-up's last step).
+    """
+    if window_steps < env.config.time_limit:
+        raise ValueError(f"window_steps must be >= time_limit = {env.config.time_limit}, "
+                         f"got {window_steps}")
+    obs, info = env.reset(seed=seed, options={"warmup_index": warmup_index})
+    if remove_platoon:
+        env.remove_platoon()
+    cols = state_columns(env.config.scenario.n_cells)
+    rows: list[dict[str, Any]] = [{"step": 0, "time": info["time"], "in_episode": False,
+                                   **dict(zip(cols, obs.tolist(), strict=True)),
+                                   **env.network_measures()}]
+    running = not remove_platoon
+    for k in range(1, window_steps + 1):
+        if running:
+            action = 0 if policy is None else int(policy(obs))
+            obs, r, term, trunc, info = env.step(action)
+            row: dict[str, Any] = {"step": k, "time": info["time"], "in_episode": True,
+                                   **dict(zip(cols, obs.tolist(), strict=True)),
+                                   "action": action, "accel": info["accel"],
+                                   "speed_cmd": info["speed_cmd"], "reward": r,
+                                   **{key: info[key] for key in REWARD_KEYS},
+                                   "fuel": info["fuel"], "terminated": term, "truncated": trunc}
+            running = not (term or trunc)
+            if trunc and not term:
+                env.release_platoon()
+        else:
+            obs = env.advance()
+            row = {"step": k, "time": rows[-1]["time"] + env.config.scenario.dt,
+                   "in_episode": False, **dict(zip(cols, obs.tolist(), strict=True))}
+        row.update(env.network_measures())
+        rows.append(row)
+    columns = ["step", "time", "in_episode", *cols, "action", "accel", "speed_cmd", "reward",
+               *REWARD_KEYS, "fuel", "terminated", "truncated", *NETWORK_KEYS]
+    return pd.DataFrame(rows).reindex(columns=columns)

@@ -25,8 +25,9 @@ from pathlib import Path
 
 from replication.config import ScenarioConfig, config_hash, to_json
 
-__all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "build_scenario",
-           "edge_offsets", "sumo_binary", "data_dir", "figures_dir", "sim_end_time"]
+__all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "EMISSION_CLASS",
+           "build_scenario", "edge_offsets", "sumo_binary", "data_dir", "figures_dir",
+           "sim_end_time"]
 
 EDGES = ("e_pre", "e_main", "e_drop")
 """Edge ids in driving order."""
@@ -34,7 +35,10 @@ NODES = ("n_start", "n_main", "n_drop", "n_end")
 PLATOON_ID = "platoon"
 HDV_TYPE = "hdv"
 PLATOON_TYPE = "platoon_t"
-_VERSION = "3"  # bump when the generated files change for the same config
+_VERSION = "4"  # bump when the generated files change for the same config
+EMISSION_CLASS = "HBEFA4/PC_petrol_Euro-4"
+"""SUMO emission class of every vehicle type (SUMO 1.28's default, written explicitly): the
+fuel of the network evaluation comes from it (docs/assumptions.md A17)."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,7 @@ def _vtype_attrs(cfg: ScenarioConfig) -> dict[str, str]:
         "speedDev": f"{cfg.hdv_speed_dev:g}",
         "lcCooperative": f"{cfg.hdv_lc_cooperative:g}", "lcSpeedGain": f"{cfg.hdv_lc_speed_gain:g}",
         "lcAssertive": f"{cfg.hdv_lc_assertive:g}", "lcPushy": f"{cfg.hdv_lc_pushy:g}",
-        "lcStrategic": f"{cfg.hdv_lc_strategic:g}",
+        "lcStrategic": f"{cfg.hdv_lc_strategic:g}", "emissionClass": EMISSION_CLASS,
     }
 
 
@@ -131,7 +135,7 @@ def _write_sources(cfg: ScenarioConfig, folder: Path, time_limit: float) -> None
         "maxSpeed": f"{cfg.speed_limit:g}", "accel": f"{cfg.platoon_accel:g}",
         "decel": f"{cfg.platoon_decel:g}", "emergencyDecel": f"{max(cfg.platoon_decel, 9.0):g}",
         "sigma": f"{cfg.hdv_sigma:g}", "tau": f"{cfg.hdv_tau:g}", "speedFactor": "1",
-        "speedDev": "0", "color": "1,0,0",
+        "speedDev": "0", "color": "1,0,0", "emissionClass": EMISSION_CLASS,
     }
     children: list[tuple[str, dict[str, str]]] = [
         ("vType", _vtype_attrs(cfg)),

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from replication.config import ScenarioConfig
 from replication.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
 
-__all__ = ["Simulation", "SumoError", "Snapshot", "SPEED_MODE_SAFE"]
+__all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "SPEED_MODE_SAFE"]
 
 SPEED_MODE_SAFE = 31
 """SUMO speed mode with every safety check on (safe speed, max accel/decel, right of way)."""
@@ -50,6 +50,28 @@ class Snapshot:
     platoon_pos: float
     platoon_speed: float
     platoon_state: str
+
+
+@dataclass
+class NetworkMeasures:
+    """What the whole road experienced in the last step (issue 10's network evaluation).
+
+    Attributes:
+        n_hdv: human-driven vehicles on the road (every edge, the preheating section too).
+        n_pending: vehicles of the demand waiting to be inserted (SUMO's insertion queue).
+        fuel_hdv: fuel of all human-driven vehicles in the step, ml (SUMO's emission model,
+            ``HDV_EMISSION_CLASS``).
+        fuel_platoon: fuel of the platoon in the step, ml (0 when it is not on the road).
+        arrived_hdv: human-driven vehicles that left the end of the road in the step.
+        n_hdv_drop: human-driven vehicles past the lane drop (on the two-lane edge).
+    """
+
+    n_hdv: int
+    n_pending: int
+    fuel_hdv: float
+    fuel_platoon: float
+    arrived_hdv: int
+    n_hdv_drop: int
 
 
 def _libsumo():  # imported lazily so that nothing loads SUMO at import time
@@ -88,6 +110,8 @@ class Simulation:
         ls = _libsumo()
         args = ["-c", str(self.files.sumocfg), "--no-step-log", "true", "--no-warnings", "true",
                 "--save-state.rng", "true"]
+        # fuel in ml (SUMO's own conversion of its HBEFA4 mass rates), for network_measures
+        args += ["--emissions.volumetric-fuel", "true"]
         if seed is not None:
             args += ["--seed", str(int(seed))]
         if state is not None:
@@ -226,3 +250,39 @@ class Simulation:
             state = "running"
         return Snapshot(self.time(), np.array(pos), np.array(speed), float(p_pos),
                         float(p_speed), state)
+
+    # -- the whole road (issue 10) -----------------------------------------------------------
+    def network_measures(self) -> NetworkMeasures:
+        """Counts and fuel of the whole road in the last step (a few edge-level getters)."""
+        ls = _libsumo()
+        try:
+            edges = [e for e, _ in self._edge_offsets(True)]
+            fuel = sum(ls.edge.getFuelConsumption(e) for e in edges) * self.cfg.dt
+            n_all = ls.vehicle.getIDCount()
+            on_road = self.platoon_departed and not self.platoon_arrived
+            fuel_p = ls.vehicle.getFuelConsumption(PLATOON_ID) * self.cfg.dt if on_road else 0.0
+            arrived = ls.simulation.getArrivedIDList()
+            n_drop = ls.edge.getLastStepVehicleNumber("e_drop")
+            if on_road and ls.vehicle.getRoadID(PLATOON_ID) == "e_drop":
+                n_drop -= 1
+            pending = len(ls.simulation.getPendingVehicles())
+        except Exception as exc:
+            self.close()
+            raise SumoError(str(exc)) from exc
+        return NetworkMeasures(
+            n_hdv=int(n_all - (1 if on_road else 0)), n_pending=int(pending),
+            fuel_hdv=float(fuel - fuel_p), fuel_platoon=float(fuel_p),
+            arrived_hdv=int(sum(1 for v in arrived if v != PLATOON_ID)), n_hdv_drop=int(n_drop))
+
+    def remove_platoon(self) -> None:
+        """Take the platoon off the road now (the "no platoon" reference of the evaluation);
+        afterwards the simulation reports it as arrived."""
+        if self.platoon_departed and not self.platoon_arrived:
+            self._call(_libsumo().vehicle.remove, PLATOON_ID)
+        self.platoon_departed = True
+        self.platoon_arrived = True
+
+    def release_platoon(self) -> None:
+        """Hand the platoon back to SUMO's own car-following (no commanded speed)."""
+        if self.platoon_departed and not self.platoon_arrived:
+            self._call(_libsumo().vehicle.setSpeed, PLATOON_ID, -1.0)

@@ -14,6 +14,7 @@ def _metrics(krauss: list[float], policy: dict[str, list[float]]) -> pd.DataFram
     for name, fuels in policy.items():
         rows += [{"controller": name, "episode": i, "fuel": f} for i, f in enumerate(fuels)]
     df = pd.DataFrame(rows)
+    df["method"] = df["controller"].map(lambda c: c.split("-")[0])  # written at recording
     for col in ("reward", "travel_time", "share_congested", "peak_density"):
         df[col] = 0.0
     df["timed_out"] = False
@@ -72,17 +73,41 @@ def test_random_policy_is_seeded_and_uses_every_action() -> None:
     assert set(seq1) == set(range(9))
 
 
+def test_the_fuel_difference_splits_into_length_and_rate() -> None:
+    m = _metrics([400.0, 100.0], {"dyna-seed0": [300.0, 120.0]})
+    m["steps"] = [300, 80, 250, 100]
+    red = fuel_reduction(m)
+    dy = red[red["controller"] == "dyna-seed0"]
+    assert np.allclose(dy["dfuel_length"] + dy["dfuel_rate"], dy["dfuel"])
+    # episode 0: 50 fewer steps at Krauss's 4/3 L/s, then 250 steps at 0.0667 L/s less
+    assert dy["dfuel_length"].iloc[0] == pytest.approx(-50 * 400 / 300)
+    assert dy["dfuel"].iloc[0] == pytest.approx(-100.0)
+
+
+def test_speed_hold_holds_its_speed_then_drives_on() -> None:
+    from replication.config import EnvConfig
+    from replication.evaluation import speed_hold_policy
+
+    cfg = EnvConfig()
+    pol = speed_hold_policy(cfg, 8.0)
+    obs = np.zeros(cfg.scenario.obs_dim, dtype=np.float32)
+    for x, v, accel in ((300.0, 15.0, -5), (300.0, 8.0, 0), (300.0, 7.0, 1), (300.0, 0.0, 3),
+                        (750.0, 8.0, 3), (750.0, 15.0, 0)):
+        obs[0], obs[1] = x, v
+        assert cfg.action_to_accel(pol(obs)) == accel
+
+
 @pytest.mark.slow
 def test_recordings_are_keyed_by_the_policy_not_only_its_name(tmp_path) -> None:
     """Two policies called ``dyna-seed0`` (say of two profiles) never share an episode file."""
-    from replication.evaluation import evaluate_controller
+    from replication.config import EvalConfig
+    from replication.evaluation import Controller, evaluate, record_controller
     from replication.experiments import env_config
 
-    cfg = env_config("quick")
-    fast = evaluate_controller(cfg, "dyna-seed0", lambda obs: cfg.n_actions - 1, [0], tmp_path,
-                               stem="dyna-seed0-aaaa")
-    slow = evaluate_controller(cfg, "dyna-seed0", lambda obs: 0, [0], tmp_path,
-                               stem="dyna-seed0-bbbb")
-    assert set(fast["controller"]) == set(slow["controller"]) == {"dyna-seed0"}
-    assert len(list(next(tmp_path.iterdir()).glob("dyna-seed0-*-ep0.csv"))) == 2
-    assert fast["step"].max() != slow["step"].max()  # full throttle arrives sooner
+    cfg, ev = env_config("quick"), EvalConfig()
+    fast = Controller("max_accel", "max_accel", "policy", stem="dyna-seed0-aaaa")
+    slow = Controller("speed_hold", "speed_hold", "policy", stem="dyna-seed0-bbbb")
+    paths = [record_controller(cfg, c, [0], ev, tmp_path)[0] for c in (fast, slow)]
+    assert paths[0] != paths[1] and all(p.exists() for p in paths)
+    m = evaluate(cfg, [fast, slow], [0, 0], ev, tmp_path)  # reused, not re-simulated
+    assert m.loc[0, "steps"] < m.loc[2, "steps"]  # full throttle arrives sooner

@@ -1,14 +1,21 @@
-"""The report's rows and verdicts from synthetic result tables (no simulation)."""
+"""The report's rows and verdicts from synthetic result tables (no simulation).
+
+Each row is a function of a :class:`Context`; the tests give the tables it reads in memory
+and check the typed row's verdict, not rendered markdown.
+"""
 
 from __future__ import annotations
 
 import pandas as pd
 import pytest
 
-from replication.report import build_report
+from replication import report
+from replication.artifacts import Artifacts, MissingArtifact
+from replication.profiles import get_profile
+from replication.report import Context, build_report
 
 
-def _summary(red: float, half_width: float = 3.0) -> pd.DataFrame:
+def _summary(red: float, half_width: float = 3.0, **extra: float) -> pd.DataFrame:
     rows = []
     for method, reward, fuel, r, hw in (("krauss", -1000.0, 440.0, 0.0, 0.0),
                                         ("dyna", -500.0, 440.0 * (1 - red / 100), red,
@@ -20,8 +27,20 @@ def _summary(red: float, half_width: float = 3.0) -> pd.DataFrame:
                      "fuel_reduction_of_means_pct": r,
                      "fuel_reduction_of_means_pct_ci_low": r - hw,
                      "fuel_reduction_of_means_pct_ci_high": r + hw,
-                     "share_congested_mean": 0.9})
+                     "share_congested_mean": 0.9, "timed_out_mean": 0.0, **extra})
     return pd.DataFrame(rows)
+
+
+def _episodes() -> pd.DataFrame:
+    return pd.DataFrame([{"controller": c, "method": c.split("-")[0], "seed": s, "episode": 0,
+                          "fuel": f, "fuel_baseline": 440.0, "timed_out": False,
+                          "share_congested": 0.5, "peak_density": 15.0, "congested_cells": "5"}
+                         for c, s, f in (("krauss", -1, 440.0), ("dyna-seed0", 0, 400.0))])
+
+
+def _ctx(tmp_path, profile="short", **tables: pd.DataFrame) -> Context:
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    return Context(p, Artifacts.of(p.key, tmp_path), tables=dict(tables))
 
 
 @pytest.mark.parametrize("red, half_width, verdict", [
@@ -33,44 +52,91 @@ def _summary(red: float, half_width: float = 3.0) -> pd.DataFrame:
 ])
 def test_fuel_verdict_follows_its_rule(tmp_path, red: float, half_width: float,
                                        verdict: str) -> None:
-    _summary(red, half_width).to_csv(tmp_path / "evaluation_summary.csv", index=False)
-    text = build_report("short", tmp_path)
-    row = next(line for line in text.splitlines() if line.startswith("| R-fuel |"))
-    assert f"**{verdict}**" in row and f"{red:.1f}" in row and "95 % CI" in row
-    assert "| R-reward |" in text and "**agree**" in text  # -500 above -1000
-    assert "`short` profile" in text and "## Provenance" in text
+    ctx = _ctx(tmp_path, evaluation_summary=_summary(red, half_width),
+               evaluation_episodes=_episodes())
+    row = report.row_r_fuel(ctx)
+    assert row.verdict == verdict and f"{red:.1f}" in row.ours and "95 % CI" in row.ours
+    assert f"±{report.FUEL_TOLERANCE_PP:g} percentage points" in row.rule
+    assert report.row_r_reward(ctx).verdict == "agree"  # -500 above -1000
 
 
 def test_table1_and_training_rows(tmp_path) -> None:
-    pd.DataFrame([
+    t1 = pd.DataFrame([
         {"quantity": "Density", "kalman_abs": 0.13, "kalman_rel_max": 0.0065,
          "untrained_abs": 0.5},
         {"quantity": "Speed", "kalman_abs": 4.0, "kalman_rel_max": 0.27, "untrained_abs": 5.0},
-    ]).to_csv(tmp_path / "table1_policy.csv", index=False)
-    pd.DataFrame([
+    ])
+    tr = pd.DataFrame([
         {"run": "dyna-seed0", "algo": "dyna", "timeout_free_step": 15_000.0,
          "early_timeout_share": 0.2, "early_reward": -900.0, "wall_time_s": 60.0},
         {"run": "dqn-seed0", "algo": "dqn", "timeout_free_step": float("nan"),
          "early_timeout_share": 0.9, "early_reward": -3500.0, "wall_time_s": 30.0},
-    ]).to_csv(tmp_path / "training_summary.csv", index=False)
-    pd.DataFrame([{"method": "random", "n": 8, "timed_out_mean": 0.25,
-                   "reward_mean": -900.0}]).to_csv(tmp_path / "evaluation_summary.csv",
-                                                   index=False)
-    text = build_report("paper", tmp_path)
-    rows = {line.split("|")[1].strip(): line for line in text.splitlines()
-            if line.startswith("| T1") or line.startswith("| F4")}
-    assert "**agree**" in rows["T1-density"]  # 0.13 within 50 % of 0.12
-    assert "**differ**" in rows["T1-speed"] and "ours is higher" in rows["T1-speed"]
-    assert "**agree**" in rows["F4"] and "never" in rows["F4"]  # DQN never timeout-free
-    assert "random policy times out in 25 % of the 8" in rows["F4"]
-    assert "1.5 min over 2 runs" in text
+    ])
+    summ = pd.DataFrame([{"method": "random", "n": 8, "timed_out_mean": 0.25,
+                          "reward_mean": -900.0}])
+    ctx = _ctx(tmp_path, "paper", table1_policy=t1, training_summary=tr, evaluation_summary=summ)
+    assert report.row_t1_density(ctx).verdict == "agree"  # 0.13 within 50 % of 0.12
+    speed = report.row_t1_speed(ctx)
+    assert speed.verdict == "differ" and "ours is higher" in report._why(speed)
+    f4 = report.row_f4(ctx)
+    assert f4.verdict == "agree" and "never" in f4.ours  # DQN never timeout-free
+    assert "random policy times out in 25 % of the 8" in f4.ours
+    assert report._provenance(ctx, None)["training compute"].startswith("1.5 min over 2 runs")
+
+
+def test_the_rules_text_follows_its_constants(tmp_path, monkeypatch) -> None:
+    t1 = pd.DataFrame([{"quantity": q, "kalman_abs": 0.2, "kalman_rel_max": 0.01,
+                        "untrained_abs": 0.5} for q in ("Density", "Speed")])
+    ctx = _ctx(tmp_path, table1_policy=t1)
+    assert report.row_t1_density(ctx).verdict == "differ"  # 0.2 is 67 % above 0.12
+    monkeypatch.setattr(report, "T1_TOLERANCE", 0.7)
+    row = report.row_t1_density(ctx)
+    assert row.verdict == "agree" and "±70 %" in row.rule
+
+
+def test_a_missing_table_is_an_error_that_names_it(tmp_path) -> None:
+    with pytest.raises(MissingArtifact, match=r"table1_krauss\.csv.*02_model_validation"):
+        build_report("short", tmp_path)
+
+
+def test_network_rows_follow_the_intervals(tmp_path) -> None:
+    def summ(lo: float, hi: float) -> pd.DataFrame:
+        s = _summary(10.0)
+        for col in ("tts_vehh", "fuel_all_L", "kv_window_L"):
+            s[f"{col}_reduction_pct"] = [0.0, (lo + hi) / 2]
+            s[f"{col}_reduction_pct_ci_low"] = [0.0, lo]
+            s[f"{col}_reduction_pct_ci_high"] = [0.0, hi]
+        s["tts_vehh_mean"], s["pending_mean_mean"] = 30.0, 40.0
+        s["fuel_all_L_mean"], s["fuel_platoon_L_mean"] = 70.0, 0.2
+        s["stand_two_mean"] = [0.0, 12.0]
+        return s
+
+    for (lo, hi), verdict in (((0.5, 2.0), "agree"),
+                              ((-1.0, 2.0), "differ (no change distinguishable from 0)"),
+                              ((-4.0, -1.0), "differ (the road spends more time under Dyna-Q "
+                                             "than under Krauss)")):
+        ctx = _ctx(tmp_path, evaluation_summary=summ(lo, hi))
+        row = report.row_n_tts(ctx)
+        assert row.verdict == verdict and row.id == "N-TTS"
+    assert "Dyna-Q 12.0" in report.row_n_tts(ctx).why  # standing past the drop, measured
+    assert "2.5 % more [95 % CI 1.0, 4.0]" in report.row_n_tts(ctx).ours
+
+
+def test_sweep_row_says_where_a_controller_helps(tmp_path) -> None:
+    rows = []
+    for q, dy_lo in ((2800.0, -3.0), (3600.0, 0.5)):
+        for m, lo in (("krauss", 0.0), ("dyna", dy_lo), ("max_accel", -1.0)):
+            rows.append({"inflow": q, "method": m, "n": 16, "tts_vehh_reduction_pct": lo + 1,
+                         "tts_vehh_reduction_pct_ci_low": lo,
+                         "tts_vehh_reduction_pct_ci_high": lo + 2})
+    row = report.row_n_sweep(_ctx(tmp_path, network_sweep=pd.DataFrame(rows)))
+    assert row.verdict == "agree" and "Dyna-Q at 3600 veh/h" in row.ours
 
 
 def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> None:
     import json
 
     from replication import experiments
-    from replication.profiles import get_profile
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
     study = get_profile("short", {"variant": "paper"})
@@ -80,11 +146,9 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
     for other in ("quick", "short"):  # no overrides: not a study
         _summary(50.0).to_csv(experiments.results_dir(other) / "evaluation_summary.csv",
                               index=False)
-    main = experiments.results_dir("paper")
-    text = build_report("paper", main, out=main / "report.md")
-    assert (main / "provenance.json").exists()
-    section = text.split("## Under other choices", 1)[1]
-    rows = [line for line in section.splitlines() if line.startswith(f"| {study.key} |")]
+    lines = report._studies_section(experiments.results_dir("paper"))
+    section = "\n".join(lines)
+    rows = [line for line in lines if line.startswith(f"| {study.key} |")]
     assert len(rows) == 1 and "variant=paper" in rows[0] and "12.0 % less" in rows[0]
     assert "90 % / 90 %" in rows[0]
     assert "50.0" not in section
@@ -93,22 +157,27 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
 def test_reward_agreement_by_mean_only_is_called_so(tmp_path) -> None:
     s = _summary(10.0)
     s["reward_median"] = [-50.0, -100.0]  # Krauss better by the median, worse by the mean
-    s.to_csv(tmp_path / "evaluation_summary.csv", index=False)
-    row = next(line for line in build_report("short", tmp_path).splitlines()
-               if line.startswith("| R-reward |"))
-    assert "**agree by the mean, not by the median**" in row and "medians -100.00 vs -50.00" in row
+    row = report.row_r_reward(_ctx(tmp_path, evaluation_summary=s))
+    assert row.verdict == "agree by the mean, not by the median"
+    assert "medians -100.00 vs -50.00" in row.ours
 
 
 def test_literal_variant_gets_its_own_explanations(tmp_path) -> None:
-    from replication.profiles import get_profile
-
     s = _summary(10.0)
     s["reward_mean"] = [-100.0, -120.0]  # Dyna-Q below Krauss: R-reward differs
-    s.to_csv(tmp_path / "evaluation_summary.csv", index=False)
-    def reward_row(profile) -> str:
-        return next(line for line in build_report(profile, tmp_path).splitlines()
-                    if line.startswith("| R-reward |"))
+    literal = _ctx(tmp_path, get_profile("short", {"variant": "paper"}), evaluation_summary=s)
+    calibrated = _ctx(tmp_path, evaluation_summary=s)
+    row = report.row_r_reward(literal)
+    assert row.verdict == "differ"
+    assert "literal road" in report._why(row, literal.literal)
+    assert "literal road" not in report._why(report.row_r_reward(calibrated), calibrated.literal)
 
-    literal = reward_row(get_profile("short", {"variant": "paper"}))
-    calibrated = reward_row("short")
-    assert "literal road" in literal and "literal road" not in calibrated
+
+def test_every_paper_number_has_an_id_and_a_value() -> None:
+    nums = report.paper_numbers()
+    for qid in ("T1-density", "T1-speed", "F3", "F4", "R-reward", "R-fuel", "F5", "F6",
+                "N-road"):
+        assert nums[qid]["paper"] and nums[qid]["where"]
+    assert nums["R-fuel"]["values"]["reduction_pct"] == pytest.approx(
+        100 * (1 - nums["R-fuel"]["values"]["dyna"] / nums["R-fuel"]["values"]["krauss"]),
+        abs=0.01)

@@ -1,0 +1,161 @@
+"""Every result table and figure by name: where it lives, which notebook writes it.
+
+The notebooks, the experiments that write the tables, the report that reads them and the
+tests all go through :class:`Artifacts`, so a file name is written in one place only; a table
+that is missing is an error that names it and the notebook that writes it, never a silently
+empty report row.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+__all__ = ["Artifact", "TABLES", "FIGURES", "Artifacts", "MissingArtifact"]
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """One result file.
+
+    Attributes:
+        file: its file name (``{algo}`` is filled in for per-algorithm tables).
+        notebook: the notebook that writes it.
+        what: one line on its content.
+    """
+
+    file: str
+    notebook: str
+    what: str
+
+
+TABLES: dict[str, Artifact] = {
+    "table1_krauss": Artifact("table1_krauss.csv", "02_model_validation",
+                              "Table 1 on the Krauss-driven platoon"),
+    "errors_krauss": Artifact("errors_krauss.csv", "02_model_validation",
+                              "one-step prediction errors per step and cell (Fig. 3)"),
+    "training_summary": Artifact("training_summary.csv", "03_training",
+                                 "per run: timeout-free step, early and final rewards"),
+    "curves": Artifact("curves_{algo}.csv", "03_training",
+                       "learning curve over seeds of one algorithm (Fig. 4)"),
+    "evaluation_episodes": Artifact("evaluation_episodes.csv", "04_evaluation",
+                                    "one row per controller and held-out state, every measure"),
+    "evaluation_summary": Artifact("evaluation_summary.csv", "04_evaluation",
+                                   "per method: means, spreads, paired intervals vs Krauss"),
+    "evaluation_summary_trainstates": Artifact(
+        "evaluation_summary_trainstates.csv", "04_evaluation",
+        "the evaluation summary on the training warm-up states (A13)"),
+    "fuel_rate": Artifact("fuel_rate.csv", "04_evaluation",
+                          "mean fuel rate per step and method (Fig. 5)"),
+    "density_mean": Artifact("density_mean.csv", "04_evaluation",
+                             "mean density per window step, cell and method (Fig. 6)"),
+    "network_sweep": Artifact("network_sweep.csv", "04_evaluation",
+                              "the road's measures per demand and method, vs Krauss"),
+    "network_sweep_episodes": Artifact("network_sweep_episodes.csv", "04_evaluation",
+                                       "one row per demand, controller and state"),
+    "table1_policy": Artifact("table1_policy.csv", "04_evaluation",
+                              "Table 1 on the Dyna-Q policies' episodes"),
+    "errors_policy": Artifact("errors_policy.csv", "04_evaluation",
+                              "one-step prediction errors on the Dyna-Q policies' episodes"),
+}
+"""The result tables of ``data/results/<profile>/``."""
+
+FIGURES: dict[str, Artifact] = {
+    "road": Artifact("fig2_road.png", "01_scenario", "the road (Fig. 2)"),
+    "capacity": Artifact("capacity.png", "01_scenario", "discharge against demand"),
+    "krauss_density": Artifact("fig6a_krauss_density.png", "01_scenario",
+                               "density of one Krauss episode"),
+    "speed_error": Artifact("fig3_speed_error.png", "02_model_validation",
+                            "speed prediction error over time (Fig. 3)"),
+    "multistep": Artifact("multistep_error.png", "02_model_validation",
+                          "open-loop prediction errors by horizon"),
+    "learning_curves": Artifact("fig4_learning_curves.png", "03_training",
+                                "training reward curves (Fig. 4)"),
+    "fuel_rate": Artifact("fig5_fuel_rate.png", "04_evaluation", "fuel rate over time (Fig. 5)"),
+    "density": Artifact("fig6_density.png", "04_evaluation", "density heat maps (Fig. 6)"),
+    "trajectories": Artifact("fig_trajectories.png", "04_evaluation",
+                             "the platoon's trajectory over the density, three controllers"),
+    "network_sweep": Artifact("fig_network_sweep.png", "04_evaluation",
+                              "total time spent vs Krauss at every demand"),
+}
+"""The figures of ``figures/`` (``figures/<profile key>/`` for any profile but ``paper``)."""
+
+
+class MissingArtifact(FileNotFoundError):
+    """A result table that should exist does not; the message names it and its notebook."""
+
+
+@dataclass(frozen=True)
+class Artifacts:
+    """The result tables and figures of one profile.
+
+    Attributes:
+        results: the folder of the tables (``data/results/<profile key>/``).
+        figures: the folder of the figures.
+        figure_link: the figures' folder as the report links it (``figures`` or
+            ``figures/<profile key>``).
+    """
+
+    results: Path
+    figures: Path
+    figure_link: str = "figures"
+
+    @classmethod
+    def of(cls, key: str, results: Path | None = None) -> Artifacts:
+        """The artifacts of the profile with key ``key`` (``paper``, ``short-4a57b15a``);
+        ``results`` overrides the tables' folder (a copy elsewhere, a test's folder)."""
+        from replication.scenario import data_dir, figures_dir
+
+        link = "figures" if key == "paper" else f"figures/{key}"
+        figs = figures_dir() if key == "paper" else figures_dir() / key
+        return cls(results=Path(results) if results is not None
+                   else data_dir() / "results" / key, figures=figs, figure_link=link)
+
+    # -- tables ---------------------------------------------------------------------------
+    def table(self, name: str, **fmt: str) -> Path:
+        """Path of table ``name`` (a key of :data:`TABLES`; ``algo=`` for ``curves``)."""
+        if name not in TABLES:
+            raise KeyError(f"unknown table {name!r}; known: {', '.join(TABLES)}")
+        return self.results / TABLES[name].file.format(**fmt)
+
+    def has(self, name: str, **fmt: str) -> bool:
+        """Whether table ``name`` exists."""
+        return self.table(name, **fmt).exists()
+
+    def read(self, name: str, **fmt: str) -> pd.DataFrame:
+        """Table ``name`` as a DataFrame.
+
+        Raises:
+            MissingArtifact: the file does not exist (the message names the notebook).
+        """
+        path = self.table(name, **fmt)
+        if not path.exists():
+            raise MissingArtifact(f"result table {path} ({TABLES[name].what}) is missing: run "
+                                  f"notebook {TABLES[name].notebook} of this profile first")
+        return pd.read_csv(path)
+
+    def write(self, name: str, df: pd.DataFrame, **fmt: str) -> Path:
+        """Write table ``name`` atomically."""
+        from replication.io import atomic_to_csv
+
+        return atomic_to_csv(df, self.table(name, **fmt))
+
+    def json(self, file: str, default: Any = None) -> Any:
+        """A JSON file of the results folder (``profile.json``, ``provenance.json``, ...), or
+        ``default`` if it does not exist."""
+        path = self.results / file
+        return json.loads(path.read_text()) if path.exists() else default
+
+    # -- figures --------------------------------------------------------------------------
+    def figure(self, name: str) -> Path:
+        """Path of figure ``name`` (a key of :data:`FIGURES`); its folder is created."""
+        self.figures.mkdir(parents=True, exist_ok=True)
+        return self.figures / FIGURES[name].file
+
+    def figure_ref(self, name: str) -> str:
+        """The figure as the report links it (``figures/fig3_speed_error.png``)."""
+        return f"{self.figure_link}/{FIGURES[name].file}"
