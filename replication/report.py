@@ -733,8 +733,10 @@ def row_n_sweep(ctx: Context) -> Row | None:
         wins += [f"{_LABELS.get(m, m)} at {q:.0f} veh/h"
                  for m, lo in zip(g["method"], g[f"{key}_ci_low"], strict=True) if lo > 0]
     dyna_wins = [w for w in wins if w.startswith("Dyna-Q")]
+    only_removal = bool(wins) and all(w.startswith(_LABELS["no_platoon"]) for w in wins)
     verdict = ("agree" if dyna_wins else
                "differ (no controller lowers it anywhere)" if not wins else
+               "differ (only removing the platoon lowers it)" if only_removal else
                "differ (only controllers that need no learning lower it)")
     n = int(sw["n"].iloc[0]) if len(sw) else 0
     return Row(id="N-sweep", paper=_paper("N-road") + " (at any demand)",
@@ -744,10 +746,25 @@ def row_n_sweep(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="agree if Dyna-Q's 95 % paired interval of the reduction is above 0 at some "
                     "demand",
-               rests_on="A18, A19", figure=ctx.figure("network_sweep"),
-               why="below the drop's discharge the road does not jam, so there is nothing to "
-                   "alleviate, and a platoon that stands or drives slowly only adds delay; at "
-                   "and above it the queue is set by the demand (N-TTS)")
+               rests_on="A18, A19", figure=ctx.figure("network_sweep"), why=_sweep_why(ctx, sw))
+
+
+def _sweep_why(ctx: Context, sw: pd.DataFrame) -> str:
+    """What the trained platoon does at each demand of the sweep, measured."""
+    dy, nop = sw[sw["method"] == "dyna"], sw[sw["method"] == "no_platoon"]
+    parts = [] if not {"stand_two_mean", "timed_out_mean"} <= set(dy.columns) else [
+        f"{q:.0f}: {st:.1f} steps, {100 * to:.0f} %" for q, st, to in
+        zip(dy["inflow"], dy["stand_two_mean"], dy["timed_out_mean"], strict=True)]
+    txt = ""
+    if parts:
+        txt = ("Dyna-Q's platoon (trained at "
+               f"{dict(ctx.profile.env).get('inflow', 3600.0):g} veh/h only) stands past the "
+               "lane drop, blocking a lane, and times out, per episode at each demand: "
+               + "; ".join(parts))
+    if len(nop):
+        txt += (("; " if txt else "") + "removing the platoon altogether saves at most "
+                f"{nop['tts_vehh_reduction_pct'].max():.1f} %: the road's time is the queue's")
+    return txt
 
 
 def row_r_fuel_references(ctx: Context) -> Row | None:
