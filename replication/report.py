@@ -464,7 +464,20 @@ def row_r_fuel(ctx: Context) -> Row | None:
         txt += (f"; DQN {_less(dq.get('fuel_reduction_of_means_pct', float('nan')))}"
                 f"{_ci(dq, 'fuel_reduction_of_means_pct')}")
     verdict, key = _fuel_verdict(red, lo, hi, paper, kr.get("timed_out_mean", 0.0))
+    refs = [(m, r) for m, r in _methods(ctx) if m in ("max_accel", "speed_hold")
+            and _finite(r, "fuel_reduction_of_means_pct")]
+    why = ""
+    if refs and np.isfinite(lo):
+        inside = "inside" if lo <= paper <= hi else "outside"
+        why = (f"over {int(kr['n'])} paired states the paper's {paper:.2f} % is {inside} our "
+               f"interval; controllers that need no learning save "
+               + ", ".join(f"{r['fuel_reduction_of_means_pct']:.1f} % ({_LABELS[m]})"
+                           for m, r in refs)
+               + f", because the measure rewards leaving the road sooner than a Krauss platoon "
+                 f"that times out in {100 * kr.get('timed_out_mean', 0.0):.0f} % of the states "
+                 f"(R-fuel decomposed, R-fuel vs references)")
     return Row(id="R-fuel", paper=_paper("R-fuel"), ours=txt, verdict=verdict, why_key=key,
+               why=why,
                rule=f"reduction of the mean fuel (the paper's arithmetic, A16); agree if within "
                     f"±{FUEL_TOLERANCE_PP:g} percentage points of {paper:.2f} % and its 95 % "
                     f"paired bootstrap interval excludes 0",
@@ -536,7 +549,13 @@ def row_f5(ctx: Context) -> Row | None:
                  f"{dy['fuel_rate_mean_diff']:+.4f} [95 % CI "
                  f"{dy['fuel_rate_mean_diff_ci_low']:+.4f}, "
                  f"{dy['fuel_rate_mean_diff_ci_high']:+.4f}]")
-    return Row(id="F5", paper=_paper("F5"),
+    why = ""
+    if _finite(dy, "fuel_rate_mean_diff"):
+        why = (f"k(v) lies between 0.99 and 1.49 L/s, so the rate moves little: Dyna-Q's mean "
+               f"rate differs from Krauss's by "
+               f"{100 * dy['fuel_rate_mean_diff'] / kr['fuel_rate_mean_mean']:+.1f} %, and the totals differ through the episode's length (R-fuel "
+               f"decomposed)")
+    return Row(id="F5", paper=_paper("F5"), why=why,
                ours=f"below at {100 * share:.0f} % of the steps at which at least {half} "
                     f"of the episodes of both still run{extra}",
                verdict="agree" if share >= F5_SHARE else "differ",
@@ -574,7 +593,15 @@ def row_f6(ctx: Context) -> Row:
         ok = bool(dy["share_congested_diff_ci_high"] < 0 and dy["peak_density_diff"] <= 0)
         rule = ("agree if the 95 % paired interval of Dyna-Q's congested share minus Krauss's "
                 "is below 0 and its peak is not higher on average")
-    return Row(id="F6", paper=_paper("F6"), ours=ours,
+    nop = ctx.method("evaluation_summary", "no_platoon")
+    why = ""
+    if _finite(nop, "tts_vehh_reduction_pct") and _finite(dy, "window_share_congested_mean"):
+        why = (f"our jam is the queue of a demand above the drop's discharge: even without a "
+               f"platoon some cell is above 10 veh/cell "
+               f"{100 * nop['window_share_congested_mean']:.0f} % of the window, and removing "
+               f"the platoon lowers the road's total time spent by only "
+               f"{nop['tts_vehh_reduction_pct']:.1f} % (N-TTS); one platoon cannot dissolve it")
+    return Row(id="F6", paper=_paper("F6"), ours=ours, why=why,
                verdict="agree" if ok else "differ", rule=rule,
                rests_on="A2, A11", figure=ctx.figure("density"))
 
@@ -722,8 +749,9 @@ def row_n_sweep(ctx: Context) -> Row | None:
     """N-sweep: at which demand, if any, a controller lowers the road's total time spent."""
     if not ctx.has("network_sweep"):
         return None
-    sw = ctx.read("network_sweep")
-    sw = sw[sw["method"] != "krauss"]
+    sw_all = ctx.read("network_sweep")
+    kr_n = sw_all.loc[sw_all["method"] == "krauss", "n"]
+    sw = sw_all[sw_all["method"] != "krauss"]
     key = "tts_vehh_reduction_pct"
     parts, wins = [], []
     for q, g in sw.groupby("inflow"):
@@ -738,7 +766,7 @@ def row_n_sweep(ctx: Context) -> Row | None:
                "differ (no controller lowers it anywhere)" if not wins else
                "differ (only removing the platoon lowers it)" if only_removal else
                "differ (only controllers that need no learning lower it)")
-    n = int(sw["n"].iloc[0]) if len(sw) else 0
+    n = int(kr_n.iloc[0]) if len(kr_n) else 0
     return Row(id="N-sweep", paper=_paper("N-road") + " (at any demand)",
                ours=f"total time spent against Krauss, {n} states per demand: "
                     + "; ".join(parts) + ("; intervals above 0: " + ", ".join(wins) if wins
