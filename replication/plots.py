@@ -263,3 +263,90 @@ def plot_fuel_rate(series: Mapping[str, Sequence[pd.DataFrame]], path: str | Pat
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# The model against persistence ("nothing changes", issue 13 item 5)
+# --------------------------------------------------------------------------------------
+
+__all__ += ["plot_speed_error_predictors", "plot_predictor_horizons"]
+
+_PREDICTOR_STYLE = {
+    "kalman": {"label": "model, Kalman-updated online", "color": "tab:blue"},
+    "kalman_final": {"label": "model, Kalman parameters at the episode's end (in-sample)",
+                     "color": "tab:cyan"},
+    "untrained": {"label": "model, untrained parameters", "color": "tab:red"},
+    "persistence": {"label": "persistence: nothing changes", "color": "0.3"},
+}
+
+
+def plot_speed_error_predictors(errors_df: pd.DataFrame | str | Path, path: str | Path
+                                ) -> Path:
+    """Fig. 3 with the persistence curve, with and without the first step.
+
+    Left: every step, in the paper's order (predict, then update: step 1 is predicted with
+    the initial parameters before the filter has seen the episode). Right: the same curves
+    from step 2 on, so that a peak at step 1 does not set the scale.
+
+    Args:
+        errors_df: :func:`replication.validation.one_step_errors` rows together with
+            :func:`replication.validation.persistence_errors` rows (columns ``params``,
+            ``step``, ``speed_abs``; optionally ``episode``), or a CSV path.
+        path: PNG file to write.
+    """
+    df = _read(errors_df)
+    fig = _new_figure(10.0, 3.8)
+    axes = fig.subplots(1, 2, sharey=True)
+    top = max(2.0, float(df["speed_abs"].max()) if len(df) else 0.0)
+    for ax, first, title in ((axes[0], 1, "all steps (predict, then update)"),
+                             (axes[1], 2, "first step left out")):
+        for name in ("kalman", "untrained", "persistence"):
+            sub = df[(df["params"] == name) & (df["step"] >= first)]
+            if sub.empty:
+                continue
+            curve = sub.groupby("step")["speed_abs"].mean()
+            ax.plot(curve.index, curve.to_numpy(), lw=1.3, **_PREDICTOR_STYLE[name])
+        ax.axhline(1.5, ls="--", lw=1.0, color="tab:blue", alpha=0.7,
+                   label="paper: Kalman below 1.5 m/s")
+        ax.axhline(2.0, ls="--", lw=1.0, color="tab:red", alpha=0.7,
+                   label="paper: untrained above 2 m/s")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("time step")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("mean absolute speed error (m/s)")
+    axes[0].set_ylim(0.0, 1.45 * top)
+    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
+    n_ep = df["episode"].nunique() if "episode" in df.columns else 1
+    fig.suptitle("One-step speed prediction error: the model against persistence"
+                 + (f" (mean of {n_ep} episodes)" if n_ep > 1 else ""))
+    return _save(fig, path)
+
+
+def plot_predictor_horizons(predictors: pd.DataFrame | str | Path, path: str | Path) -> Path:
+    """Open-loop error against the horizon for the model and persistence.
+
+    Args:
+        predictors: :func:`replication.validation.pool_predictor_errors` (columns
+            ``predictor``, ``horizon``, ``density_abs``, ``speed_abs``), or its CSV path.
+        path: PNG file to write.
+    """
+    df = _read(predictors)
+    fig = _new_figure(9.0, 3.6)
+    axes = fig.subplots(1, 2)
+    for ax, key, unit, label in ((axes[0], "density_abs", "veh/cell", "density"),
+                                 (axes[1], "speed_abs", "m/s", "speed")):
+        for name, sub in df.groupby("predictor", sort=False):
+            sub = sub.sort_values("horizon")
+            style = _PREDICTOR_STYLE.get(str(name), {"label": str(name), "color": None})
+            ax.plot(sub["horizon"], sub[key], marker="o", lw=1.3,
+                    ls=":" if name == "persistence" else "-", **style)
+        ax.set_xscale("log")
+        hs = sorted(df["horizon"].unique())
+        ax.set_xticks(hs, [str(h) for h in hs])
+        ax.set_xlabel("prediction horizon (steps, open loop)")
+        ax.set_ylabel(f"mean absolute {label} error ({unit})")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Multi-step prediction error: the model against persistence")
+    return _save(fig, path)

@@ -73,6 +73,15 @@ __all__ = [
     "one_step_errors",
     "final_params",
     "multi_step_errors",
+    "PREDICTORS",
+    "HORIZONS",
+    "PREDICTOR_COLUMNS",
+    "persistence_predict",
+    "persistence_errors",
+    "predictor_errors",
+    "pool_predictor_errors",
+    "fig3_summary",
+    "predictor_comparison",
     "table1",
     "table1_markdown",
     "validation_key",
@@ -292,33 +301,299 @@ def multi_step_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
         ``x_p_abs``, ``v_p_abs``) and the ratio-of-sums ``density_rel``, ``speed_rel``.
     """
     model = _model(env_cfg, model_cfg, params)
+    return _open_loop(states, accels, env_cfg, model_cfg, horizons,
+                      lambda s, a: model.predict(s, a)[0], _MULTISTEP_COLUMNS)
+
+
+_MULTISTEP_COLUMNS = ["horizon", "n_starts", "density_abs", "speed_abs", "density_rel",
+                      "speed_rel", "density_rel_max", "speed_rel_max", "x_p_abs", "v_p_abs"]
+
+
+def _horizons(horizons: Sequence[int]) -> list[int]:
+    out = [int(h) for h in horizons]
+    bad = [h for h in out if h < 1]
+    if bad:
+        raise ValueError(f"horizons must be >= 1, got {bad[0]}")
+    return out
+
+
+def _horizon_row(h: int, pred: NDArray[np.float64], true: NDArray[np.float64],
+                 R0: NDArray[np.float64], V0: float) -> dict[str, Any]:
+    """One row of :func:`multi_step_errors` from the h-step predictions of every start."""
+    err = _errors(pred, true, R0, V0)
+    row: dict[str, Any] = {"horizon": h, "n_starts": len(pred)}
+    for key in ("density_abs", "speed_abs", "density_rel_max", "speed_rel_max",
+                "x_p_abs", "v_p_abs"):
+        row[key] = float(err[key].mean())
+    row["density_rel"] = _ratio(err["density_abs"].sum(), err["density_true"].sum())
+    row["speed_rel"] = _ratio(err["speed_abs"].sum(), err["speed_true"].sum())
+    row["density_true"] = float(err["density_true"].mean())
+    row["speed_true"] = float(err["speed_true"].mean())
+    return row
+
+
+def _open_loop(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
+               model_cfg: ModelConfig | None, horizons: Sequence[int],
+               predict: Callable[[NDArray[np.float64], NDArray[np.float64]],
+                                 NDArray[np.float64]],
+               columns: list[str]) -> pd.DataFrame:
+    """Open-loop errors of a batched fixed predictor ``predict(states, accels) -> next``."""
     n = env_cfg.scenario.n_cells
     S, a = _check_inputs(states, accels, n)
     T = len(a)
     R0 = _model(env_cfg, model_cfg, None).R_cell
-    V0 = float(model.cfg.V0)
+    V0 = float((model_cfg if model_cfg is not None else ModelConfig()).V0)
     rows = []
-    for h in horizons:
-        h = int(h)
-        if h < 1:
-            raise ValueError(f"horizons must be >= 1, got {h}")
+    for h in _horizons(horizons):
         if h > T:
             continue
         starts = np.arange(T - h + 1)
         s = S[starts]
         for j in range(h):
-            s = model.predict(s, a[starts + j])[0]
-        err = _errors(s, S[starts + h], R0, V0)
-        row: dict[str, Any] = {"horizon": h, "n_starts": len(starts)}
-        for key in ("density_abs", "speed_abs", "density_rel_max", "speed_rel_max",
-                    "x_p_abs", "v_p_abs"):
-            row[key] = float(err[key].mean())
-        row["density_rel"] = _ratio(err["density_abs"].sum(), err["density_true"].sum())
-        row["speed_rel"] = _ratio(err["speed_abs"].sum(), err["speed_true"].sum())
+            s = predict(s, a[starts + j])
+        rows.append(_horizon_row(h, s, S[starts + h], R0, V0))
+    return pd.DataFrame(rows, columns=columns)
+
+
+# --------------------------------------------------------------------------------------
+# Naive predictors: "nothing changes"
+# --------------------------------------------------------------------------------------
+
+
+def persistence_predict(s: ArrayLike, accel: ArrayLike, env_cfg: EnvConfig
+                        ) -> NDArray[np.float64]:
+    """The persistence predictor ("nothing changes") for a batch of states.
+
+    The cell densities and speeds are predicted unchanged, ``rho(k+1) = rho(k)`` and
+    ``v(k+1) = v(k)``; the platoon moves by its own kinematics
+    (:func:`replication.model.platoon_step` with the commanded acceleration, limited to
+    [0, speed limit] and not by the traffic ahead), so that the platoon's two numbers are
+    predicted as well as without any traffic model.
+
+    Args:
+        s: states, shape (..., 2 + 2n).
+        accel: platoon accelerations, m/s^2, shape (...,).
+        env_cfg: the environment (time step, speed limit).
+
+    Returns:
+        The predicted states, shape (..., 2 + 2n).
+    """
+    from replication.model import platoon_step
+
+    s = np.asarray(s, dtype=np.float64)
+    sc = env_cfg.scenario
+    v_ahead = np.full(s.shape[:-1], sc.speed_limit)
+    x, v = platoon_step(s[..., 0], s[..., 1], accel, v_ahead, sc.dt, sc.speed_limit)
+    out = s.copy()
+    out[..., 0], out[..., 1] = x, v
+    return out
+
+
+def persistence_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
+                       model_cfg: ModelConfig | None = None) -> pd.DataFrame:
+    """One-step errors of the persistence predictor, in the layout of :func:`one_step_errors`.
+
+    Returns:
+        T rows with ``params`` = ``persistence``, ``step`` and the error measures of
+        :func:`one_step_errors` (no ``V_j`` / ``R_j`` columns: it has no parameters).
+    """
+    n = env_cfg.scenario.n_cells
+    S, a = _check_inputs(states, accels, n)
+    R0 = _model(env_cfg, model_cfg, None).R_cell
+    V0 = float((model_cfg if model_cfg is not None else ModelConfig()).V0)
+    cols: dict[str, Any] = {"params": "persistence", "step": np.arange(1, len(a) + 1)}
+    cols.update(_errors(persistence_predict(S[:-1], a, env_cfg), S[1:], R0, V0))
+    return pd.DataFrame(cols)
+
+
+PREDICTORS = ("kalman", "kalman_final", "untrained", "persistence")
+"""The predictors of :func:`predictor_errors`: the model with its parameters Kalman-updated
+online (``kalman``, as in Table 1), the model with the Kalman parameters reached at the
+episode's end (``kalman_final``, in-sample), the model with the initial parameters
+(``untrained``), and "nothing changes" (``persistence``, :func:`persistence_predict`)."""
+
+HORIZONS = (1, 5, 10, 30)
+"""The horizons of the predictor comparison, steps."""
+
+PREDICTOR_COLUMNS = ["predictor", "horizon", "n_starts", "density_abs", "speed_abs",
+                     "density_rel", "speed_rel", "density_rel_max", "speed_rel_max",
+                     "x_p_abs", "v_p_abs", "density_true", "speed_true"]
+
+
+def predictor_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
+                     model_cfg: ModelConfig | None = None,
+                     horizons: Sequence[int] = HORIZONS,
+                     initial_params: dict[str, ArrayLike] | None = None) -> pd.DataFrame:
+    """Open-loop h-step errors of the model and of persistence on one episode.
+
+    From every start k with k + h <= T each predictor is applied h times to its own
+    predictions with the recorded accelerations and compared with SUMO's ``s_{k+h}``
+    (as :func:`multi_step_errors`). The predictors are :data:`PREDICTORS`; for ``kalman``
+    the parameters at start k are those the online filter has after the updates with
+    ``s_1 .. s_k`` (Algorithm 1), so its h = 1 row is Table 1's ``kalman`` error, and they
+    stay fixed over the h steps. ``kalman_final`` uses the parameters of the episode's last
+    online prediction (:func:`final_params`), as the ``kalman`` rows of ``multistep.csv``.
+
+    Args:
+        states, accels, env_cfg, model_cfg: as for :func:`one_step_errors`.
+        horizons: horizons h >= 1; those longer than T are skipped.
+        initial_params: starting parameters of the online ``kalman`` filter.
+
+    Returns:
+        One row per (predictor, horizon), columns :data:`PREDICTOR_COLUMNS`: the columns of
+        :func:`multi_step_errors` plus ``density_true`` and ``speed_true`` (the mean true
+        values over the starts, so that episodes can be pooled into ratios of sums).
+    """
+    model_cfg = model_cfg if model_cfg is not None else ModelConfig()
+    n = env_cfg.scenario.n_cells
+    S, a = _check_inputs(states, accels, n)
+    T = len(a)
+    hs = [h for h in _horizons(horizons) if h <= T]
+    cols = PREDICTOR_COLUMNS[1:]
+    frames = []
+    # online Kalman: the filter's parameters at each start, then fixed over the horizon
+    kalman = _model(env_cfg, model_cfg, initial_params)
+    R0 = _model(env_cfg, model_cfg, None).R_cell
+    V0 = float(model_cfg.V0)
+    h_max = max(hs, default=0)
+    preds = {h: np.empty((T - h + 1, S.shape[1])) for h in hs}
+    for k in range(T):
+        frozen = kalman.copy()
+        s = S[k]
+        for j in range(1, min(h_max, T - k) + 1):
+            s = frozen.predict(s, a[k + j - 1])[0]
+            if j in preds:
+                preds[j][k] = s
+        final = kalman.params()  # those of the episode's last prediction (final_params)
+        kalman.update(S[k + 1])
+    rows = [_horizon_row(h, preds[h], S[np.arange(T - h + 1) + h], R0, V0) for h in hs]
+    frames.append(pd.DataFrame(rows, columns=cols).assign(predictor="kalman"))
+    for name, params in (("kalman_final", final), ("untrained", None)):
+        fixed = _model(env_cfg, model_cfg, params)
+        df = _open_loop(S, a, env_cfg, model_cfg, hs,
+                        lambda s_, a_, m_=fixed: m_.predict(s_, a_)[0], cols)
+        frames.append(df.assign(predictor=name))
+    df = _open_loop(S, a, env_cfg, model_cfg, hs,
+                    lambda s_, a_: persistence_predict(s_, a_, env_cfg), cols)
+    frames.append(df.assign(predictor="persistence"))
+    return pd.concat(frames, ignore_index=True)[PREDICTOR_COLUMNS]
+
+
+def pool_predictor_errors(df: pd.DataFrame) -> pd.DataFrame:
+    """Pool :func:`predictor_errors` tables of several episodes (``episode`` column).
+
+    Every start state of every episode weighs the same: means are weighted by ``n_starts``
+    and the "of value" relative errors are ratios of the pooled sums.
+
+    Returns:
+        One row per (predictor, horizon) with the columns of :data:`PREDICTOR_COLUMNS`
+        (``n_starts`` summed), plus ``episodes``, and for the model's predictors
+        ``density_vs_persistence`` and ``speed_vs_persistence``: the ratio of the
+        predictor's mean absolute error to persistence's at the same horizon (< 1: the
+        predictor beats persistence).
+    """
+    means = ["density_abs", "speed_abs", "density_rel_max", "speed_rel_max", "x_p_abs",
+             "v_p_abs", "density_true", "speed_true"]
+    rows = []
+    for (pred, h), sub in df.groupby(["predictor", "horizon"], sort=False):
+        w = sub["n_starts"].to_numpy(dtype=np.float64)
+        row: dict[str, Any] = {"predictor": pred, "horizon": int(h), "n_starts": int(w.sum())}
+        for key in means:
+            row[key] = float(np.sum(sub[key].to_numpy() * w) / w.sum())
+        row["density_rel"] = _ratio(row["density_abs"], row["density_true"])
+        row["speed_rel"] = _ratio(row["speed_abs"], row["speed_true"])
+        row["episodes"] = int(sub["episode"].nunique()) if "episode" in sub else 1
         rows.append(row)
-    cols = ["horizon", "n_starts", "density_abs", "speed_abs", "density_rel", "speed_rel",
-            "density_rel_max", "speed_rel_max", "x_p_abs", "v_p_abs"]
-    return pd.DataFrame(rows, columns=cols)
+    out = pd.DataFrame(rows)[PREDICTOR_COLUMNS + ["episodes"]]
+    base = out[out["predictor"] == "persistence"].set_index("horizon")
+    for key in ("density", "speed"):
+        ref = out["horizon"].map(base[f"{key}_abs"])
+        out[f"{key}_vs_persistence"] = out[f"{key}_abs"] / ref
+    order = {p: i for i, p in enumerate(PREDICTORS)}
+    out = out.sort_values(["horizon", "predictor"], key=lambda c: c.map(order)
+                          if c.name == "predictor" else c, kind="stable")
+    return out.reset_index(drop=True)
+
+
+def fig3_summary(errors_df: pd.DataFrame, threshold: float = 1.5) -> pd.DataFrame:
+    """Statistics of Fig. 3's curves with and without the first step.
+
+    Fig. 3's curve is, per step, the mean absolute speed error over cells (averaged over
+    the episodes of the table). The first step of an episode is predicted with the initial
+    parameters, before the Kalman filter has seen any state of the episode (Algorithm 1's
+    order: predict, then update), so a peak at step 1 comes from there.
+
+    Args:
+        errors_df: :func:`one_step_errors` (and :func:`persistence_errors`) rows, with
+            ``params``, ``step``, ``speed_abs`` and ``density_abs``.
+        threshold: the paper's bound on the Kalman speed error, m/s.
+
+    Returns:
+        One row per (``params``, ``steps``), ``steps`` being ``all`` (the paper's order)
+        or ``from step 2`` (the first step left out): ``n_steps``, the curve's
+        ``speed_mean``, ``speed_max``, ``speed_max_step`` (step of the maximum),
+        ``speed_min``, ``share_above_threshold`` (share of steps whose curve value exceeds
+        ``threshold``), ``threshold``, and ``density_mean``.
+    """
+    rows = []
+    for name, sub in errors_df.groupby("params", sort=False):
+        curve = sub.groupby("step")[["speed_abs", "density_abs"]].mean()
+        for label, c in (("all", curve), ("from step 2", curve[curve.index >= 2])):
+            v = c["speed_abs"]
+            rows.append({"params": name, "steps": label, "n_steps": len(c),
+                         "speed_mean": float(v.mean()), "speed_max": float(v.max()),
+                         "speed_max_step": int(v.idxmax()), "speed_min": float(v.min()),
+                         "share_above_threshold": float((v > threshold).mean()),
+                         "threshold": threshold,
+                         "density_mean": float(c["density_abs"].mean())})
+    return pd.DataFrame(rows)
+
+
+def predictor_comparison(paths: dict[str, Path], env_cfg: EnvConfig,
+                         model_cfg: ModelConfig | None = None,
+                         horizons: Sequence[int] = HORIZONS,
+                         initial_params: dict[str, ArrayLike] | None = None
+                         ) -> dict[str, pd.DataFrame]:
+    """The model against persistence on the episodes of a :func:`run_validation` folder.
+
+    Reads the recorded SUMO episodes (no simulation) and computes:
+
+    - ``errors``: :func:`persistence_errors` of every episode (with ``episode``), the
+      persistence rows that Fig. 3 and Table 1 gain;
+    - ``table1``: :func:`table1` over ``kalman``, ``untrained`` and ``persistence``;
+    - ``fig3``: :func:`fig3_summary` of all three, with and without the first step;
+    - ``multistep``: :func:`predictor_errors` per episode (with ``episode``);
+    - ``predictors``: :func:`pool_predictor_errors` of it.
+
+    Args:
+        paths: the output of :func:`run_validation` (its ``errors`` and ``episode-<i>``).
+        env_cfg: the environment validated (with ``platoon_control`` as recorded).
+        model_cfg, initial_params: as given to :func:`run_validation`.
+        horizons: the horizons of the multi-step comparison.
+    """
+    cfg = env_cfg  # the predictions do not depend on who drove the platoon
+    n = cfg.scenario.n_cells
+    errors = pd.read_csv(paths["errors"])
+    pers, multi = [], []
+    for name in sorted((k for k in paths if k.startswith("episode-")),
+                       key=lambda k: int(k.split("-")[1])):
+        i = int(name.split("-")[1])
+        df = pd.read_csv(paths[name])
+        S, a = states_from_table(df, n), accels_from_table(df)
+        e = persistence_errors(S, a, cfg, model_cfg)
+        e.insert(0, "episode", i)
+        pers.append(e)
+        m = predictor_errors(S, a, cfg, model_cfg, horizons, initial_params)
+        m.insert(0, "episode", i)
+        multi.append(m)
+    pers_df = pd.concat(pers, ignore_index=True)
+    multi_df = pd.concat(multi, ignore_index=True)
+    combined = pd.concat([errors, pers_df], ignore_index=True)
+    return {"errors": pers_df,
+            "table1": table1(combined, (*PARAM_SETS, "persistence")),
+            "fig3": fig3_summary(combined),
+            "multistep": multi_df,
+            "predictors": pool_predictor_errors(multi_df)}
 
 
 def _ratio(num: float, den: float) -> float:
@@ -330,15 +605,18 @@ def _ratio(num: float, den: float) -> float:
 # --------------------------------------------------------------------------------------
 
 
-def table1(errors_df: pd.DataFrame) -> pd.DataFrame:
+def table1(errors_df: pd.DataFrame, param_sets: Sequence[str] = PARAM_SETS) -> pd.DataFrame:
     """Table 1: mean absolute and relative one-step errors over all cells and steps.
 
     Args:
-        errors_df: a table of :func:`one_step_errors` (any number of episodes stacked).
+        errors_df: a table of :func:`one_step_errors` (any number of episodes stacked),
+            optionally with :func:`persistence_errors` rows.
+        param_sets: the ``params`` values tabulated, in order; default :data:`PARAM_SETS`
+            (add ``persistence`` for the naive predictor).
 
     Returns:
         Rows ``Density`` and ``Speed`` (index ``quantity``); columns ``unit``, then for each
-        parameter set P in (``kalman``, ``untrained``): ``P_abs`` (mean absolute error over
+        parameter set P in ``param_sets``: ``P_abs`` (mean absolute error over
         all cells and steps), ``P_rel`` (sum of |errors| / sum of true values over all cells
         and steps) and ``P_rel_max`` (mean |error| relative to R0 / V0); then the paper's
         ``paper_abs`` and ``paper_rel``. Relative errors are fractions (0.1 = 10 %).
@@ -346,7 +624,7 @@ def table1(errors_df: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for quantity, key in (("Density", "density"), ("Speed", "speed")):
         row: dict[str, Any] = {"quantity": quantity, "unit": PAPER_TABLE1[quantity]["unit"]}
-        for name in PARAM_SETS:
+        for name in param_sets:
             df = errors_df[errors_df["params"] == name]
             row[f"{name}_abs"] = float(df[f"{key}_abs"].mean())
             row[f"{name}_rel"] = _ratio(df[f"{key}_abs"].sum(), df[f"{key}_true"].sum())
@@ -367,7 +645,8 @@ def table1_markdown(table: pd.DataFrame, digits: int = 3) -> str:
     """
     labels = {"abs": "abs. error", "rel": "rel. error (of value)",
               "rel_max": "rel. error (of R0/V0)"}
-    cols = [f"{name}_{kind}" for name in (*PARAM_SETS, "paper")
+    names = [c[:-len("_abs")] for c in table.columns if c.endswith("_abs") and c != "paper_abs"]
+    cols = [f"{name}_{kind}" for name in (*names, "paper")
             for kind in ("abs", "rel", "rel_max") if f"{name}_{kind}" in table.columns]
     header = ["", "unit"] + [
         "paper: abs. error" if c == "paper_abs" else "paper: rel. error (undefined)"

@@ -194,3 +194,83 @@ def test_validation_on_a_short_krauss_episode(tmp_path) -> None:
     validation.run_validation(cfg, ModelConfig(), [0], out_dir=tmp_path)
     assert paths["table1_md"].exists()
     assert paths["episode-0"].stat().st_mtime_ns == mtimes["episode-0.csv"]
+
+
+# -- the model against persistence ("nothing changes", issue 13 item 5) ---------------------
+
+
+def test_persistence_predicts_unchanged_traffic_and_the_platoons_kinematics() -> None:
+    cfg = EnvConfig()
+    S, a = synthetic_trajectory(cfg, T=12)
+    pred = validation.persistence_predict(S[:-1], a, cfg)
+    assert np.array_equal(pred[:, 2:], S[:-1, 2:])  # densities and speeds unchanged
+    v_next = np.clip(S[:-1, 1] + a, 0.0, cfg.scenario.speed_limit)
+    assert np.allclose(pred[:, 1], v_next)
+    assert np.allclose(pred[:, 0], S[:-1, 0] + 0.5 * (S[:-1, 1] + v_next))
+    err = validation.persistence_errors(S, a, cfg)
+    assert len(err) == len(a) and set(err["params"]) == {"persistence"}
+    manual = np.abs(S[1:, 2:2 + N] - S[:-1, 2:2 + N]).mean(axis=1)
+    assert np.allclose(err["density_abs"], manual)
+    # a trajectory that does not change is predicted exactly by persistence
+    still = np.repeat(S[:1], 5, axis=0)
+    still[:, 1] = 0.0
+    e0 = validation.persistence_errors(still, np.zeros(4), cfg)
+    assert e0["density_abs"].max() == 0.0 and e0["speed_abs"].max() == 0.0
+
+
+def test_predictor_errors_agree_with_table1_and_multistep() -> None:
+    cfg = EnvConfig()
+    S, a = synthetic_trajectory(cfg, T=40, seed=3)
+    rng = np.random.default_rng(0)
+    S = S.copy()
+    S[:, 2:] += rng.normal(0.0, 0.3, S[:, 2:].shape)  # not the model's own trajectory
+    S[:, 2:] = np.clip(S[:, 2:], 0.0, None)
+    err = validation.one_step_errors(S, a, cfg)
+    pe = validation.predictor_errors(S, a, cfg, horizons=(1, 5, 30, 100))
+    assert list(pe.columns) == validation.PREDICTOR_COLUMNS
+    assert set(pe["predictor"]) == set(validation.PREDICTORS)
+    assert sorted(set(pe["horizon"])) == [1, 5, 30]  # 100 > T skipped
+    one = pe[pe["horizon"] == 1].set_index("predictor")
+    for name in ("kalman", "untrained"):  # h = 1 is Table 1's one-step error
+        sub = err[err["params"] == name]
+        assert np.isclose(one.loc[name, "density_abs"], sub["density_abs"].mean())
+        assert np.isclose(one.loc[name, "speed_abs"], sub["speed_abs"].mean())
+    pers = validation.persistence_errors(S, a, cfg)
+    assert np.isclose(one.loc["persistence", "speed_abs"], pers["speed_abs"].mean())
+    # fixed parameters: the same numbers as multi_step_errors
+    ms = validation.multi_step_errors(S, a, cfg, horizons=(1, 5, 30))
+    unt = pe[pe["predictor"] == "untrained"].reset_index(drop=True)
+    for col in ("density_abs", "speed_abs", "x_p_abs", "density_rel"):
+        assert np.allclose(unt[col], ms[col]), col
+    final = validation.final_params(err, "kalman")
+    kf = pe[pe["predictor"] == "kalman_final"].reset_index(drop=True)
+    ms_final = validation.multi_step_errors(S, a, cfg, horizons=(1, 5, 30), params=final)
+    assert np.allclose(kf["speed_abs"], ms_final["speed_abs"])
+    assert kf["n_starts"].tolist() == [40, 36, 11]
+
+    pooled = validation.pool_predictor_errors(
+        pd.concat([pe.assign(episode=0), pe.assign(episode=1)], ignore_index=True))
+    assert pooled["episodes"].eq(2).all()
+    p1 = pooled[pooled["horizon"] == 1].set_index("predictor")
+    assert p1.index.tolist() == list(validation.PREDICTORS)
+    assert np.isclose(p1.loc["kalman", "speed_abs"], one.loc["kalman", "speed_abs"])
+    assert p1.loc["persistence", "speed_vs_persistence"] == 1.0
+    assert np.isclose(p1.loc["untrained", "density_vs_persistence"],
+                      one.loc["untrained", "density_abs"] / one.loc["persistence", "density_abs"])
+
+
+def test_table1_and_fig3_summary_with_persistence() -> None:
+    cfg = EnvConfig()
+    S, a = synthetic_trajectory(cfg, T=20)
+    err = pd.concat([validation.one_step_errors(S, a, cfg),
+                     validation.persistence_errors(S, a, cfg)], ignore_index=True)
+    table = validation.table1(err, ("kalman", "untrained", "persistence"))
+    assert "persistence_abs" in table.columns and "persistence_rel_max" in table.columns
+    assert list(validation.table1(err).columns) == list(validation.table1(
+        err[err["params"] != "persistence"]).columns)  # the default table is unchanged
+    md = validation.table1_markdown(table)
+    assert "persistence: abs. error" in md
+    summary = validation.fig3_summary(err)
+    assert set(summary["steps"]) == {"all", "from step 2"}
+    row = summary[(summary["params"] == "persistence") & (summary["steps"] == "from step 2")]
+    assert int(row["n_steps"].iloc[0]) == 19
