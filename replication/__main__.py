@@ -82,6 +82,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from replication import studies
+
+    study = studies.get_study(args.name, args.seeds, args.steps)
+    only = args.only or None
+    if args.dry_run:
+        print(studies.describe_runs(study, only))
+        return 0
+    summary = studies.run_study(study, workers=args.workers, only=only)
+    print(f"summary: {studies.study_dir(study)}")
+    if summary is not None and len(summary):
+        cols = ["variant", "seeds_done", "seeds_skipped", "last_timeout_step_mean",
+                "timeout_free_step_mean", "early_reward_mean", "final_reward_mean"]
+        print(summary[cols].to_string(index=False))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m replication``."""
     parser = argparse.ArgumentParser(prog="python -m replication", description=__doc__)
@@ -123,6 +140,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
                    help="agent field for training, e.g. --agent planning_steps=10")
     p.set_defaults(fn=_cmd_reproduce)
+
+    p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary")
+    p.add_argument("name", help="study name (replication.studies.STUDIES), e.g. planning_steps")
+    p.add_argument("--workers", type=int, default=1, help="parallel training processes")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: study's)")
+    p.add_argument("--steps", type=int, default=None, help="real steps per run (default: budget)")
+    p.add_argument("--only", action="append", default=[], metavar="VARIANT",
+                   help="run only this variant (repeatable)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the runs, their folders, which are finished and the cost")
+    p.set_defaults(fn=_cmd_study)
 
     args = parser.parse_args(argv)
     try:

@@ -350,3 +350,72 @@ def plot_predictor_horizons(predictors: pd.DataFrame | str | Path, path: str | P
     axes[0].legend(fontsize=7)
     fig.suptitle("Multi-step prediction error: the model against persistence")
     return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Studies (issue 13): Sutton and Barto's Fig. 8.2
+# --------------------------------------------------------------------------------------
+
+__all__ += ["plot_study"]
+
+
+def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | Path,
+               path: str | Path, x: str = "", title: str = "") -> Path:
+    """A study's learning curves and its steps to timeout-free, in the style of Sutton and
+    Barto's Fig. 8.2.
+
+    Left: episode reward (10-episode rolling mean, mean over seeds, min-max band) against
+    real steps, one curve per variant. Right: the real steps until the runs stop timing
+    out, mean over seeds with the 95 % bootstrap interval, against ``x`` (e.g.
+    ``planning_steps``) or per variant: ``last_timeout_step`` (the end of the last timed-out
+    episode) and, where defined, ``timeout_free_step`` (rolling mean reward above -3000).
+
+    Args:
+        curves: a study's ``curves.csv`` (columns ``variant``, ``step``, ``mean``, ``min``,
+            ``max``) or the table.
+        summary: a study's ``summary.csv`` (columns ``variant``, ``M_mean``, ``M_ci_low``,
+            ``M_ci_high`` for M in ``last_timeout_step``, ``timeout_free_step``; and the
+            ``x`` column if given).
+        path: PNG file to write.
+        x: summary column for the right panel's x axis; empty: one position per variant.
+        title: figure title.
+    """
+    c = _read(curves)
+    s = _read(summary)
+    s = s[s.get("seeds_done", pd.Series(1, index=s.index)) > 0] if len(s) else s
+    fig = _new_figure(11.0, 4.0)
+    ax_l, ax_r = fig.subplots(1, 2)
+    for name, sub in c.groupby("variant", sort=False):
+        line = ax_l.plot(sub["step"], sub["mean"], lw=1.2, label=str(name))[0]
+        ax_l.fill_between(sub["step"], sub["min"], sub["max"], color=line.get_color(),
+                          alpha=0.12)
+    ax_l.axhline(-3000.0, color="k", ls="--", lw=0.8, label="timeout (-3000)")
+    ax_l.set_xlabel("real steps")
+    ax_l.set_ylabel("episode reward (rolling mean of 10)")
+    ax_l.grid(alpha=0.3)
+    ax_l.legend(fontsize=7, ncol=2)
+    pos = s[x].to_numpy(dtype=float) if x and x in s.columns else np.arange(len(s), dtype=float)
+    for key, label, off, marker in (("last_timeout_step", "end of the last timed-out episode",
+                                     -0.08, "o"),
+                                    ("timeout_free_step", "rolling mean reward stays > -3000",
+                                     0.08, "s")):
+        if f"{key}_mean" not in s.columns:
+            continue
+        mean = s[f"{key}_mean"].to_numpy(dtype=float)
+        lo = mean - s[f"{key}_ci_low"].to_numpy(dtype=float)
+        hi = s[f"{key}_ci_high"].to_numpy(dtype=float) - mean
+        shift = pos + off * (1.0 if not (x and x in s.columns) else max(1.0, np.ptp(pos) / 20))
+        ax_r.errorbar(shift, mean, yerr=np.vstack([lo, hi]), fmt=marker + "-" if x else marker,
+                      capsize=3, lw=1.0, label=label)
+    if x and x in s.columns:
+        ax_r.set_xlabel(x)
+    else:
+        ax_r.set_xticks(pos, s["variant"].astype(str).tolist(), rotation=20, ha="right",
+                        fontsize=7)
+    ax_r.set_ylabel("real steps until timeout-free (mean, 95 % CI over seeds)")
+    ax_r.set_ylim(bottom=0.0)
+    ax_r.grid(alpha=0.3)
+    ax_r.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)

@@ -1,0 +1,602 @@
+"""Studies: named sets of training-run variants over seeds, defined by parameters (issue 13).
+
+A :class:`Study` is a base profile (its scenario variant, environment and agent), a budget
+of real steps, seeds, and a list of :class:`Variant` s, each an algorithm with environment
+and agent field overrides. Its runs are ordinary training runs: :func:`study_configs`
+builds their :class:`~replication.config.TrainConfig` through the profiles machinery
+(:func:`replication.profiles.get_profile` with the overrides,
+:func:`replication.experiments.train_configs`), so every run lives in
+``data/runs/<algo>-seed<s>-<config hash>/`` (:func:`replication.train.default_run_dir`): a
+run shared by two studies (e.g. Dyna-Q with N = 5 under the default reward) is trained once,
+and a finished run (``done.json``) is never recomputed. :func:`run_study` trains what is
+missing through :func:`replication.parallel.run_many` (resumable: interrupted runs continue
+from their checkpoint) and :func:`summarise_study` writes the study's tables and figure to
+``data/results/studies/<study>/`` (atomic writes).
+
+Variants that set an AgentConfig field this version of the code does not have yet (see
+:data:`PENDING_FIELDS`) are skipped with a message instead of failing, so the registry can
+name studies whose code is still being written; any other unknown field is a
+:class:`~replication.config.ConfigError` naming the study, the variant and the field,
+raised before anything runs.
+
+Command line: ``python -m replication study NAME [--workers K] [--seeds 0 1] [--steps N]
+[--only VARIANT] [--dry-run]``. Costs and the questions each study asks:
+``docs/studies.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replication.config import AgentConfig, ConfigError, TrainConfig, config_hash
+from replication.io import atomic_to_csv, atomic_write_json
+from replication.scenario import data_dir
+
+__all__ = [
+    "Variant",
+    "Study",
+    "StudyRun",
+    "STUDIES",
+    "PENDING_FIELDS",
+    "COST_MS_PER_STEP",
+    "get_study",
+    "study_configs",
+    "study_runs",
+    "estimate_cost_s",
+    "run_study",
+    "run_metrics",
+    "summarise_study",
+    "bootstrap_ci",
+    "study_dir",
+    "describe_runs",
+    "RUN_COLUMNS",
+    "SUMMARY_METRICS",
+]
+
+PENDING_FIELDS: dict[str, Any] = {"planning_model": "kalman"}
+"""AgentConfig fields that studies may set before the field exists in this version of the
+code, each with the value that the code without the field already implements: Dyna-Q plans
+with the Kalman-updated macroscopic model. Without the field, a variant setting it to that
+value runs with the override dropped (it is what the code does); a variant setting it to
+anything else is skipped with a message. Once AgentConfig has the field, it is passed on
+like any other."""
+
+COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 2.9, "dyna_per_planning_step": 1.75}
+"""Measured CPU cost of one real training step after learning starts, in ms, on this
+machine (``scripts/bench_study_cost.py``, docs/studies.md): DQN 3.3 ms; Dyna-Q
+2.9 ms + 1.75 ms per planning update (N = 0, 5, 20: 2.85, 12.4, 38.0 ms measured)."""
+
+
+def _pairs(value: Mapping[str, Any] | Iterable[tuple[str, Any]] | None
+           ) -> tuple[tuple[str, Any], ...]:
+    items = dict(value or {})
+    for k, v in items.items():
+        if isinstance(v, list):
+            items[k] = tuple(v)
+    return tuple(sorted(items.items()))
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One arm of a study: an algorithm and its overrides on top of the study's base."""
+
+    name: str
+    """Short label, unique within the study (used in tables, plots and ``--only``)."""
+    algo: str = "dyna"
+    """``dqn`` or ``dyna``."""
+    agent: tuple[tuple[str, Any], ...] = ()
+    """AgentConfig field overrides, as a dict or (name, value) pairs."""
+    env: tuple[tuple[str, Any], ...] = ()
+    """EnvConfig / ScenarioConfig / RewardConfig field overrides (flat names)."""
+    note: str = ""
+    """What the variant stands for."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "agent", _pairs(self.agent))
+        object.__setattr__(self, "env", _pairs(self.env))
+        if self.algo not in ("dqn", "dyna"):
+            raise ConfigError(f"variant {self.name!r}: algo must be 'dqn' or 'dyna', got "
+                              f"{self.algo!r}")
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"variant name must be non-empty without '/', got {self.name!r}")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A named list of training-run variants over seeds, with a budget of real steps."""
+
+    name: str
+    """Folder name of its results, ``data/results/studies/<name>/``."""
+    question: str
+    """What the study asks."""
+    variants: tuple[Variant, ...]
+    """The arms; every one is trained for every seed."""
+    base_profile: str = "short"
+    """Profile whose scenario variant, environment and agent overrides the runs start from
+    (``short``: the paper's hyperparameters on the calibrated road)."""
+    budget: int = 30_000
+    """Real environment steps per run."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Training seeds."""
+    checkpoint_every: int = 5_000
+    """Real steps between checkpoints (an interrupted run resumes from the last one)."""
+    early_steps: int = 20_000
+    """The "early" phase of the summary: episodes ending within this many real steps
+    (Sec. 4.4's horizon for "stops timing out")."""
+    x: str = ""
+    """AgentConfig field the summary plots on the x axis (e.g. ``planning_steps``); empty:
+    the variants side by side."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "variants", tuple(self.variants))
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        names = [v.name for v in self.variants]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"study {self.name!r}: variant names must be unique, got {dup}")
+        if not self.variants:
+            raise ConfigError(f"study {self.name!r} has no variants")
+        if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
+            raise ConfigError(f"study {self.name!r}: budget must be an integer >= 1, got "
+                              f"{self.budget!r}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise ConfigError(f"study {self.name!r}: seeds must be distinct integers >= 0, got "
+                              f"{self.seeds!r}")
+
+    def variant(self, name: str) -> Variant:
+        """The variant called ``name``."""
+        for v in self.variants:
+            if v.name == name:
+                return v
+        raise ConfigError(f"study {self.name!r} has no variant {name!r}; variants: "
+                          f"{', '.join(v.name for v in self.variants)}")
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """One training run of a study: a variant, a seed and its config (or why it is skipped)."""
+
+    variant: str
+    seed: int
+    cfg: TrainConfig | None
+    """``None`` when the variant is skipped."""
+    skipped: str = ""
+    """Why the variant cannot run with this version of the code (empty if it can)."""
+
+    @property
+    def run_dir(self) -> Path | None:
+        """The run folder (:func:`replication.train.default_run_dir`), None when skipped."""
+        from replication.train import default_run_dir
+
+        return default_run_dir(self.cfg) if self.cfg is not None else None
+
+    @property
+    def done(self) -> bool:
+        """Whether the run is finished (``done.json`` in its folder)."""
+        d = self.run_dir
+        return d is not None and (d / "done.json").exists()
+
+
+# --------------------------------------------------------------------------------------
+# The registry
+# --------------------------------------------------------------------------------------
+
+_N_VALUES = (0, 1, 2, 5, 10, 20)
+
+_SPARSE_REWARDS: tuple[tuple[str, dict[str, Any], str], ...] = (
+    ("default", {}, "the default reward (per-cell bonus 5, timeout -(3000 + 1/m), 400 steps)"),
+    ("no_cell_bonus", {"bonus_cell": 0.0},
+     "no per-cell bonus: driving on is paid only at the end (bonus_end) and by less fuel"),
+    ("no_cell_bonus_small_timeout", {"bonus_cell": 0.0, "timeout_base": 300.0},
+     "no per-cell bonus and a timeout penalty of -(300 + 1/m) instead of -(3000 + 1/m)"),
+    ("no_cell_bonus_short_limit", {"bonus_cell": 0.0, "time_limit": 200},
+     "no per-cell bonus and a 200-step time limit (trained Dyna-Q episodes take about "
+     "140 steps, 99 % under 260)"),
+)
+
+STUDIES: dict[str, Study] = {
+    "planning_steps": Study(
+        name="planning_steps",
+        question="Does Dyna-Q learn faster with more planning updates per real step? "
+                 "(issue 13 item 1; Sutton and Barto's Fig. 8.2)",
+        variants=tuple(Variant(f"N={n}", "dyna", {"planning_steps": n},
+                               note=f"Dyna-Q with {n} model-planned updates per real step")
+                       for n in _N_VALUES),
+        x="planning_steps"),
+    "replay_control": Study(
+        name="replay_control",
+        question="The fair control for planning: N extra updates per real step on replayed "
+                 "real transitions instead of model-planned ones. If it learns as fast as "
+                 "Dyna-Q with the same N, the model adds nothing beyond more updates. "
+                 "(issue 13 item 2; N = 0 is planning_steps' N=0)",
+        variants=tuple(Variant(f"replay N={n}", "dyna",
+                               {"planning_steps": n, "planning_model": "replay"},
+                               note=f"{n} extra TD updates per real step on replayed real "
+                                    f"transitions (no model)")
+                       for n in _N_VALUES if n > 0),
+        x="planning_steps"),
+    "planning_model": Study(
+        name="planning_model",
+        question="Which model plans: Dyna-Q N = 5 with the Kalman-updated macroscopic model "
+                 "(the paper), the untrained one (fixed initial V and R) and persistence "
+                 "(traffic unchanged, the platoon moved by its own kinematics). "
+                 "(issue 13 item 3)",
+        variants=tuple(Variant(m, "dyna", {"planning_steps": 5, "planning_model": m},
+                               note=note)
+                       for m, note in (
+                           ("kalman", "the macroscopic model, Kalman-updated (the paper)"),
+                           ("untrained", "the macroscopic model at its initial V and R"),
+                           ("persistence", "traffic unchanged, the platoon's kinematics")))),
+    "reward_density": Study(
+        name="reward_density",
+        question="Does DQN become slow or unstable when driving on is not paid at every cell, "
+                 "and does Dyna-Q's advantage appear? DQN and Dyna-Q N = 5 under the default "
+                 "reward and three sparser ones. (issue 13 item 4)",
+        variants=tuple(Variant(f"{algo} {name}", algo,
+                               {"planning_steps": 5} if algo == "dyna" else {}, env,
+                               note=f"{'DQN' if algo == 'dqn' else 'Dyna-Q N = 5'}: {note}")
+                       for name, env, note in _SPARSE_REWARDS for algo in ("dqn", "dyna"))),
+}
+"""The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
+profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""
+
+
+def get_study(name: str | Study, seeds: Sequence[int] | None = None,
+              steps: int | None = None) -> Study:
+    """The study called ``name``, optionally with other seeds or another budget.
+
+    Raises:
+        ConfigError: unknown study.
+    """
+    if isinstance(name, Study):
+        study = name
+    elif name in STUDIES:
+        study = STUDIES[name]
+    else:
+        raise ConfigError(f"study must be one of {', '.join(map(repr, STUDIES))}; got {name!r}")
+    if seeds is not None:
+        study = dataclasses.replace(study, seeds=tuple(seeds))
+    if steps is not None:
+        study = dataclasses.replace(study, budget=int(steps))
+    return study
+
+
+# --------------------------------------------------------------------------------------
+# Configs
+# --------------------------------------------------------------------------------------
+
+
+def _agent_fields() -> set[str]:
+    return {f.name for f in dataclasses.fields(AgentConfig)}
+
+
+def _resolve_agent(study: Study, variant: Variant) -> tuple[dict[str, Any], str]:
+    """The variant's agent overrides for this version of the code, or why it is skipped."""
+    have = _agent_fields()
+    agent = dict(variant.agent)
+    for key in list(agent):
+        if key in have:
+            continue
+        if key not in PENDING_FIELDS:
+            raise ConfigError(f"study {study.name!r}, variant {variant.name!r}: unknown agent "
+                              f"parameter {key!r}; AgentConfig has: {', '.join(sorted(have))}")
+        if agent[key] == PENDING_FIELDS[key]:
+            del agent[key]  # what the code without the field already does
+        else:
+            return agent, (f"AgentConfig has no field {key!r} yet (needed for {key}="
+                           f"{agent[key]!r}); this variant runs once that field is merged")
+    return agent, ""
+
+
+def _variant_configs(study: Study, variant: Variant) -> tuple[list[TrainConfig], str]:
+    from replication.experiments import train_configs
+    from replication.profiles import get_profile
+
+    agent, skipped = _resolve_agent(study, variant)
+    if skipped:
+        return [], skipped
+    try:
+        p = get_profile(study.base_profile, dict(variant.env), agent)
+    except ConfigError as exc:
+        raise ConfigError(f"study {study.name!r}, variant {variant.name!r}: {exc}") from exc
+    p = dataclasses.replace(p, algos=(variant.algo,), seeds=study.seeds,
+                            train_steps=study.budget, checkpoint_every=study.checkpoint_every)
+    return train_configs(p), ""
+
+
+def study_runs(study: str | Study, only: Iterable[str] | None = None) -> list[StudyRun]:
+    """Every run of a study (variant x seed), in the study's order, skipped ones included.
+
+    Validates the whole study first: an unknown field or invalid value in any variant
+    raises before anything is returned.
+
+    Args:
+        study: a study or its name.
+        only: variant names to keep (default: all).
+
+    Raises:
+        ConfigError: an unknown variant in ``only``, or a variant with an unknown field or
+            an invalid value (the message names the study, the variant and the field).
+    """
+    study = get_study(study)
+    built = {v.name: _variant_configs(study, v) for v in study.variants}  # validate all
+    names = [v.name for v in study.variants]
+    if only is not None:
+        only = list(only)
+        for name in only:
+            study.variant(name)  # raises for an unknown one
+        names = [n for n in names if n in only]
+    runs = []
+    for name in names:
+        cfgs, skipped = built[name]
+        if skipped:
+            runs.extend(StudyRun(name, s, None, skipped) for s in study.seeds)
+        else:
+            runs.extend(StudyRun(name, c.seed, c) for c in cfgs)
+    return runs
+
+
+def study_configs(study: str | Study, only: Iterable[str] | None = None
+                  ) -> list[TrainConfig]:
+    """The TrainConfigs of the study's runnable runs (skipped variants left out)."""
+    return [r.cfg for r in study_runs(study, only) if r.cfg is not None]
+
+
+def estimate_cost_s(cfg: TrainConfig) -> float:
+    """Estimated CPU seconds of a run on this machine (:data:`COST_MS_PER_STEP`)."""
+    steps = cfg.total_steps
+    if cfg.algo == "dqn":
+        ms = COST_MS_PER_STEP["dqn"]
+    else:
+        ms = (COST_MS_PER_STEP["dyna_base"]
+              + COST_MS_PER_STEP["dyna_per_planning_step"] * cfg.agent.planning_steps)
+    return ms * steps / 1e3
+
+
+def study_dir(study: str | Study) -> Path:
+    """``data/results/studies/<study>/``."""
+    return data_dir() / "results" / "studies" / get_study(study).name
+
+
+def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
+    """A plain-text listing of a study's runs: folders, finished or not, estimated cost."""
+    study = get_study(study)
+    runs = study_runs(study, only)
+    lines = [f"study {study.name}: {study.question}",
+             f"base profile {study.base_profile}, budget {study.budget} real steps, seeds "
+             f"{', '.join(map(str, study.seeds))}"]
+    todo = 0.0
+    seen: set[Path] = set()
+    for r in runs:
+        if r.cfg is None:
+            if r.seed == study.seeds[0]:
+                lines.append(f"  SKIP  {r.variant:32s} all seeds: {r.skipped}")
+            continue
+        cost = estimate_cost_s(r.cfg)
+        shared = " (shared with an earlier run)" if r.run_dir in seen else ""
+        seen.add(r.run_dir)
+        state = "done" if r.done else "todo"
+        if not r.done and not shared:
+            todo += cost
+        lines.append(f"  {state:4s}  {r.variant:32s} seed {r.seed}: {r.run_dir}  "
+                     f"~{cost / 60:.1f} min{shared}")
+    n_done = sum(r.done for r in runs)
+    n_run = sum(r.cfg is not None for r in runs)
+    lines.append(f"{n_done} of {n_run} runnable runs finished, {len(runs) - n_run} skipped; "
+                 f"estimated cost of the rest: {todo / 60:.1f} min of one core")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# Running and summarising
+# --------------------------------------------------------------------------------------
+
+
+def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = None, *,
+              seeds: Sequence[int] | None = None, steps: int | None = None,
+              backend: str = "process", ray_address: str | None = None,
+              summarise: bool = True) -> pd.DataFrame | None:
+    """Train the study's missing runs and write its summary.
+
+    Finished runs are reused (never recomputed), interrupted ones resume from their
+    checkpoint, runs shared between variants or studies are trained once, and skipped
+    variants (:data:`PENDING_FIELDS`) are reported and left out.
+
+    Args:
+        name: the study or its name.
+        workers: parallel training processes (one SUMO each).
+        only: variant names to run (default: all).
+        seeds, steps: other seeds or another budget than the study's.
+        backend, ray_address: as for :func:`replication.parallel.run_many`.
+        summarise: write the summary (:func:`summarise_study`) afterwards.
+
+    Returns:
+        The per-variant summary, or None with ``summarise=False``.
+    """
+    from replication.parallel import run_many
+
+    study = get_study(name, seeds, steps)
+    runs = study_runs(study, only)
+    for r in runs:
+        if r.cfg is None and r.seed == study.seeds[0]:
+            print(f"[study {study.name}] skipping variant {r.variant!r}: {r.skipped}")
+    todo, seen = [], set()
+    for r in runs:
+        if r.cfg is not None and not r.done and r.run_dir not in seen:
+            seen.add(r.run_dir)
+            todo.append(r.cfg)
+    if todo:
+        print(f"[study {study.name}] training {len(todo)} run(s) with {workers} worker(s)")
+        run_many(todo, n_workers=workers, backend=backend, ray_address=ray_address)
+    return summarise_study(study, only) if summarise else None
+
+
+def bootstrap_ci(values: Sequence[float], level: float = 0.95, n_boot: int = 10_000,
+                 seed: int = 0) -> tuple[float, float, float]:
+    """Mean and percentile bootstrap interval of the mean over the finite ``values``.
+
+    Returns:
+        ``(mean, low, high)``; all nan without finite values, ``low == high == mean`` with
+        one value.
+    """
+    x = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=np.float64)
+    if x.size == 0:
+        return (math.nan, math.nan, math.nan)
+    mean = float(x.mean())
+    if x.size == 1:
+        return (mean, mean, mean)
+    rng = np.random.default_rng(seed)
+    boots = x[rng.integers(0, x.size, size=(n_boot, x.size))].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    return (mean, float(np.quantile(boots, alpha)), float(np.quantile(boots, 1.0 - alpha)))
+
+
+RUN_COLUMNS = ["variant", "algo", "seed", "run", "planning_steps", "episodes", "steps",
+               "timeout_free_step", "last_timeout_step", "timeouts", "early_reward",
+               "early_timeout_share", "final_reward", "final_timeout_share", "final_fuel",
+               "final_length", "wall_time_s"]
+"""Columns of a study's ``runs.csv`` (see :func:`run_metrics`)."""
+
+SUMMARY_METRICS = ("timeout_free_step", "last_timeout_step", "early_reward",
+                   "early_timeout_share", "final_reward", "final_timeout_share", "final_length",
+                   "wall_time_s")
+"""Run metrics summarised per variant in ``summary.csv``."""
+
+
+def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any]:
+    """The summary metrics of one finished run (from its ``metrics.csv`` and ``done.json``).
+
+    - ``timeout_free_step``: :func:`replication.analysis.timeout_free_step` (the step from
+      which the 10-episode rolling mean reward stays above -3000, the report's F4
+      definition); nan for a run whose timeout penalty is not the default 3000 (the reward
+      line then does not mark timeouts) or that never gets there;
+    - ``last_timeout_step``: the real step at the end of the last episode that timed out
+      (0 if none did): from there on every episode arrives, whatever the reward;
+    - ``timeouts``: number of timed-out episodes;
+    - ``early_*``: episodes ending within ``early_steps`` real steps; ``final_*``: the last
+      tenth of the episodes (reward, timeout share, fuel, length in steps);
+    - ``wall_time_s``: the run's training wall time (``done.json``).
+    """
+    from replication.analysis import timeout_free_step
+    from replication.train import load_metrics
+
+    run_dir = Path(run_dir)
+    m = load_metrics(run_dir)
+    cfg = json.loads((run_dir / "config.json").read_text())
+    done = json.loads((run_dir / "done.json").read_text())
+    tail = m.tail(max(1, len(m) // 10))
+    early = m[m["step"] <= early_steps]
+    timed_out = m["timed_out"].astype(bool)
+    default_penalty = float(cfg["env"]["reward"]["timeout_base"]) == 3000.0
+    return {"run": run_dir.name, "episodes": len(m), "steps": int(done["steps"]),
+            "timeout_free_step": timeout_free_step(m) if default_penalty else math.nan,
+            "last_timeout_step": float(m.loc[timed_out, "step"].max()) if timed_out.any()
+            else 0.0,
+            "timeouts": int(timed_out.sum()),
+            "early_reward": float(early["reward"].mean()) if len(early) else math.nan,
+            "early_timeout_share": float(early["timed_out"].astype(float).mean())
+            if len(early) else math.nan,
+            "final_reward": float(tail["reward"].mean()),
+            "final_timeout_share": float(tail["timed_out"].astype(float).mean()),
+            "final_fuel": float(tail["fuel"].mean()),
+            "final_length": float(tail["length"].mean()),
+            "wall_time_s": float(done["wall_time"])}
+
+
+def summarise_study(name: str | Study, only: Iterable[str] | None = None,
+                    out_dir: str | Path | None = None) -> pd.DataFrame:
+    """Write a study's tables and figure from its finished runs (nothing is trained).
+
+    Writes into ``out_dir`` (default :func:`study_dir`), each file atomically:
+
+    - ``study.json``: the study's definition and every run (variant, seed, folder, config
+      hash, finished or skipped);
+    - ``runs.csv``: one row per finished run, columns :data:`RUN_COLUMNS`
+      (:func:`run_metrics`);
+    - ``summary.csv``: one row per variant with ``seeds_done``, ``seeds_skipped``, the
+      variant's ``algo``, ``planning_steps``, ``overrides`` and ``note``, and for each
+      metric M of :data:`SUMMARY_METRICS`: ``M_mean``, ``M_ci_low``, ``M_ci_high`` (95 %
+      percentile bootstrap of the mean over seeds, finite values only) and ``M_n`` (seeds
+      with a finite value);
+    - ``curves.csv``: per variant, the learning curve's mean, std, min and max over seeds
+      on 200 grid points (:func:`replication.analysis.curves_over_seeds`);
+    - ``fig_<study>.png``: :func:`replication.plots.plot_study` (reward against real steps
+      per variant; steps to timeout-free against the x field or the variant).
+
+    Returns:
+        The summary table.
+    """
+    from replication.analysis import curves_over_seeds
+    from replication.train import load_metrics
+
+    study = get_study(name)
+    runs = study_runs(study, only)
+    out = Path(out_dir) if out_dir is not None else study_dir(study)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "study.json", {
+        "name": study.name, "question": study.question, "base_profile": study.base_profile,
+        "budget": study.budget, "seeds": list(study.seeds),
+        "checkpoint_every": study.checkpoint_every, "early_steps": study.early_steps,
+        "variants": [{"name": v.name, "algo": v.algo, "agent": dict(v.agent),
+                      "env": dict(v.env), "note": v.note} for v in study.variants],
+        "runs": [{"variant": r.variant, "seed": r.seed,
+                  "run_dir": str(r.run_dir.relative_to(data_dir())) if r.cfg else None,
+                  "config_hash": config_hash(r.cfg) if r.cfg else None,
+                  "done": r.done, "skipped": r.skipped or None} for r in runs]})
+    rows, curves = [], []
+    for r in runs:
+        if not r.done:
+            continue
+        v = study.variant(r.variant)
+        rows.append({"variant": r.variant, "algo": v.algo, "seed": r.seed,
+                     "planning_steps": r.cfg.agent.planning_steps if v.algo == "dyna" else 0,
+                     **run_metrics(r.run_dir, study.early_steps)})
+    per_run = pd.DataFrame(rows, columns=RUN_COLUMNS)
+    atomic_to_csv(per_run, out / "runs.csv")
+    summary_rows = []
+    for v in study.variants:
+        vr = [r for r in runs if r.variant == v.name]
+        if not vr:
+            continue
+        sub = per_run[per_run["variant"] == v.name]
+        agent = dict(v.agent)
+        row: dict[str, Any] = {
+            "variant": v.name, "algo": v.algo,
+            "planning_steps": agent.get("planning_steps", AgentConfig().planning_steps)
+            if v.algo == "dyna" else 0,
+            "overrides": json.dumps({"agent": agent, "env": dict(v.env)}, sort_keys=True),
+            "seeds_done": len(sub), "seeds_skipped": sum(r.cfg is None for r in vr),
+            "note": v.note}
+        for key in SUMMARY_METRICS:
+            mean, lo, hi = bootstrap_ci(sub[key].to_list())
+            row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi,
+                        f"{key}_n": int(np.isfinite(sub[key].to_numpy(dtype=float)).sum())})
+        summary_rows.append(row)
+        if len(sub):
+            with warnings.catch_warnings():  # nan before the first episode ends
+                warnings.simplefilter("ignore", RuntimeWarning)
+                c = curves_over_seeds([load_metrics(r.run_dir) for r in vr if r.done],
+                                      study.budget)
+            curves.append(c.assign(variant=v.name)[["variant", *c.columns]])
+    summary = pd.DataFrame(summary_rows)
+    atomic_to_csv(summary, out / "summary.csv")
+    curves_df = (pd.concat(curves, ignore_index=True) if curves else
+                 pd.DataFrame(columns=["variant", "step", "mean", "std", "min", "max", "n"]))
+    atomic_to_csv(curves_df, out / "curves.csv")
+    if len(per_run):
+        from replication.plots import plot_study
+
+        plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
+                   title=f"study {study.name}: {study.budget} real steps, seeds "
+                         f"{', '.join(map(str, study.seeds))}")
+    return summary

@@ -1,0 +1,181 @@
+"""Studies (replication.studies): definitions, keyed and reused runs, a tiny real study."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from replication import studies
+from replication.config import ConfigError, config_hash
+from replication.studies import Study, Variant
+from replication.train import METRIC_COLUMNS, default_run_dir
+
+
+def test_registry_validates_and_shares_runs_between_studies() -> None:
+    for name in studies.STUDIES:
+        runs = studies.study_runs(name)
+        study = studies.get_study(name)
+        assert len(runs) == len(study.variants) * len(study.seeds)
+        for r in runs:
+            assert (r.cfg is None) == bool(r.skipped)
+            if r.cfg is not None:
+                assert r.cfg.total_steps == study.budget
+                assert r.run_dir == default_run_dir(r.cfg)
+                assert r.run_dir.name.endswith(config_hash(r.cfg))
+    n = {r.cfg.agent.planning_steps for r in studies.study_runs("planning_steps")}
+    assert n == {0, 1, 2, 5, 10, 20}
+    # the same run (Dyna-Q N = 5, default reward, seed 0) in three studies: one folder
+    dirs = {studies.study_runs(s, only=[v])[0].run_dir
+            for s, v in (("planning_steps", "N=5"), ("planning_model", "kalman"),
+                         ("reward_density", "dyna default"))}
+    assert len(dirs) == 1
+    sparse = studies.study_runs("reward_density", only=["dqn no_cell_bonus"])[0].cfg
+    assert sparse.env.reward.bonus_cell == 0.0 and sparse.algo == "dqn"
+    # another budget or seed is another run
+    other = studies.study_runs(studies.get_study("planning_steps", seeds=[4], steps=1000),
+                               only=["N=5"])
+    assert [r.seed for r in other] == [4] and other[0].run_dir not in dirs
+
+
+def test_unknown_fields_and_values_fail_before_anything_runs(monkeypatch) -> None:
+    def boom(*a, **k):  # pragma: no cover - must not be reached
+        raise AssertionError("run_many called")
+
+    monkeypatch.setattr("replication.parallel.run_many", boom)
+    bad_agent = Study("t", "?", (Variant("ok", "dqn"), Variant("bad", "dyna", {"bogus": 1})))
+    with pytest.raises(ConfigError, match=r"variant 'bad'.*'bogus'"):
+        studies.study_runs(bad_agent, only=["ok"])  # the whole study is validated
+    with pytest.raises(ConfigError, match="bogus"):
+        studies.run_study(bad_agent)
+    bad_env = Study("t", "?", (Variant("e", "dqn", env={"no_such_field": 1}),))
+    with pytest.raises(ConfigError, match="no_such_field"):
+        studies.study_runs(bad_env)
+    bad_value = Study("t", "?", (Variant("v", "dyna", {"planning_steps": -1}),))
+    with pytest.raises(ConfigError, match="planning_steps"):
+        studies.study_runs(bad_value)
+    with pytest.raises(ConfigError, match="algo"):
+        Variant("x", "ppo")
+    with pytest.raises(ConfigError, match="unique"):
+        Study("t", "?", (Variant("a"), Variant("a")))
+    with pytest.raises(ConfigError, match="no variant"):
+        studies.study_runs("planning_steps", only=["N=3"])
+    with pytest.raises(ConfigError, match="study must be one of"):
+        studies.get_study("nope")
+
+
+def test_pending_fields_skip_or_drop(monkeypatch) -> None:
+    monkeypatch.setattr(studies, "PENDING_FIELDS",
+                        {**studies.PENDING_FIELDS, "future_field": "current"})
+    study = Study("t", "?", (Variant("now", "dyna", {"future_field": "current"}),
+                             Variant("later", "dyna", {"future_field": "other"})), seeds=(0,))
+    runs = {r.variant: r for r in studies.study_runs(study)}
+    assert runs["now"].cfg is not None and not runs["now"].skipped
+    assert runs["later"].cfg is None and "future_field" in runs["later"].skipped
+    assert "SKIP" in studies.describe_runs(study)
+    # the real pending field: AgentConfig may or may not have it yet; both work
+    pm = studies.study_runs("planning_model")
+    kalman = [r for r in pm if r.variant == "kalman"]
+    assert all(r.cfg is not None for r in kalman)
+
+
+def _fake_run(cfg, rewards, timed_out, wall=12.0) -> None:
+    """A finished run folder of ``cfg`` with the given episodes (no training)."""
+    from replication.config import to_json
+
+    d = default_run_dir(cfg)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "config.json").write_text(to_json(cfg))
+    steps = np.cumsum(np.full(len(rewards), 100))
+    m = pd.DataFrame({c: 0.0 for c in METRIC_COLUMNS}, index=range(len(rewards)))
+    m["episode"], m["step"], m["reward"] = range(len(rewards)), steps, rewards
+    m["timed_out"], m["length"], m["wall_time"] = timed_out, 100, np.linspace(1, wall, len(m))
+    m.to_csv(d / "metrics.csv", index=False)
+    (d / "done.json").write_text(json.dumps({"steps": int(steps[-1]), "episodes": len(m),
+                                             "wall_time": wall}))
+
+
+def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path / "data"))
+    study = Study("fake", "?", (Variant("N=0", "dyna", {"planning_steps": 0}),
+                                Variant("N=2", "dyna", {"planning_steps": 2})),
+                  base_profile="quick", budget=3000, seeds=(0, 1), x="planning_steps",
+                  early_steps=1000)
+    runs = studies.study_runs(study)
+    for i, r in enumerate(runs):
+        bad = 5 + i  # episodes 0 .. bad-1 time out
+        rewards = [-3500.0] * bad + [-100.0 - i] * (30 - bad)
+        _fake_run(r.cfg, rewards, [True] * bad + [False] * (30 - bad))
+    assert all(r.done for r in studies.study_runs(study))
+    assert "4 of 4 runnable runs finished" in studies.describe_runs(study)
+
+    def boom(*a, **k):
+        raise AssertionError("a finished run was recomputed")
+
+    monkeypatch.setattr("replication.parallel.run_many", boom)
+    summary = studies.run_study(study)
+    out = studies.study_dir(study)
+    for f in ("study.json", "runs.csv", "summary.csv", "curves.csv", "fig_fake.png"):
+        assert (out / f).exists(), f
+    per_run = pd.read_csv(out / "runs.csv")
+    assert list(per_run.columns) == studies.RUN_COLUMNS and len(per_run) == 4
+    first = per_run.iloc[0]
+    assert first["last_timeout_step"] == 500.0 and first["timeouts"] == 5
+    assert first["early_reward"] == pytest.approx((5 * -3500 + 5 * -100) / 10)
+    assert first["wall_time_s"] == 12.0
+    assert summary["variant"].tolist() == ["N=0", "N=2"]
+    assert summary["planning_steps"].tolist() == [0, 2]
+    row = summary.set_index("variant").loc["N=2"]
+    assert row["last_timeout_step_mean"] == pytest.approx((700 + 800) / 2)
+    assert row["last_timeout_step_ci_low"] >= 700 and row["last_timeout_step_ci_high"] <= 800
+    assert row["seeds_done"] == 2 and row["last_timeout_step_n"] == 2
+    info = json.loads((out / "study.json").read_text())
+    assert [r["done"] for r in info["runs"]] == [True] * 4
+    assert all(r["run_dir"].startswith("runs/") for r in info["runs"])
+
+
+def test_bootstrap_ci() -> None:
+    assert all(math.isnan(v) for v in studies.bootstrap_ci([]))
+    assert studies.bootstrap_ci([3.0, float("nan")]) == (3.0, 3.0, 3.0)
+    mean, lo, hi = studies.bootstrap_ci([1.0, 2.0, 3.0])
+    assert mean == 2.0 and 1.0 <= lo < mean < hi <= 3.0
+    assert studies.bootstrap_ci([1.0, 2.0, 3.0]) == (mean, lo, hi)  # seeded
+
+
+def test_cost_estimate_and_cli_dry_run(capsys) -> None:
+    from replication.__main__ import main
+
+    cfgs = {r.variant: r.cfg for r in studies.study_runs("planning_steps")}
+    assert studies.estimate_cost_s(cfgs["N=20"]) > studies.estimate_cost_s(cfgs["N=0"])
+    assert main(["study", "planning_steps", "--dry-run", "--seeds", "0", "--steps", "500",
+                 "--only", "N=1"]) == 0
+    out = capsys.readouterr().out
+    assert "N=1" in out and "N=5" not in out and "budget 500" in out and "todo" in out
+    assert main(["study", "nope", "--dry-run"]) == 2
+
+
+@pytest.mark.slow
+def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None:
+    study = Study("tiny", "two variants, one seed, 300 real steps on SUMO",
+                  (Variant("dqn", "dqn", {"learning_starts": 100}),
+                   Variant("N=1", "dyna", {"planning_steps": 1, "learning_starts": 100})),
+                  base_profile="quick", budget=300, seeds=(0,), checkpoint_every=1000,
+                  x="planning_steps")
+    summary = studies.run_study(study)
+    assert summary["seeds_done"].tolist() == [1, 1]
+    runs = studies.study_runs(study)
+    assert all(r.done for r in runs)
+    done = {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs}
+    per_run = pd.read_csv(studies.study_dir(study) / "runs.csv")
+    assert per_run["steps"].tolist() == [300, 300]
+
+    def boom(*a, **k):
+        raise AssertionError("a finished run was recomputed")
+
+    monkeypatch.setattr("replication.parallel.run_many", boom)
+    again = studies.run_study(study)
+    pd.testing.assert_frame_equal(summary, again)
+    assert {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs} == done
