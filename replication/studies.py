@@ -582,11 +582,11 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi,
                         f"{key}_n": int(np.isfinite(sub[key].to_numpy(dtype=float)).sum())})
         summary_rows.append(row)
-        if len(sub):
+        metrics = [m for m in (load_metrics(r.run_dir) for r in vr if r.done) if len(m)]
+        if metrics:
             with warnings.catch_warnings():  # nan before the first episode ends
                 warnings.simplefilter("ignore", RuntimeWarning)
-                c = curves_over_seeds([load_metrics(r.run_dir) for r in vr if r.done],
-                                      study.budget)
+                c = curves_over_seeds(metrics, study.budget)
             curves.append(c.assign(variant=v.name)[["variant", *c.columns]])
     summary = pd.DataFrame(summary_rows)
     atomic_to_csv(summary, out / "summary.csv")

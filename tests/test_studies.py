@@ -159,9 +159,11 @@ def test_cost_estimate_and_cli_dry_run(capsys) -> None:
 
 @pytest.mark.slow
 def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None:
+    short = {"time_limit": 100}  # episodes end within the budget
     study = Study("tiny", "two variants, one seed, 300 real steps on SUMO",
-                  (Variant("dqn", "dqn", {"learning_starts": 100}),
-                   Variant("N=1", "dyna", {"planning_steps": 1, "learning_starts": 100})),
+                  (Variant("dqn", "dqn", {"learning_starts": 100}, short),
+                   Variant("N=1", "dyna", {"planning_steps": 1, "learning_starts": 100},
+                           short)),
                   base_profile="quick", budget=300, seeds=(0,), checkpoint_every=1000,
                   x="planning_steps")
     summary = studies.run_study(study)
@@ -171,6 +173,8 @@ def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None
     done = {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs}
     per_run = pd.read_csv(studies.study_dir(study) / "runs.csv")
     assert per_run["steps"].tolist() == [300, 300]
+    assert (per_run["episodes"] >= 2).all()
+    assert (studies.study_dir(study) / "fig_tiny.png").exists()
 
     def boom(*a, **k):
         raise AssertionError("a finished run was recomputed")
