@@ -404,7 +404,8 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
         mean = s[f"{key}_mean"].to_numpy(dtype=float)
         lo = mean - s[f"{key}_ci_low"].to_numpy(dtype=float)
         hi = s[f"{key}_ci_high"].to_numpy(dtype=float) - mean
-        shift = pos + off * (1.0 if not (x and x in s.columns) else max(1.0, np.ptp(pos) / 20))
+        spread = float(np.ptp(pos)) / 8 if x and x in s.columns and len(pos) > 1 else 1.0
+        shift = pos + off * spread
         ax_r.errorbar(shift, mean, yerr=np.vstack([lo, hi]), fmt=marker + "-" if x else marker,
                       capsize=3, lw=1.0, label=label)
     if x and x in s.columns:
@@ -412,7 +413,7 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
     else:
         ax_r.set_xticks(pos, s["variant"].astype(str).tolist(), rotation=20, ha="right",
                         fontsize=7)
-    ax_r.set_ylabel("real steps until timeout-free (mean, 95 % CI over seeds)")
+    ax_r.set_ylabel("real steps to timeout-free\n(mean, 95 % CI over seeds)")
     ax_r.set_ylim(bottom=0.0)
     ax_r.grid(alpha=0.3)
     ax_r.legend(fontsize=7)
