@@ -71,10 +71,11 @@ value runs with the override dropped (it is what the code does); a variant setti
 anything else is skipped with a message. Once AgentConfig has the field, it is passed on
 like any other."""
 
-COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 2.9, "dyna_per_planning_step": 1.75}
-"""Measured CPU cost of one real training step after learning starts, in ms, on this
-machine (``scripts/bench_study_cost.py``, docs/studies.md): DQN 3.3 ms; Dyna-Q
-2.9 ms + 1.75 ms per planning update (N = 0, 5, 20: 2.85, 12.4, 38.0 ms measured)."""
+COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 3.0, "dyna_per_planning_step": 1.8}
+"""CPU cost of one real training step after learning starts, in ms, on this machine
+(one shared core; docs/studies.md): DQN 3.3 ms; Dyna-Q 3.0 ms + 1.8 ms per planning update.
+Measured by ``scripts/bench_study_cost.py`` (2000 steps each: DQN 3.26, Dyna-Q N = 0, 5, 20:
+2.85, 12.35, 37.99 ms), rounded up a little for the machine's 10-20 % variation."""
 
 
 def _pairs(value: Mapping[str, Any] | Iterable[tuple[str, Any]] | None
@@ -363,6 +364,14 @@ def estimate_cost_s(cfg: TrainConfig) -> float:
     return ms * steps / 1e3
 
 
+def _variant_cost_s(study: Study, variant: Variant) -> float:
+    """Estimated CPU seconds of one run of a variant, whether or not it can run yet."""
+    n = dict(variant.agent).get("planning_steps", AgentConfig().planning_steps)
+    ms = (COST_MS_PER_STEP["dqn"] if variant.algo == "dqn" else
+          COST_MS_PER_STEP["dyna_base"] + COST_MS_PER_STEP["dyna_per_planning_step"] * n)
+    return ms * study.budget / 1e3
+
+
 def study_dir(study: str | Study) -> Path:
     """``data/results/studies/<study>/``."""
     return data_dir() / "results" / "studies" / get_study(study).name
@@ -375,10 +384,11 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
     lines = [f"study {study.name}: {study.question}",
              f"base profile {study.base_profile}, budget {study.budget} real steps, seeds "
              f"{', '.join(map(str, study.seeds))}"]
-    todo = 0.0
+    todo = skipped_cost = 0.0
     seen: set[Path] = set()
     for r in runs:
         if r.cfg is None:
+            skipped_cost += _variant_cost_s(study, study.variant(r.variant))
             if r.seed == study.seeds[0]:
                 lines.append(f"  SKIP  {r.variant:32s} all seeds: {r.skipped}")
             continue
@@ -393,7 +403,9 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
     n_done = sum(r.done for r in runs)
     n_run = sum(r.cfg is not None for r in runs)
     lines.append(f"{n_done} of {n_run} runnable runs finished, {len(runs) - n_run} skipped; "
-                 f"estimated cost of the rest: {todo / 60:.1f} min of one core")
+                 f"estimated cost of the rest: {todo / 60:.1f} min of one core"
+                 + (f" (+ {skipped_cost / 60:.1f} min for the skipped runs once they can run)"
+                    if skipped_cost else ""))
     return "\n".join(lines)
 
 
