@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -81,7 +81,9 @@ __all__ = [
     "predictor_errors",
     "pool_predictor_errors",
     "fig3_summary",
+    "compare_predictors",
     "predictor_comparison",
+    "policy_predictor_comparison",
     "table1",
     "table1_markdown",
     "validation_key",
@@ -549,43 +551,47 @@ def fig3_summary(errors_df: pd.DataFrame, threshold: float = 1.5) -> pd.DataFram
     return pd.DataFrame(rows)
 
 
-def predictor_comparison(paths: dict[str, Path], env_cfg: EnvConfig,
-                         model_cfg: ModelConfig | None = None,
-                         horizons: Sequence[int] = HORIZONS,
-                         initial_params: dict[str, ArrayLike] | None = None
-                         ) -> dict[str, pd.DataFrame]:
-    """The model against persistence on the episodes of a :func:`run_validation` folder.
-
-    Reads the recorded SUMO episodes (no simulation) and computes:
-
-    - ``errors``: :func:`persistence_errors` of every episode (with ``episode``), the
-      persistence rows that Fig. 3 and Table 1 gain;
-    - ``table1``: :func:`table1` over ``kalman``, ``untrained`` and ``persistence``;
-    - ``fig3``: :func:`fig3_summary` of all three, with and without the first step;
-    - ``multistep``: :func:`predictor_errors` per episode (with ``episode``);
-    - ``predictors``: :func:`pool_predictor_errors` of it.
+def compare_predictors(tables: Mapping[int, pd.DataFrame], env_cfg: EnvConfig,
+                       model_cfg: ModelConfig | None = None,
+                       horizons: Sequence[int] = HORIZONS,
+                       initial_params: dict[str, ArrayLike] | None = None,
+                       errors: pd.DataFrame | None = None) -> dict[str, pd.DataFrame]:
+    """The model against persistence on recorded SUMO episodes (no simulation).
 
     Args:
-        paths: the output of :func:`run_validation` (its ``errors`` and ``episode-<i>``).
-        env_cfg: the environment validated (with ``platoon_control`` as recorded).
-        model_cfg, initial_params: as given to :func:`run_validation`.
+        tables: episode index -> rollout table (:func:`record_episode`, or the per-step
+            tables of :mod:`replication.evaluation`, one episode each).
+        env_cfg: the environment recorded (the predictions do not depend on who drove).
+        model_cfg, initial_params: as for :func:`one_step_errors`.
         horizons: the horizons of the multi-step comparison.
+        errors: the episodes' :func:`one_step_errors` (with ``episode``) if already
+            computed; otherwise they are computed here.
+
+    Returns:
+        - ``errors``: :func:`persistence_errors` of every episode (with ``episode``), the
+          persistence rows that Fig. 3 and Table 1 gain;
+        - ``table1``: :func:`table1` over ``kalman``, ``untrained`` and ``persistence``;
+        - ``fig3``: :func:`fig3_summary` of all three, with and without the first step;
+        - ``multistep``: :func:`predictor_errors` per episode (with ``episode``);
+        - ``predictors``: :func:`pool_predictor_errors` of it.
     """
-    cfg = env_cfg  # the predictions do not depend on who drove the platoon
-    n = cfg.scenario.n_cells
-    errors = pd.read_csv(paths["errors"])
-    pers, multi = [], []
-    for name in sorted((k for k in paths if k.startswith("episode-")),
-                       key=lambda k: int(k.split("-")[1])):
-        i = int(name.split("-")[1])
-        df = pd.read_csv(paths[name])
+    n = env_cfg.scenario.n_cells
+    pers, multi, model_err = [], [], []
+    for i in sorted(tables):
+        df = tables[i].sort_values("step") if "step" in tables[i] else tables[i]
         S, a = states_from_table(df, n), accels_from_table(df)
-        e = persistence_errors(S, a, cfg, model_cfg)
+        if errors is None:
+            e = one_step_errors(S, a, env_cfg, model_cfg, initial_params)
+            e.insert(0, "episode", i)
+            model_err.append(e)
+        e = persistence_errors(S, a, env_cfg, model_cfg)
         e.insert(0, "episode", i)
         pers.append(e)
-        m = predictor_errors(S, a, cfg, model_cfg, horizons, initial_params)
+        m = predictor_errors(S, a, env_cfg, model_cfg, horizons, initial_params)
         m.insert(0, "episode", i)
         multi.append(m)
+    if errors is None:
+        errors = pd.concat(model_err, ignore_index=True)
     pers_df = pd.concat(pers, ignore_index=True)
     multi_df = pd.concat(multi, ignore_index=True)
     combined = pd.concat([errors, pers_df], ignore_index=True)
@@ -594,6 +600,84 @@ def predictor_comparison(paths: dict[str, Path], env_cfg: EnvConfig,
             "fig3": fig3_summary(combined),
             "multistep": multi_df,
             "predictors": pool_predictor_errors(multi_df)}
+
+
+def predictor_comparison(paths: dict[str, Path], env_cfg: EnvConfig,
+                         model_cfg: ModelConfig | None = None,
+                         horizons: Sequence[int] = HORIZONS,
+                         initial_params: dict[str, ArrayLike] | None = None
+                         ) -> dict[str, pd.DataFrame]:
+    """:func:`compare_predictors` on the episodes of a :func:`run_validation` folder.
+
+    Args:
+        paths: the output of :func:`run_validation` (its ``errors`` and ``episode-<i>``).
+        env_cfg, model_cfg, initial_params: as given to :func:`run_validation`.
+        horizons: the horizons of the multi-step comparison.
+    """
+    tables = {int(k.split("-")[1]): pd.read_csv(v) for k, v in paths.items()
+              if k.startswith("episode-")}
+    return compare_predictors(tables, env_cfg, model_cfg, horizons, initial_params,
+                              errors=pd.read_csv(paths["errors"]))
+
+
+def policy_predictor_comparison(env_cfg: EnvConfig, runs: Mapping[str, Path],
+                                episodes: Sequence[int], algo: str = "dyna",
+                                horizons: Sequence[int] = HORIZONS
+                                ) -> dict[str, pd.DataFrame]:
+    """:func:`compare_predictors` on the trained policies' evaluation episodes.
+
+    The episodes are those of :func:`replication.evaluation.evaluate_controller` (the same
+    recordings, cached under ``data/evaluation/``, that ``04_evaluation`` and
+    :func:`replication.experiments.policy_model_errors` use: Table 1 as the paper measures
+    it); for each run whose name starts with ``algo`` the ``kalman`` parameters start from
+    those its model ended training with (``model_params.npz``), as there.
+
+    Args:
+        env_cfg: the evaluation environment (:func:`replication.experiments.eval_env_config`).
+        runs: run name -> finished run folder.
+        episodes: warm-up state indices.
+        algo: which runs (name prefix).
+        horizons: the horizons of the multi-step comparison.
+
+    Returns:
+        The tables of :func:`compare_predictors`, each with a ``run`` column (``table1``
+        and ``predictors`` pooled over all runs' episodes, ``fig3`` over the steps of all
+        runs' episodes).
+    """
+    from replication.evaluation import evaluate_controller
+    from replication.train import load_policy
+
+    frames: dict[str, list[pd.DataFrame]] = {"errors": [], "multistep": [], "model": []}
+    for name, run_dir in runs.items():
+        if not name.startswith(algo):
+            continue
+        run_dir = Path(run_dir)
+        steps = evaluate_controller(env_cfg, name, load_policy(run_dir), episodes,
+                                    stem=run_dir.name)
+        params_path = run_dir / "model_params.npz"
+        params = dict(np.load(params_path)) if params_path.exists() else None
+        tables = {int(ep): df for ep, df in steps.groupby("episode")}
+        out = compare_predictors(tables, env_cfg, None, horizons, params)
+        n = env_cfg.scenario.n_cells
+        for ep, df in tables.items():
+            df = df.sort_values("step")
+            e = one_step_errors(states_from_table(df, n), accels_from_table(df), env_cfg,
+                                initial_params=params)
+            frames["model"].append(e.assign(run=name, episode=ep))
+        frames["errors"].append(out["errors"].assign(run=name))
+        frames["multistep"].append(out["multistep"].assign(run=name))
+    if not frames["errors"]:
+        raise ValueError(f"no run named {algo}* among {sorted(runs)}")
+    pers = pd.concat(frames["errors"], ignore_index=True)
+    model = pd.concat(frames["model"], ignore_index=True)
+    multi = pd.concat(frames["multistep"], ignore_index=True)
+    combined = pd.concat([model, pers], ignore_index=True)
+    pooled = multi.assign(episode=multi["run"] + "/" + multi["episode"].astype(str))
+    return {"errors": pers,
+            "table1": table1(combined, (*PARAM_SETS, "persistence")),
+            "fig3": fig3_summary(combined),
+            "multistep": multi,
+            "predictors": pool_predictor_errors(pooled)}
 
 
 def _ratio(num: float, den: float) -> float:
