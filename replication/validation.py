@@ -422,6 +422,20 @@ PREDICTOR_COLUMNS = ["predictor", "horizon", "n_starts", "density_abs", "speed_a
                      "x_p_abs", "v_p_abs", "density_true", "speed_true"]
 
 
+def _predict_cells(model: MacroModel, s: NDArray[np.float64], accel: NDArray[np.float64],
+                   V_cell: NDArray[np.float64], R_cell: NDArray[np.float64]
+                   ) -> NDArray[np.float64]:
+    """:meth:`MacroModel.predict` of a batch with per-state cell parameters (B, n)."""
+    from replication.model import predict_step
+
+    sc = model.env_cfg.scenario
+    return predict_step(s, accel, V_cell, R_cell, dt=sc.dt, dx=sc.dx, x0=sc.preheat_length,
+                        v_max=sc.speed_limit, upstream=model.cfg.upstream,
+                        inflow_flow=model._inflow_flow,
+                        count_platoon=model.env_cfg.count_platoon,
+                        empty_speed=model._empty_speed)[0]
+
+
 def predictor_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
                      model_cfg: ModelConfig | None = None,
                      horizons: Sequence[int] = HORIZONS,
@@ -457,18 +471,19 @@ def predictor_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
     kalman = _model(env_cfg, model_cfg, initial_params)
     R0 = _model(env_cfg, model_cfg, None).R_cell
     V0 = float(model_cfg.V0)
-    h_max = max(hs, default=0)
-    preds = {h: np.empty((T - h + 1, S.shape[1])) for h in hs}
+    V_at = np.empty((T, kalman.n_cells))
+    R_at = np.empty((T, kalman.n_cells))
     for k in range(T):
-        frozen = kalman.copy()
-        s = S[k]
-        for j in range(1, min(h_max, T - k) + 1):
-            s = frozen.predict(s, a[k + j - 1])[0]
-            if j in preds:
-                preds[j][k] = s
+        V_at[k], R_at[k] = kalman.V_cell, kalman.R_cell
         final = kalman.params()  # those of the episode's last prediction (final_params)
         kalman.update(S[k + 1])
-    rows = [_horizon_row(h, preds[h], S[np.arange(T - h + 1) + h], R0, V0) for h in hs]
+    rows = []
+    for h in hs:
+        starts = np.arange(T - h + 1)
+        s = S[starts]
+        for j in range(h):
+            s = _predict_cells(kalman, s, a[starts + j], V_at[starts], R_at[starts])
+        rows.append(_horizon_row(h, s, S[starts + h], R0, V0))
     frames.append(pd.DataFrame(rows, columns=cols).assign(predictor="kalman"))
     for name, params in (("kalman_final", final), ("untrained", None)):
         fixed = _model(env_cfg, model_cfg, params)
@@ -656,14 +671,17 @@ def policy_predictor_comparison(env_cfg: EnvConfig, runs: Mapping[str, Path],
                                     stem=run_dir.name)
         params_path = run_dir / "model_params.npz"
         params = dict(np.load(params_path)) if params_path.exists() else None
-        tables = {int(ep): df for ep, df in steps.groupby("episode")}
-        out = compare_predictors(tables, env_cfg, None, horizons, params)
+        tables = {int(ep): df.sort_values("step") for ep, df in steps.groupby("episode")}
         n = env_cfg.scenario.n_cells
+        model = []
         for ep, df in tables.items():
-            df = df.sort_values("step")
             e = one_step_errors(states_from_table(df, n), accels_from_table(df), env_cfg,
                                 initial_params=params)
-            frames["model"].append(e.assign(run=name, episode=ep))
+            e.insert(0, "episode", ep)
+            model.append(e)
+        model_df = pd.concat(model, ignore_index=True)
+        out = compare_predictors(tables, env_cfg, None, horizons, params, errors=model_df)
+        frames["model"].append(model_df.assign(run=name))
         frames["errors"].append(out["errors"].assign(run=name))
         frames["multistep"].append(out["multistep"].assign(run=name))
     if not frames["errors"]:
