@@ -96,6 +96,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
         cols = ["variant", "seeds_done", "seeds_skipped", "last_timeout_step_mean",
                 "timeout_free_step_mean", "early_reward_mean", "final_reward_mean"]
         print(summary[cols].to_string(index=False))
+    if args.evaluate:
+        standing = studies.evaluate_study(study, only)
+        if len(standing):
+            print(standing[["variant", "seeds", "standing_share_mean", "arrived_mean",
+                            "steps_mean"]].to_string(index=False))
     return 0
 
 
@@ -150,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="run only this variant (repeatable)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the runs, their folders, which are finished and the cost")
+    p.add_argument("--evaluate", action="store_true",
+                   help="then drive every finished policy on the evaluation episodes "
+                        "(standing share past 700 m: standing.csv)")
     p.set_defaults(fn=_cmd_study)
 
     args = parser.parse_args(argv)

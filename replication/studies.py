@@ -61,6 +61,9 @@ __all__ = [
     "describe_runs",
     "RUN_COLUMNS",
     "SUMMARY_METRICS",
+    "standing_share",
+    "evaluate_study",
+    "EVAL_COLUMNS",
 ]
 
 PENDING_FIELDS: dict[str, Any] = {"planning_model": "kalman"}
@@ -247,6 +250,19 @@ STUDIES: dict[str, Study] = {
                                {"planning_steps": 5} if algo == "dyna" else {}, env,
                                note=f"{'DQN' if algo == 'dqn' else 'Dyna-Q N = 5'}: {note}")
                        for name, env, note in _SPARSE_REWARDS for algo in ("dqn", "dyna"))),
+    "fuel_mode": Study(
+        name="fuel_mode",
+        question="Does what the fuel term measures change how the policies drive, in "
+                 "particular whether they learn to stand in the two-lane section? DQN and "
+                 "Dyna-Q N = 5 trained with each fuel_mode (assumption A3). (issue 13 item 6; "
+                 "see evaluate_study)",
+        variants=tuple(Variant(f"{algo} {mode}", algo,
+                               {"planning_steps": 5} if algo == "dyna" else {},
+                               {"fuel_mode": mode},
+                               note=f"{'DQN' if algo == 'dqn' else 'Dyna-Q N = 5'}, "
+                                    f"fuel_mode={mode}")
+                       for mode in ("network_mean", "platoon", "vehicles")
+                       for algo in ("dqn", "dyna"))),
 }
 """The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
 profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""
@@ -612,3 +628,110 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
                    title=f"study {study.name}: {study.budget} real steps, seeds "
                          f"{', '.join(map(str, study.seeds))}")
     return summary
+
+
+# --------------------------------------------------------------------------------------
+# Evaluating a study's policies (issue 13 item 6: standing in the two-lane section)
+# --------------------------------------------------------------------------------------
+
+STANDING_FROM_M = 700.0
+"""Where the two-lane section starts (the lane drop), m from the start of the road."""
+STANDING_BELOW_MS = 0.5
+"""A platoon slower than this, m/s, stands."""
+
+
+def standing_share(steps: pd.DataFrame, x_from: float = STANDING_FROM_M,
+                   v_below: float = STANDING_BELOW_MS) -> float:
+    """Share of an episode's steps in which the platoon stands past ``x_from``.
+
+    Args:
+        steps: one episode's per-step table (:func:`replication.rollout.rollout`: columns
+            ``step``, ``x_p`` and ``v_p``; row 0, the initial state, is not a step).
+        x_from: position of the platoon's front from which standing counts, m.
+        v_below: speed below which the platoon stands, m/s.
+    """
+    body = steps[steps["step"] > 0]
+    if body.empty:
+        return math.nan
+    stands = (body["x_p"] >= x_from) & (body["v_p"] < v_below)
+    return float(stands.mean())
+
+
+EVAL_COLUMNS = ["variant", "algo", "seed", "run", "episode", "steps", "arrived", "timed_out",
+                "reward", "fuel", "standing_share", "standing_steps"]
+"""Columns of a study's ``evaluation.csv`` (:func:`evaluate_study`)."""
+
+
+def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
+                   episodes: Sequence[int] | None = None,
+                   out_dir: str | Path | None = None) -> pd.DataFrame:
+    """Drive every finished run's greedy policy on the held-out evaluation episodes.
+
+    Each policy drives the environment it was trained in with the held-out warm-up states
+    (:data:`replication.experiments.EVAL_SEED_OFFSET`), on the base profile's evaluation
+    episodes; the recordings are those of :func:`replication.evaluation.evaluate_controller`
+    (cached under ``data/evaluation/``, so a rerun simulates nothing). Writes into
+    ``out_dir`` (default :func:`study_dir`):
+
+    - ``evaluation.csv``: one row per (run, episode), columns :data:`EVAL_COLUMNS`
+      (``standing_share``: :func:`standing_share`, the share of steps the platoon stands,
+      slower than 0.5 m/s, past 700 m, in the two-lane section);
+    - ``standing.csv``: one row per variant: ``variant``, ``algo``, ``seeds``, and the mean
+      over seeds with a 95 % bootstrap interval (``_mean``, ``_ci_low``, ``_ci_high``) of
+      each run's mean ``standing_share``, ``arrived`` share and ``steps``.
+
+    Returns:
+        The per-variant table.
+    """
+    from replication.evaluation import evaluate_controller
+    from replication.experiments import EVAL_SEED_OFFSET
+    from replication.profiles import get_profile
+    from replication.train import load_policy
+
+    study = get_study(name)
+    eps = list(episodes) if episodes is not None else list(
+        get_profile(study.base_profile).eval_episodes)
+    rows = []
+    for r in study_runs(study, only):
+        if not r.done:
+            continue
+        env = r.cfg.env
+        env = dataclasses.replace(env, scenario=dataclasses.replace(
+            env.scenario, seed=env.scenario.seed + EVAL_SEED_OFFSET))
+        steps = evaluate_controller(env, r.run_dir.name, load_policy(r.run_dir), eps,
+                                    stem=r.run_dir.name)
+        for ep, df in steps.groupby("episode"):
+            df = df.sort_values("step")
+            body = df[df["step"] > 0]
+            share = standing_share(df)
+            rows.append({"variant": r.variant, "algo": r.cfg.algo, "seed": r.seed,
+                         "run": r.run_dir.name, "episode": int(ep), "steps": len(body),
+                         "arrived": bool(body["terminated"].astype(bool).any()),
+                         "timed_out": bool(body["truncated"].astype(bool).any()
+                                           and not body["terminated"].astype(bool).any()),
+                         "reward": float(body["reward"].sum()),
+                         "fuel": float(body["fuel"].sum()),
+                         "standing_share": share,
+                         "standing_steps": int(round(share * len(body)))
+                         if np.isfinite(share) else 0})
+    per_ep = pd.DataFrame(rows, columns=EVAL_COLUMNS)
+    out = Path(out_dir) if out_dir is not None else study_dir(study)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_to_csv(per_ep, out / "evaluation.csv")
+    per_run = (per_ep.assign(arrived=per_ep["arrived"].astype(float))
+               .groupby(["variant", "seed"], sort=False)[["standing_share", "arrived", "steps"]]
+               .mean().reset_index())
+    summary = []
+    for v in study.variants:
+        sub = per_run[per_run["variant"] == v.name]
+        if sub.empty:
+            continue
+        row: dict[str, Any] = {"variant": v.name, "algo": v.algo, "seeds": len(sub),
+                               "episodes": len(eps)}
+        for key in ("standing_share", "arrived", "steps"):
+            mean, lo, hi = bootstrap_ci(sub[key].to_list())
+            row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi})
+        summary.append(row)
+    table = pd.DataFrame(summary)
+    atomic_to_csv(table, out / "standing.csv")
+    return table

@@ -33,6 +33,9 @@ def test_registry_validates_and_shares_runs_between_studies() -> None:
             for s, v in (("planning_steps", "N=5"), ("planning_model", "kalman"),
                          ("reward_density", "dyna default"))}
     assert len(dirs) == 1
+    # a default value given explicitly is the same run as the default
+    assert (studies.study_runs("fuel_mode", only=["dqn network_mean"])[0].run_dir
+            == studies.study_runs("reward_density", only=["dqn default"])[0].run_dir)
     sparse = studies.study_runs("reward_density", only=["dqn no_cell_bonus"])[0].cfg
     assert sparse.env.reward.bonus_cell == 0.0 and sparse.algo == "dqn"
     # another budget or seed is another run
@@ -145,6 +148,14 @@ def test_bootstrap_ci() -> None:
     assert studies.bootstrap_ci([1.0, 2.0, 3.0]) == (mean, lo, hi)  # seeded
 
 
+def test_standing_share() -> None:
+    steps = pd.DataFrame({"step": [0, 1, 2, 3, 4], "x_p": [690.0, 699.0, 705.0, 710.0, 720.0],
+                          "v_p": [0.0, 0.0, 0.2, 3.0, 0.1]})
+    assert studies.standing_share(steps) == 0.5  # steps 2 and 4 of 1-4; row 0 is no step
+    assert studies.standing_share(steps, x_from=0.0) == 0.75
+    assert math.isnan(studies.standing_share(steps.iloc[:1]))
+
+
 def test_cost_estimate_and_cli_dry_run(capsys) -> None:
     from replication.__main__ import main
 
@@ -183,3 +194,9 @@ def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None
     again = studies.run_study(study)
     pd.testing.assert_frame_equal(summary, again)
     assert {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs} == done
+
+    standing = studies.evaluate_study(study, episodes=[0])
+    assert standing["variant"].tolist() == ["dqn", "N=1"]
+    ev = pd.read_csv(studies.study_dir(study) / "evaluation.csv")
+    assert list(ev.columns) == studies.EVAL_COLUMNS and len(ev) == 2
+    assert ev["standing_share"].between(0, 1).all() and (ev["steps"] <= 100).all()
