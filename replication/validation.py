@@ -33,6 +33,11 @@ Open-loop predictions over several steps (:func:`multi_step_errors`) go beyond t
 they show how fast the model drifts when it plans on its own predictions, as Dyna-Q does
 for one step only.
 
+The naive benchmark is persistence, "nothing changes" (:func:`persistence_predict`: the
+cells unchanged, the platoon moved by its own kinematics): :func:`compare_predictors` adds
+it to Table 1 and Fig. 3 and compares the model with it at horizons h = 1, 5, 10, 30
+(:func:`predictor_errors`), on recorded episodes only (no simulation).
+
 :func:`run_validation` caches everything under ``data/validation/<variant>-<hash>/``.
 This module imports SUMO only through :mod:`replication.env` and never imports torch.
 """
