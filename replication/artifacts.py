@@ -61,6 +61,18 @@ TABLES: dict[str, Artifact] = {
                               "Table 1 on the Dyna-Q policies' episodes"),
     "errors_policy": Artifact("errors_policy.csv", "04_evaluation",
                               "one-step prediction errors on the Dyna-Q policies' episodes"),
+    # the model against persistence, on the Krauss episodes (src=krauss) or the Dyna-Q
+    # policies' evaluation episodes (src=policy)
+    "table1_persistence": Artifact("table1_persistence_{src}.csv", "02_model_validation",
+                                   "Table 1 with the persistence predictor"),
+    "errors_persistence": Artifact("errors_persistence_{src}.csv", "02_model_validation",
+                                   "one-step errors of the persistence predictor"),
+    "fig3_summary": Artifact("fig3_summary_{src}.csv", "02_model_validation",
+                             "Fig. 3's curves summarised, with and without the first step"),
+    "predictors": Artifact("predictors_{src}.csv", "02_model_validation",
+                           "model and persistence errors by horizon, pooled"),
+    "predictors_multistep": Artifact("predictors_multistep_{src}.csv", "02_model_validation",
+                                     "model and persistence errors by horizon and episode"),
 }
 """The result tables of ``data/results/<profile>/``."""
 
@@ -73,6 +85,10 @@ FIGURES: dict[str, Artifact] = {
                             "speed prediction error over time (Fig. 3)"),
     "multistep": Artifact("multistep_error.png", "02_model_validation",
                           "open-loop prediction errors by horizon"),
+    "speed_error_predictors": Artifact("fig3_speed_error_predictors.png", "02_model_validation",
+                                       "Fig. 3 with persistence, and without the first step"),
+    "multistep_predictors": Artifact("multistep_predictors.png", "02_model_validation",
+                                     "model against persistence by horizon"),
     "learning_curves": Artifact("fig4_learning_curves.png", "03_training",
                                 "training reward curves (Fig. 4)"),
     "fuel_rate": Artifact("fig5_fuel_rate.png", "04_evaluation", "fuel rate over time (Fig. 5)"),

@@ -35,7 +35,7 @@ from replication.scenario import data_dir
 __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
            "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
-           "RANDOM", "BASELINE", "Aggregates"]
+           "RANDOM", "BASELINE", "Aggregates", "episode_steps"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -530,3 +530,24 @@ class Aggregates:
             df.insert(0, "method", method)
             frames.append(df)
         return pd.concat(frames, ignore_index=True)
+
+
+def episode_steps(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
+                  ev: EvalConfig | None = None, root: Path | None = None) -> pd.DataFrame:
+    """The paper's episodes of ``ctrl``: state 0 and the episode's steps of its window
+    recordings (recorded now if missing), in the layout of :func:`replication.rollout.rollout`
+    with the identity columns and ``episode``.
+
+    Args:
+        cfg: the environment (held-out states for an evaluation).
+        ctrl: who drives.
+        episodes: warm-up state indices.
+        ev: the evaluation settings (default :class:`EvalConfig`).
+        root: output root of the recordings.
+    """
+    ev = ev or EvalConfig()
+    frames = []
+    for path in record_controller(cfg, ctrl, episodes, ev, root):
+        df = pd.read_csv(path)
+        frames.append(df[(df["step"] == 0) | df["in_episode"].astype(bool)])
+    return pd.concat(frames, ignore_index=True)

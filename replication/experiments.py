@@ -32,7 +32,9 @@ EVAL_SEED_OFFSET = 1000
 __all__ = ["EVAL_SEED_OFFSET", "eval_env_config", "env_config", "capacity_sweep",
            "train_configs", "train_all", "run_name", "trained_runs", "results_dir",
            "training_summary", "evaluate_profile", "policy_model_errors", "with_agent",
-           "network_sweep", "evaluation_controllers", "recording"]
+           "network_sweep", "evaluation_controllers", "recording",
+           "evaluation_env_config", "artifacts",
+           "write_predictor_tables"]
 
 
 def env_config(profile: Profile | str, **overrides) -> EnvConfig:
@@ -230,6 +232,13 @@ def _eval_states_config(cfg: EnvConfig, n_states: int) -> EnvConfig:
     return dataclasses.replace(cfg, n_warmup_states=max(cfg.n_warmup_states, n_states))
 
 
+def evaluation_env_config(profile: Profile | str) -> EnvConfig:
+    """The environment of the profile's evaluation: held-out states, ``eval_states`` of them
+    (the recordings of notebook 04 are keyed by it)."""
+    p = get_profile(profile) if isinstance(profile, str) else profile
+    return _eval_states_config(eval_env_config(p), p.eval_states)
+
+
 def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bool = True
                      ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Evaluate every controller (references and trained runs) on the same states.
@@ -388,3 +397,17 @@ def trajectory_panels(profile: Profile | str, runs: dict[str, Path], episode: in
         label = labels.get(name, name.replace("dyna", "Dyna-Q").replace("dqn", "DQN"))
         out[f"({chr(97 + k)}) {label}, state {episode}"] = recording(p, name, episode, runs)
     return out
+
+
+def write_predictor_tables(profile: Profile | str, tables: dict[str, pd.DataFrame], src: str
+                           ) -> None:
+    """Write the tables of :func:`replication.validation.compare_predictors` (or of its
+    policy variant) as the artifacts ``table1_persistence``, ``errors_persistence``,
+    ``fig3_summary``, ``predictors`` and ``predictors_multistep`` of ``src`` (``krauss`` or
+    ``policy``)."""
+    art = artifacts(profile)
+    art.write("table1_persistence", tables["table1"].reset_index(), src=src)
+    art.write("errors_persistence", tables["errors"], src=src)
+    art.write("fig3_summary", tables["fig3"], src=src)
+    art.write("predictors", tables["predictors"], src=src)
+    art.write("predictors_multistep", tables["multistep"], src=src)

@@ -386,4 +386,160 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     ax.set_ylabel("total time spent: reduction vs Krauss (%)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
+
+
+# --------------------------------------------------------------------------------------
+# The model against persistence ("nothing changes", issue 13 item 5)
+# --------------------------------------------------------------------------------------
+
+__all__ += ["plot_speed_error_predictors", "plot_predictor_horizons"]
+
+_PREDICTOR_STYLE = {
+    "kalman": {"label": "model, Kalman-updated online", "color": "tab:blue"},
+    "kalman_final": {"label": "model, Kalman parameters at the episode's end (in-sample)",
+                     "color": "tab:cyan"},
+    "untrained": {"label": "model, untrained parameters", "color": "tab:red"},
+    "persistence": {"label": "persistence: nothing changes", "color": "0.3"},
+}
+
+
+def plot_speed_error_predictors(errors_df: pd.DataFrame | str | Path, path: str | Path
+                                ) -> Path:
+    """Fig. 3 with the persistence curve, with and without the first step.
+
+    Left: every step, in the paper's order (predict, then update: step 1 is predicted with
+    the initial parameters before the filter has seen the episode). Right: the same curves
+    from step 2 on, so that a peak at step 1 does not set the scale.
+
+    Args:
+        errors_df: :func:`replication.validation.one_step_errors` rows together with
+            :func:`replication.validation.persistence_errors` rows (columns ``params``,
+            ``step``, ``speed_abs``; optionally ``episode``), or a CSV path.
+        path: PNG file to write.
+    """
+    df = _read(errors_df)
+    fig = _new_figure(10.0, 3.8)
+    axes = fig.subplots(1, 2, sharey=True)
+    top = max(2.0, float(df["speed_abs"].max()) if len(df) else 0.0)
+    for ax, first, title in ((axes[0], 1, "all steps (predict, then update)"),
+                             (axes[1], 2, "first step left out")):
+        for name in ("kalman", "untrained", "persistence"):
+            sub = df[(df["params"] == name) & (df["step"] >= first)]
+            if sub.empty:
+                continue
+            curve = sub.groupby("step")["speed_abs"].mean()
+            ax.plot(curve.index, curve.to_numpy(), lw=1.3, **_PREDICTOR_STYLE[name])
+        ax.axhline(1.5, ls="--", lw=1.0, color="tab:blue", alpha=0.7,
+                   label="paper: Kalman below 1.5 m/s")
+        ax.axhline(2.0, ls="--", lw=1.0, color="tab:red", alpha=0.7,
+                   label="paper: untrained above 2 m/s")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("time step")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("mean absolute speed error (m/s)")
+    axes[0].set_ylim(0.0, 1.45 * top)
+    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
+    n_ep = df["episode"].nunique() if "episode" in df.columns else 1
+    fig.suptitle("One-step speed prediction error: the model against persistence"
+                 + (f" (mean of {n_ep} episodes)" if n_ep > 1 else ""))
+    return _save(fig, path)
+
+
+def plot_predictor_horizons(predictors: pd.DataFrame | str | Path, path: str | Path) -> Path:
+    """Open-loop error against the horizon for the model and persistence.
+
+    Args:
+        predictors: :func:`replication.validation.pool_predictor_errors` (columns
+            ``predictor``, ``horizon``, ``density_abs``, ``speed_abs``), or its CSV path.
+        path: PNG file to write.
+    """
+    df = _read(predictors)
+    fig = _new_figure(9.0, 3.6)
+    axes = fig.subplots(1, 2)
+    for ax, key, unit, label in ((axes[0], "density_abs", "veh/cell", "density"),
+                                 (axes[1], "speed_abs", "m/s", "speed")):
+        for name, sub in df.groupby("predictor", sort=False):
+            sub = sub.sort_values("horizon")
+            style = _PREDICTOR_STYLE.get(str(name), {"label": str(name), "color": None})
+            ax.plot(sub["horizon"], sub[key], marker="o", lw=1.3,
+                    ls=":" if name == "persistence" else "-", **style)
+        ax.set_xscale("log")
+        hs = sorted(df["horizon"].unique())
+        ax.set_xticks(hs, [str(h) for h in hs])
+        ax.set_xlabel("prediction horizon (steps, open loop)")
+        ax.set_ylabel(f"mean absolute {label} error ({unit})")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Multi-step prediction error: the model against persistence")
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Studies (issue 13): Sutton and Barto's Fig. 8.2
+# --------------------------------------------------------------------------------------
+
+__all__ += ["plot_study"]
+
+
+def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | Path,
+               path: str | Path, x: str = "", title: str = "") -> Path:
+    """A study's learning curves and its steps to timeout-free, in the style of Sutton and
+    Barto's Fig. 8.2.
+
+    Left: episode reward (10-episode rolling mean, mean over seeds, min-max band) against
+    real steps, one curve per variant. Right: the real steps until the runs stop timing
+    out, mean over seeds with the 95 % bootstrap interval, against ``x`` (e.g.
+    ``planning_steps``) or per variant: ``last_timeout_step`` (the end of the last timed-out
+    episode) and, where defined, ``timeout_free_step`` (rolling mean reward above -3000).
+
+    Args:
+        curves: a study's ``curves.csv`` (columns ``variant``, ``step``, ``mean``, ``min``,
+            ``max``) or the table.
+        summary: a study's ``summary.csv`` (columns ``variant``, ``M_mean``, ``M_ci_low``,
+            ``M_ci_high`` for M in ``last_timeout_step``, ``timeout_free_step``; and the
+            ``x`` column if given).
+        path: PNG file to write.
+        x: summary column for the right panel's x axis; empty: one position per variant.
+        title: figure title.
+    """
+    c = _read(curves)
+    s = _read(summary)
+    s = s[s.get("seeds_done", pd.Series(1, index=s.index)) > 0] if len(s) else s
+    fig = _new_figure(11.0, 4.0)
+    ax_l, ax_r = fig.subplots(1, 2)
+    for name, sub in c.groupby("variant", sort=False):
+        line = ax_l.plot(sub["step"], sub["mean"], lw=1.2, label=str(name))[0]
+        ax_l.fill_between(sub["step"], sub["min"], sub["max"], color=line.get_color(),
+                          alpha=0.12)
+    ax_l.axhline(-3000.0, color="k", ls="--", lw=0.8, label="timeout (-3000)")
+    ax_l.set_xlabel("real steps")
+    ax_l.set_ylabel("episode reward (rolling mean of 10)")
+    ax_l.grid(alpha=0.3)
+    ax_l.legend(fontsize=7, ncol=2)
+    pos = s[x].to_numpy(dtype=float) if x and x in s.columns else np.arange(len(s), dtype=float)
+    for key, label, off, marker in (("last_timeout_step", "end of the last timed-out episode",
+                                     -0.08, "o"),
+                                    ("timeout_free_step", "rolling mean reward stays > -3000",
+                                     0.08, "s")):
+        if f"{key}_mean" not in s.columns:
+            continue
+        mean = s[f"{key}_mean"].to_numpy(dtype=float)
+        lo = mean - s[f"{key}_ci_low"].to_numpy(dtype=float)
+        hi = s[f"{key}_ci_high"].to_numpy(dtype=float) - mean
+        spread = float(np.ptp(pos)) / 8 if x and x in s.columns and len(pos) > 1 else 1.0
+        shift = pos + off * spread
+        ax_r.errorbar(shift, mean, yerr=np.vstack([lo, hi]), fmt=marker + "-" if x else marker,
+                      capsize=3, lw=1.0, label=label)
+    if x and x in s.columns:
+        ax_r.set_xlabel(x)
+    else:
+        ax_r.set_xticks(pos, s["variant"].astype(str).tolist(), rotation=20, ha="right",
+                        fontsize=7)
+    ax_r.set_ylabel("real steps to timeout-free\n(mean, 95 % CI over seeds)")
+    ax_r.set_ylim(bottom=0.0)
+    ax_r.grid(alpha=0.3)
+    ax_r.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
     return _save(fig, path)

@@ -553,8 +553,8 @@ def row_f5(ctx: Context) -> Row | None:
     if _finite(dy, "fuel_rate_mean_diff"):
         why = (f"k(v) lies between 0.99 and 1.49 L/s, so the rate moves little: Dyna-Q's mean "
                f"rate differs from Krauss's by "
-               f"{100 * dy['fuel_rate_mean_diff'] / kr['fuel_rate_mean_mean']:+.1f} %, and the totals differ through the episode's length (R-fuel "
-               f"decomposed)")
+               f"{100 * dy['fuel_rate_mean_diff'] / kr['fuel_rate_mean_mean']:+.1f} %, and the "
+               f"totals differ through the episode's length (R-fuel decomposed)")
     return Row(id="F5", paper=_paper("F5"), why=why,
                ours=f"below at {100 * share:.0f} % of the steps at which at least {half} "
                     f"of the episodes of both still run{extra}",
