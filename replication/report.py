@@ -333,6 +333,82 @@ def row_f3(ctx: Context) -> Row:
                rests_on="M5", figure=ctx.figure("speed_error"))
 
 
+def _src(ctx: Context) -> tuple[str, str]:
+    """Which episodes the model rows use: the Dyna-Q policies' if evaluated, else Krauss's."""
+    if "dyna" in ctx.algos and ctx.art.has("predictors", src="policy"):
+        return "policy", "the Dyna-Q policies' evaluation episodes"
+    return "krauss", "the Krauss-driven platoon"
+
+
+def row_t1_persistence(ctx: Context) -> Row | None:
+    """T1 vs persistence: at which horizon, if any, the model beats "nothing changes"."""
+    if not ctx.art.has("predictors", src="krauss"):
+        return None
+    src, label = _src(ctx)
+    pr = ctx.read("predictors", src=src)
+    kal = pr[pr["predictor"] == "kalman"].sort_values("horizon")
+    if kal.empty:
+        return None
+    first = {q: next((int(h) for h, r in zip(kal["horizon"], kal[f"{q}_vs_persistence"],
+                                             strict=True) if r < 1.0), None)
+             for q in ("density", "speed")}
+    h1 = kal.iloc[0]
+    ratios = "; ".join(f"h = {int(h)}: density {d:.2f}, speed {v:.2f}" for h, d, v in
+                       zip(kal["horizon"], kal["density_vs_persistence"],
+                           kal["speed_vs_persistence"], strict=True))
+
+    def when(q: str) -> str:
+        return f"from h = {first[q]}" if first[q] is not None else "at no horizon"
+
+    unt = pr[pr["predictor"] == "untrained"]
+    unt_txt = ""
+    if len(unt):
+        best = unt[["density_vs_persistence", "speed_vs_persistence"]].min()
+        unt_txt = (f"; untrained parameters: best ratios density {best.iloc[0]:.2f}, speed "
+                   f"{best.iloc[1]:.2f}")
+    return Row(id="T1 vs persistence", paper="(not in the paper: Table 1 has no naive "
+                                             "predictor)",
+               ours=f"one step on {label}: model {h1['density_abs']:.3f} veh/cell and "
+                    f"{h1['speed_abs']:.3f} m/s against persistence (s(k+1) = s(k)) "
+                    f"{h1['density_abs'] / h1['density_vs_persistence']:.3f} and "
+                    f"{h1['speed_abs'] / h1['speed_vs_persistence']:.3f}; Kalman error over "
+                    f"persistence's by open-loop horizon: {ratios}{unt_txt}",
+               verdict=f"the model beats persistence on density {when('density')}, on speed "
+                       f"{when('speed')}",
+               rule="the first horizon at which the Kalman-updated model's mean absolute "
+                    "error is below persistence's",
+               rests_on="M4-M7, docs/validation.md", figure=ctx.figure("multistep_predictors"),
+               why="one step ahead the cells barely change, so predicting no change is hard to "
+                   "beat; the model's first-order dynamics pay off only over several steps, "
+                   "which is what Dyna-Q's one-step planning never uses")
+
+
+def row_f3_first_step(ctx: Context) -> Row | None:
+    """F3's peak: how much of the Kalman curve's maximum is its first, un-updated step."""
+    if not ctx.art.has("fig3_summary", src="krauss"):
+        return None
+    f3 = ctx.read("fig3_summary", src="krauss").set_index(["params", "steps"])
+    try:
+        allk, rest = f3.loc[("kalman", "all")], f3.loc[("kalman", "from step 2")]
+    except KeyError:
+        return None
+    thr = float(allk["threshold"])
+    return Row(id="F3 first step", paper=_paper("F3"),
+               ours=f"on the Krauss-driven platoon, the paper's order (predict, then update): "
+                    f"Kalman max {allk['speed_max']:.2f} m/s at step "
+                    f"{int(allk['speed_max_step'])}, above {thr:g} m/s at "
+                    f"{100 * allk['share_above_threshold']:.1f} % of the steps; without the "
+                    f"first step: max {rest['speed_max']:.2f} m/s (step "
+                    f"{int(rest['speed_max_step'])}), mean {rest['speed_mean']:.2f} m/s",
+               verdict=("the only step above the threshold is the first"
+                        if allk["speed_max"] >= thr > rest["speed_max"] else
+                        "no step is above the threshold" if allk["speed_max"] < thr else
+                        "steps after the first are above the threshold too"),
+               rule=f"the Kalman curve's maximum with and without step 1, against {thr:g} m/s",
+               rests_on="M5", figure=ctx.figure("speed_error_predictors"),
+               why="step 1 is predicted with the initial V and R, before the first update")
+
+
 def _timeout_free(tr: pd.DataFrame) -> tuple[list[str], dict[str, np.ndarray]]:
     parts, free = [], {}
     for algo in ("dyna", "dqn"):
@@ -867,7 +943,8 @@ def row_behaviour(ctx: Context) -> Row | None:
 
 
 ROWS: list[Callable[[Context], Row | None]] = [
-    row_t1_density, row_t1_speed, row_f3, row_f4, row_r_reward, row_r_fuel,
+    row_t1_density, row_t1_speed, row_t1_persistence, row_f3, row_f3_first_step, row_f4,
+    row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
     row_n_sweep, row_behaviour,
