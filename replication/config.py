@@ -15,6 +15,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
+import typing
 from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
 
@@ -33,6 +35,8 @@ __all__ = [
     "to_dict",
     "from_dict",
     "to_json",
+    "normalise_field",
+    "field_owner",
 ]
 
 T = TypeVar("T")
@@ -40,6 +44,117 @@ T = TypeVar("T")
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and its allowed range."""
+
+
+# --------------------------------------------------------------------------------------
+# Types: every field is checked and normalised before its range is (one path for the CLI,
+# gymnasium.make keywords, notebook parameters and config JSON)
+# --------------------------------------------------------------------------------------
+
+
+def _is_bool(value: Any) -> bool:
+    """True for ``bool`` and numpy's bool scalar (which is no ``numbers.Number``)."""
+    t = type(value)
+    return isinstance(value, bool) or (t.__module__ == "numpy" and t.__name__ in ("bool_", "bool"))
+
+
+def _shown(value: Any) -> str:
+    return f"{value!r} (type {type(value).__name__})"
+
+
+def _as_float(name: str, value: Any) -> float:
+    if _is_bool(value) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{name} must be a number, got {_shown(value)}")
+    try:
+        out = float(value)
+    except (OverflowError, ValueError, TypeError):
+        raise ConfigError(f"{name} must be a finite number, got {_shown(value)}") from None
+    if not math.isfinite(out):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    return out
+
+
+def _as_int(name: str, value: Any) -> int:
+    if not _is_bool(value) and isinstance(value, numbers.Integral):
+        return int(value)
+    if not _is_bool(value) and isinstance(value, numbers.Real):
+        f = _as_float(name, value)
+        if f.is_integer():
+            return int(f)
+    raise ConfigError(f"{name} must be an integer, got {_shown(value)}")
+
+
+def _normalise(name: str, hint: Any, value: Any) -> Any:
+    """``value`` as the canonical instance of type ``hint``, or :class:`ConfigError`.
+
+    Numbers are normalised (3600 -> 3600.0 in a float field, 400.0 -> 400 in an int field,
+    numpy scalars to Python numbers), so that equal values give equal configs and hashes;
+    bools are only bools, strings only strings, tuples come from lists or tuples, and a
+    nested config must be an instance of its class.
+    """
+    if hint is bool:
+        if _is_bool(value):
+            return bool(value)
+        raise ConfigError(f"{name} must be a bool (true or false), got {_shown(value)}")
+    if hint is float:
+        return _as_float(name, value)
+    if hint is int:
+        return _as_int(name, value)
+    if hint is str:
+        if isinstance(value, str):
+            return str(value)
+        raise ConfigError(f"{name} must be a string, got {_shown(value)}")
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            kind, n = args[0], None
+        else:
+            kind, n = args[0], len(args)
+        what = f"a list of {n if n is not None else 'one or more'} " \
+               f"{'integers' if kind is int else 'numbers'}"
+        if isinstance(value, (list, tuple)) and (n is None or len(value) == n):
+            return tuple(_normalise(f"{name}[{i}]", kind, v) for i, v in enumerate(value))
+        raise ConfigError(f"{name} must be {what}, got {_shown(value)}")
+    if dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        raise ConfigError(f"{name} is a nested config ({hint.__name__}) and must be one, "
+                          f"got {_shown(value)}; set its fields by name instead "
+                          f"(e.g. {next(iter(f.name for f in fields(hint)))}=...)")
+    raise TypeError(f"no normalisation for the type {hint!r} of {name}")  # pragma: no cover
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
+
+
+def normalise_field(cls: type, name: str, value: Any) -> Any:
+    """``value`` checked and normalised for field ``name`` of config class ``cls``.
+
+    Raises:
+        ConfigError: unknown field or a value of the wrong type (the range is checked when
+            the config is built).
+    """
+    hints = _hints(cls)
+    if name not in hints or name not in {f.name for f in fields(cls)}:
+        raise ConfigError(f"unknown {cls.__name__} field {name!r}; allowed: "
+                          f"{', '.join(sorted(f.name for f in fields(cls)))}")
+    return _normalise(name, hints[name], value)
+
+
+def _normalise_all(cfg: Any) -> None:
+    """Replace every field of the frozen ``cfg`` by its normalised value (see above)."""
+    hints = _hints(type(cfg))
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        out = _normalise(f.name, hints[f.name], value)
+        if out is not value:
+            object.__setattr__(cfg, f.name, out)
 
 
 def _check(name: str, value: float, lo: float | None = None, hi: float | None = None,
@@ -156,6 +271,8 @@ class ScenarioConfig:
     """Seed of SUMO's random number generator (driver imperfection, departures)."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
+        _check_choice("variant", self.variant, tuple(VARIANTS))
         for name in ("preheat_length", "main_length", "bottleneck_length"):
             _check(name, getattr(self, name), 0.0, 100_000.0, lo_open=True, unit="m")
         _check_int("preheat_lanes", self.preheat_lanes, 1, 8)
@@ -313,6 +430,7 @@ class RewardConfig:
     """r_acc = -acc_weight * a^2 with a the commanded acceleration in m/s^2."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
         _check_choice("fuel_mode", self.fuel_mode, FUEL_MODES)
         for name in ("fuel_weight", "bonus_cell", "bonus_end", "timeout_base", "timeout_per_m",
                      "acc_weight"):
@@ -351,6 +469,7 @@ class EnvConfig:
     ``reset`` draws one; episodes differ by the state drawn."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
         _check_int("a_min", self.a_min, -int(self.scenario.platoon_decel), 0)
         _check_int("a_max", self.a_max, 0, int(self.scenario.platoon_accel))
         if self.a_max <= self.a_min:
@@ -392,6 +511,8 @@ class EnvConfig:
         own_names = {f.name for f in fields(cls)}
         scen, rew, own = {}, {}, {}
         for key, value in kwargs.items():
+            if key in ("scenario", "reward"):
+                _normalise(key, _hints(cls)[key], value)  # a nested config, not a scalar
             if key in own_names:
                 own[key] = value
             elif key in scen_names:
@@ -446,6 +567,7 @@ class ModelConfig:
     """Clip of the estimated R after each update, veh/cell."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
         _check_int("cells_per_segment", self.cells_per_segment, 1, 1000)
         _check("V0", self.V0, 0.0, 70.0, lo_open=True, unit="m/s")
         _check("R0_per_lane", self.R0_per_lane, 0.0, 100.0, lo_open=True, unit="veh/cell/lane")
@@ -501,6 +623,7 @@ class AgentConfig:
     """Use the Double-DQN target (not in the paper; off by default)."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
         if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1
                                   for h in self.hidden):
             raise ConfigError(f"hidden must be a non-empty tuple of positive ints, got "
@@ -547,6 +670,7 @@ class TrainConfig:
     """The macroscopic model (used by ``dyna``)."""
 
     def __post_init__(self) -> None:
+        _normalise_all(self)
         _check_choice("algo", self.algo, ("dqn", "dyna"))
         _check_int("total_steps", self.total_steps, 1)
         _check_int("seed", self.seed, 0, 2**31 - 1)
@@ -588,17 +712,39 @@ _NESTED: dict[tuple[str, str], type] = {
 
 
 def from_dict(cls: type[T], data: dict[str, Any]) -> T:
-    """Inverse of :func:`to_dict`: rebuild (and so re-validate) a config dataclass."""
+    """Inverse of :func:`to_dict`: rebuild (and so re-validate) a config dataclass.
+
+    Lists become tuples only in tuple fields; every value is type-checked (a JSON ``"false"``
+    is no bool, a number is no nested config).
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"a {cls.__name__} must be a JSON object (a dict), got "
+                          f"{_shown(data)}")
     values: dict[str, Any] = {}
     for key, value in data.items():
         sub = _NESTED.get((cls.__name__, key))
         if sub is not None and isinstance(value, dict):
             values[key] = from_dict(sub, value)
-        elif isinstance(value, list):
-            values[key] = tuple(value)
         else:
             values[key] = value
     return _construct(cls, values)
+
+
+def field_owner(name: str) -> type:
+    """The config class a flat environment or agent field name belongs to.
+
+    EnvConfig's own fields first, then ScenarioConfig, RewardConfig and AgentConfig (the
+    routing of :meth:`EnvConfig.from_kwargs`, plus the agent's fields).
+
+    Raises:
+        ConfigError: a name that is no field of any of them.
+    """
+    for cls in (EnvConfig, ScenarioConfig, RewardConfig, AgentConfig):
+        if name in {f.name for f in fields(cls)}:
+            return cls
+    allowed = sorted({f.name for c in (EnvConfig, ScenarioConfig, RewardConfig, AgentConfig)
+                      for f in fields(c)})
+    raise ConfigError(f"unknown parameter {name!r}; allowed: {', '.join(allowed)}")
 
 
 def config_hash(cfg: Any, length: int = 12) -> str:
