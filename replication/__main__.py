@@ -11,27 +11,23 @@ from replication.config import ConfigError
 __all__ = ["main"]
 
 
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    """``["inflow=3000", "depart_lane=free"]`` -> typed overrides (JSON values where valid)."""
-    import json
+def _parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
+    """``["inflow=3000", "depart_lane=free"]`` -> typed overrides (see replication.params)."""
+    from replication.params import parse_sets
 
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"--set takes key=value, got {item!r}")
-        key, value = item.split("=", 1)
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
+    return parse_sets(items, flag)
+
+
+def _env(args: argparse.Namespace):
+    from replication.params import env_config
+
+    return env_config(args.variant, _parse_sets(args.set))
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from replication.config import EnvConfig
     from replication.scenario import build_scenario
 
-    cfg = EnvConfig.from_kwargs(variant=args.variant, **_parse_sets(args.set))
+    cfg = _env(args)
     files = build_scenario(cfg.scenario, cfg.time_limit)
     print(files.sumocfg)
     return 0
@@ -39,9 +35,8 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
     from replication.baseline import load_baseline
-    from replication.config import EnvConfig
 
-    cfg = EnvConfig.from_kwargs(variant=args.variant, **_parse_sets(args.set))
+    cfg = _env(args)
     df = load_baseline(cfg, list(range(args.episodes)))
     summary = df.groupby("episode").agg(steps=("step", "max"), reward=("reward", "sum"),
                                         fuel=("fuel", "sum"))
@@ -52,14 +47,12 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from replication.config import AgentConfig, EnvConfig, TrainConfig
+    from replication.config import TrainConfig
+    from replication.params import agent_config
     from replication.train import run_training
 
-    env = EnvConfig.from_kwargs(variant=args.variant, **_parse_sets(args.set))
-    try:
-        agent = AgentConfig(**_parse_sets(args.agent))
-    except TypeError as exc:
-        raise ConfigError(f"unknown agent parameter: {exc}") from exc
+    env = _env(args)
+    agent = agent_config(_parse_sets(args.agent, "--agent"))
     cfg = TrainConfig(algo=args.algo, seed=args.seed, total_steps=args.steps, env=env,
                       agent=agent)
     if args.checkpoint_every:
@@ -75,48 +68,89 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         reproduce(args.profile, only=args.only or None, n_workers=args.workers,
                   backend=args.backend, ray_address=args.ray_address,
-                  env_overrides=_parse_sets(args.set), agent_overrides=_parse_sets(args.agent))
+                  env_overrides=_parse_sets(args.set),
+                  agent_overrides=_parse_sets(args.agent, "--agent"))
     except NotebookFailed as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``error: ...``, exit status 2) and defaults in --help."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
+
+def _count(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that are the user's to fix: reported in one line, exit status 2."""
+    from replication.runfolder import RunFolderError
+    from replication.simslot import SimulationInUseError
+    from replication.train import ConfigMismatchError, TrainingDiverged
+
+    return (ConfigError, ConfigMismatchError, RunFolderError, SimulationInUseError,
+            TrainingDiverged)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m replication``."""
-    parser = argparse.ArgumentParser(prog="python -m replication", description=__doc__)
-    sub = parser.add_subparsers(dest="cmd", required=True)
+    import shlex
+
+    from replication.reproduce import resolve_data_paths
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _Parser(prog="python -m replication", description=__doc__)
+    sub = parser.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    sets = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeatable)"
 
     p = sub.add_parser("scenario", help="build the SUMO scenario and print its .sumocfg path")
     p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any scenario/env/reward field, e.g. --set inflow=3000")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
     p.set_defaults(fn=_cmd_scenario)
 
     p = sub.add_parser("baseline", help="record the Krauss-driven platoon")
-    p.add_argument("--variant", default="calibrated")
-    p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
+    p.add_argument("--episodes", type=_count, default=2, help="episodes (warm-up states 0..N-1)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
     p.set_defaults(fn=_cmd_baseline)
 
     p = sub.add_parser("train", help="train one agent (resumes an interrupted run)")
-    p.add_argument("--algo", choices=("dqn", "dyna"), default="dyna")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=200_000)
-    p.add_argument("--checkpoint-every", type=int, default=0)
-    p.add_argument("--variant", default="calibrated")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--algo", choices=("dqn", "dyna"), default="dyna", help="algorithm")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed")
+    p.add_argument("--steps", type=_count, default=200_000, help="real environment steps")
+    p.add_argument("--checkpoint-every", type=int, default=0,
+                   help="steps between checkpoints (0: TrainConfig's default, 10000)")
+    p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
     p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
-                   help="AgentConfig field, e.g. --agent planning_steps=10")
-    p.add_argument("--no-progress", action="store_true")
+                   help="AgentConfig field, e.g. --agent planning_steps=10 (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("reproduce", help="run every notebook with papermill")
-    p.add_argument("--profile", choices=("quick", "short", "paper"), default="quick")
+    p.add_argument("--profile", choices=("quick", "short", "paper"), default="quick",
+                   help="budget of the reproduction")
     p.add_argument("--only", action="append", default=[], metavar="NN",
                    help="run only notebooks starting with this prefix (repeatable)")
-    p.add_argument("--workers", type=int, default=1, help="parallel training processes")
-    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--workers", type=_count, default=1, help="parallel training processes")
+    p.add_argument("--backend", choices=("process", "ray"), default="process",
+                   help="where training runs")
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: local)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="environment field for every notebook, e.g. --set inflow=3300")
@@ -125,11 +159,16 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(fn=_cmd_reproduce)
 
     args = parser.parse_args(argv)
+    resolve_data_paths()  # a relative REPLICATION_DATA means the same folder everywhere
     try:
         return int(args.fn(args))
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except _user_errors() as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; finished work is kept, resume with: python -m replication "
+              f"{shlex.join(argv)}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -93,19 +93,19 @@ def get_profile(name: str, env_overrides: dict[str, object] | None = None,
     """
     import dataclasses
 
-    from replication.config import AgentConfig, EnvConfig
+    from replication.params import agent_config, env_config, normalise_overrides
 
-    if name not in PROFILES:
+    if not isinstance(name, str) or name not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(map(repr, PROFILES))}; got {name!r}")
     base = PROFILES[name]
+    # typed and normalised (3300 -> 3300.0), so that the study's key does not depend on
+    # how its numbers are written
+    env_overrides = normalise_overrides(env_overrides, "env")
+    agent_overrides = normalise_overrides(agent_overrides, "agent")
     if not env_overrides and not agent_overrides:
         return base
-    env = tuple(sorted({**dict(base.env), **(env_overrides or {})}.items()))
-    agent = tuple(sorted({**dict(base.agent), **(agent_overrides or {})}.items()))
-    fields = dict(env)
-    EnvConfig.from_kwargs(variant=fields.pop("variant", base.variant), **fields)  # validate now
-    try:
-        AgentConfig(**dict(agent))
-    except TypeError as exc:
-        raise ConfigError(f"unknown agent parameter: {exc}") from exc
+    env = tuple(sorted({**dict(base.env), **env_overrides}.items()))
+    agent = tuple(sorted({**dict(base.agent), **agent_overrides}.items()))
+    env_config(base.variant, dict(env))  # validate the ranges now, before anything runs
+    agent_config(dict(agent))
     return dataclasses.replace(base, env=env, agent=agent, custom=True)

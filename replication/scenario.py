@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from replication.config import ScenarioConfig, config_hash, to_json
+from replication.io import umask
 
 __all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "build_scenario",
            "edge_offsets", "sumo_binary", "data_dir", "figures_dir", "sim_end_time"]
@@ -209,6 +210,7 @@ def build_scenario(cfg: ScenarioConfig, time_limit: float = 400.0,
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=root))
     try:
+        os.chmod(tmp, 0o777 & ~umask())  # a plain mkdir's permissions, not mkdtemp's 0700
         _write_sources(cfg, tmp, time_limit)
         _netconvert(tmp)
         _write_sumocfg(cfg, tmp, time_limit)

@@ -10,7 +10,14 @@ A run folder holds
   ``checkpoint_every`` real steps;
 - ``policy.pt``: the final greedy policy, ``model_params.npz`` (Dyna-Q: the Kalman-estimated
   V and R at the end), and ``done.json``: the completion marker, after which the checkpoint
-  (about 80 MB with a full replay memory) is deleted.
+  (about 80 MB with a full replay memory) is deleted;
+- ``manifest.json``: hashes of the checkpoint and of the finished run's files, checked on
+  resume and reuse, and ``.lock``, held by the one process that writes the folder
+  (:mod:`replication.runfolder`).
+
+Training stops with :class:`TrainingDiverged` when a loss or a network or model parameter
+is not finite (checked at every episode end, before any checkpoint or completion marker is
+written), so a diverged run is never stored as finished.
 
 Reproducibility: ``torch.manual_seed(seed)``, the agent's own numpy Generator seeded with
 ``seed``, and episode ``k`` (0-based) reset with ``env.reset(seed=episode_seed(seed, k))``.
@@ -23,6 +30,7 @@ cut by the budget is not written to ``metrics.csv``.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -36,11 +44,20 @@ import pandas as pd
 
 from replication.config import TrainConfig, config_hash, to_dict, to_json
 from replication.io import atomic_write_text
+from replication.runfolder import (
+    RunFolderError,
+    check_finished,
+    load_checkpoint,
+    record_finished,
+    run_lock,
+    save_checkpoint,
+)
 
 __all__ = [
     "METRIC_COLUMNS",
     "INFO_KEYS",
     "ConfigMismatchError",
+    "TrainingDiverged",
     "default_run_dir",
     "episode_seed",
     "run_training",
@@ -60,11 +77,41 @@ INFO_KEYS = ("r_fc", "r_bonus", "r_ot", "r_acc", "fuel")
 """Per-step ``info`` entries summed over each episode."""
 
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: loaded with weights_only=True (numpy arrays as tensors)
 
 
 class ConfigMismatchError(ValueError):
     """A run folder already holds a run of a different configuration."""
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss or parameter: the run stops, nothing is marked finished."""
+
+
+def _check_finite(agent: Any, loss: float, step: int, episode: int, run_dir: Path) -> None:
+    """Raise :class:`TrainingDiverged` on an infinite loss or a non-finite parameter."""
+    bad = None
+    if math.isinf(loss):
+        bad = f"the TD loss is {loss}"
+    for name in ("q_net", "target_net"):
+        net = getattr(agent, name, None)
+        if bad is None and net is not None and hasattr(net, "named_parameters"):
+            for pname, param in net.named_parameters():
+                if not bool(param.detach().isfinite().all()):
+                    bad = f"parameter {name}.{pname} is not finite"
+                    break
+    model = getattr(agent, "model", None)
+    if bad is None and model is not None and hasattr(model, "params"):
+        for pname, value in model.params().items():
+            if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
+                bad = f"model parameter {pname} is not finite"
+                break
+    if bad is not None:
+        raise TrainingDiverged(
+            f"training diverged at step {step} (episode {episode}): {bad}; the run in "
+            f"{run_dir} is not marked finished and its last checkpoint is kept; a smaller "
+            f"learning rate (--agent lr=...) or gradient clip (--agent grad_clip=...) is a "
+            f"new run")
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
@@ -96,7 +143,11 @@ def _check_config(run_dir: Path, cfg: TrainConfig) -> bool:
     if not path.exists():
         atomic_write_text(path, to_json(cfg))
         return False
-    saved = _flatten(json.loads(path.read_text()))
+    try:
+        saved = _flatten(json.loads(path.read_text()))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RunFolderError(f"{path} is not valid JSON ({exc}); the folder is damaged: "
+                             f"delete {run_dir} to start the run over") from None
     wanted = _flatten(to_dict(cfg))
     diff = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
     if diff:
@@ -165,16 +216,43 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
 
     Raises:
         ConfigMismatchError: the folder holds a run of another config.
+        RunLockedError: another process is writing the folder.
+        ManifestMismatchError: a checkpoint or a finished run's file differs from its
+            recorded hash (the message names the file and what to do).
+        TrainingDiverged: a non-finite loss or parameter.
     """
-    from tqdm.auto import tqdm
-
-    from replication.agents.dqn import linear_epsilon, load_state, save_state, seed_torch
-
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
-    _check_config(run_dir, cfg)
     if (run_dir / "done.json").exists():
-        return run_dir
+        return _reuse(run_dir, cfg)
+    with run_lock(run_dir):
+        if (run_dir / "done.json").exists():  # finished by the lock's previous holder
+            return _reuse(run_dir, cfg)
+        return _train(cfg, run_dir, env_fn, model_fn, progress)
+
+
+def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
+    """A finished run: check its files (or adopt a legacy run's), then its config."""
+    checked = check_finished(run_dir)
+    _check_config(run_dir, cfg)
+    if not checked:  # legacy: no manifest yet; the files must load, then they are recorded
+        try:
+            json.loads((run_dir / "done.json").read_text())
+            load_policy(run_dir, check=False)
+        except Exception as exc:  # noqa: BLE001 - named below
+            raise RunFolderError(f"the finished run in {run_dir} has a damaged file ({exc}); "
+                                 f"delete the folder to retrain it") from None
+        record_finished(run_dir)
+    return run_dir
+
+
+def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: Callable | None,
+           progress: bool) -> Path:
+    from tqdm.auto import tqdm
+
+    from replication.agents.dqn import linear_epsilon, seed_torch
+
+    _check_config(run_dir, cfg)
 
     if env_fn is None:
         from replication.env import PlatoonEnv
@@ -192,14 +270,16 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
         rows: list[dict[str, Any]] = []
         step, episode, elapsed_before = 0, 0, 0.0
         if ckpt_path.exists():
-            ckpt = load_state(ckpt_path)
-            if ckpt.get("version") != CHECKPOINT_VERSION or ckpt.get("config") != to_json(cfg):
+            ckpt = load_checkpoint(ckpt_path)
+            if (not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION
+                    or ckpt.get("config") != to_json(cfg)):
                 raise ConfigMismatchError(f"{ckpt_path} was written by another config or "
                                           f"version of the runner; delete it to start over")
             agent.load_state_dict(ckpt["agent"])
             rows = list(ckpt["metrics"])
             step, episode = int(ckpt["step"]), int(ckpt["episode"])
             elapsed_before = float(ckpt["wall_time"])
+            _check_finite(agent, 0.0, step, episode, run_dir)
         _write_metrics(metrics_path, rows)  # drops rows written after the checkpoint
         every = cfg.checkpoint_every
         next_ckpt = (step // every + 1) * every
@@ -217,6 +297,8 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
                 action = agent.act(obs, step)
                 obs_next, r, terminated, truncated, info = env.step(action)
                 out = agent.observe(obs, action, float(r), obs_next, bool(terminated), step)
+                if math.isinf(out["loss"]):
+                    _check_finite(agent, out["loss"], step, episode, run_dir)
                 if not math.isnan(out["loss"]):
                     losses.append(out["loss"])
                 ep_reward += float(r)
@@ -230,6 +312,7 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
                 bar.update(1)
                 if terminated or truncated:
                     break
+            _check_finite(agent, 0.0, step, episode, run_dir)
             if not (terminated or truncated):
                 break  # budget reached mid-episode: the partial episode is not logged
             row = {"episode": episode, "step": step, "reward": ep_reward,
@@ -243,9 +326,10 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
             episode += 1
             bar.set_postfix(ep=episode, reward=f"{ep_reward:.1f}", refresh=False)
             if step >= next_ckpt and step < cfg.total_steps:
-                save_state({"version": CHECKPOINT_VERSION, "config": to_json(cfg),
-                            "agent": agent.state_dict(), "metrics": rows, "step": step,
-                            "episode": episode, "wall_time": row["wall_time"]}, ckpt_path)
+                save_checkpoint({"version": CHECKPOINT_VERSION, "config": to_json(cfg),
+                                 "agent": agent.state_dict(), "metrics": rows, "step": step,
+                                 "episode": episode, "wall_time": row["wall_time"]},
+                                ckpt_path)
                 next_ckpt = (step // every + 1) * every
     finally:
         if bar is not None:
@@ -260,9 +344,11 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
         np.savez(tmp, **{k: np.asarray(v) for k, v in model.params().items()})
         os.replace(tmp, run_dir / "model_params.npz")
     wall = elapsed_before + time.perf_counter() - t0
-    atomic_write_text(run_dir / "done.json", json.dumps(
-        {"steps": step, "episodes": episode, "wall_time": wall,
-         "config_hash": config_hash(cfg)}, indent=2))
+    done = json.dumps({"steps": step, "episodes": episode, "wall_time": wall,
+                       "config_hash": config_hash(cfg)}, indent=2)
+    # the manifest records done.json before it is written: done.json marks a complete folder
+    record_finished(run_dir, {"done.json": hashlib.sha256(done.encode()).hexdigest()})
+    atomic_write_text(run_dir / "done.json", done)
     ckpt_path.unlink(missing_ok=True)  # the finished run is complete without it (~80 MB)
     return run_dir
 
@@ -272,11 +358,25 @@ def load_metrics(run_dir: str | Path) -> pd.DataFrame:
     return pd.read_csv(Path(run_dir) / "metrics.csv")
 
 
-def load_policy(run_dir: str | Path) -> Callable[[np.ndarray], int]:
-    """The final greedy policy of a finished run, as ``obs -> action``."""
+def load_policy(run_dir: str | Path, check: bool = True) -> Callable[[np.ndarray], int]:
+    """The final greedy policy of a finished run, as ``obs -> action``.
+
+    Args:
+        run_dir: the run folder.
+        check: check the run's files against its manifest first (a run without one is
+            checked and recorded as in :func:`run_training`'s reuse).
+
+    Raises:
+        FileNotFoundError: the run is not finished.
+        ManifestMismatchError: a file differs from its recorded hash.
+    """
     from replication.agents.dqn import load_greedy_policy
 
     path = Path(run_dir) / "policy.pt"
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist: the run in {run_dir} is not finished")
+    if check and (Path(run_dir) / "done.json").exists() and not check_finished(Path(run_dir)):
+        policy = load_greedy_policy(path)
+        record_finished(Path(run_dir))  # legacy run: loads, so its files are recorded
+        return policy
     return load_greedy_policy(path)

@@ -282,10 +282,11 @@ def test_resume_after_interrupt_matches_uninterrupted(tmp_path, algo):
     partial = load_metrics(run)
     assert 300 <= partial["step"].iloc[-1] <= 417
 
-    # a new run folder holding only the checkpoint (and config) resumes the same way
+    # a new run folder holding only the checkpoint (with its manifest and config) resumes the
+    # same way
     fresh = tmp_path / "fresh"
     fresh.mkdir()
-    for name in ("config.json", "checkpoint.pt"):
+    for name in ("config.json", "checkpoint.pt", "manifest.json"):
         shutil.copy(run / name, fresh / name)
 
     same_metrics(run_toy(cfg, run), ref)
