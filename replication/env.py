@@ -21,6 +21,7 @@ from replication.cells import bin_cells
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
 from replication.reward import reward
 from replication.scenario import ScenarioFiles, build_scenario
+from replication.simslot import bind
 from replication.sumo_sim import Simulation, SumoError
 
 __all__ = ["PlatoonEnv", "make_env", "obs_bounds"]
@@ -102,6 +103,9 @@ class PlatoonEnv(gym.Env):
     def __init__(self, config: EnvConfig | None = None, variant: str = "calibrated",
                  **kwargs: Any) -> None:
         super().__init__()
+        if config is not None and not isinstance(config, EnvConfig):
+            raise ConfigError(f"config must be an EnvConfig or None, got {config!r} (type "
+                              f"{type(config).__name__}); pass fields by name instead")
         if config is None or kwargs:
             config = EnvConfig.from_kwargs(variant=variant, base=config, **kwargs)
         self.config = config
@@ -159,15 +163,18 @@ class PlatoonEnv(gym.Env):
         """
         super().reset(seed=seed)
         if options and "warmup_index" in options:
-            index = int(options["warmup_index"])
-            if not 0 <= index < self.config.n_warmup_states:
-                raise ConfigError(f"warmup_index must be in [0, {self.config.n_warmup_states - 1}]"
-                                  f", got {index}")
+            index = options["warmup_index"]
+            if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or \
+                    not 0 <= index < self.config.n_warmup_states:
+                raise ConfigError(f"warmup_index must be an integer in "
+                                  f"[0, {self.config.n_warmup_states - 1}], got {index!r}")
+            index = int(index)
         else:
             index = int(self.np_random.integers(self.config.n_warmup_states))
         path = self.warmup_state(index)
         if self._sim is None:
             self._sim = Simulation(self.files, self.config.scenario)
+            bind(self._sim, self)  # one open PlatoonEnv per process (replication.simslot)
         sim = self._sim
         try:
             sim.load_state(path)  # starts SUMO, or reloads the running one, from the state

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from replication.config import ScenarioConfig
 from replication.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
+from replication.simslot import check_free
 
 __all__ = ["Simulation", "SumoError", "Snapshot", "SPEED_MODE_SAFE"]
 
@@ -92,6 +93,7 @@ class Simulation:
             args += ["--seed", str(int(seed))]
         if state is not None:
             args += ["--load-state", str(state)]
+        check_free(self, _ACTIVE)  # one open owner per process (replication.simslot)
         reuse = bool(_ACTIVE) and _ACTIVE[-1].running
         for other in list(_ACTIVE):
             if other is not self:

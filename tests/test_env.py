@@ -96,7 +96,8 @@ def test_actions_and_episode_end(env: PlatoonEnv) -> None:
         env.step(4)
 
 
-def test_truncation_penalty() -> None:
+def test_truncation_penalty(env: PlatoonEnv) -> None:
+    env.close()  # one open environment per process: the module's is reopened by its next reset
     e = PlatoonEnv(variant="paper", time_limit=5, n_warmup_states=1)
     try:
         e.reset(seed=0)
@@ -129,7 +130,8 @@ def test_sumo_error_surfaces_and_env_recovers(env: PlatoonEnv) -> None:
     env.step(4)
 
 
-def test_krauss_control_ignores_actions() -> None:
+def test_krauss_control_ignores_actions(env: PlatoonEnv) -> None:
+    env.close()  # one open environment per process
     cfg = EnvConfig.from_kwargs(variant="paper", platoon_control="krauss", time_limit=20,
                                 n_warmup_states=1)
     e = PlatoonEnv(cfg)
