@@ -71,7 +71,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                   env_overrides=_parse_sets(args.set),
                   agent_overrides=_parse_sets(args.agent, "--agent"))
     except NotebookFailed as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     return 0
 
@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     import shlex
 
     from replication.reproduce import resolve_data_paths
+    from replication.sumo_sim import SumoError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _Parser(prog="python -m replication", description=__doc__)
@@ -165,6 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     except _user_errors() as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except SumoError as exc:  # SUMO's own message, in one line
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished work is kept, resume with: python -m replication "
               f"{shlex.join(argv)}", file=sys.stderr)

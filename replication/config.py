@@ -120,10 +120,12 @@ def _normalise(name: str, hint: Any, value: Any) -> Any:
             return value
         raise ConfigError(f"{name} is a nested config ({hint.__name__}) and must be one, "
                           f"got {_shown(value)}; set its fields by name instead "
-                          f"(e.g. {next(iter(f.name for f in fields(hint)))}=...)")
+                          f"(e.g. {_EXAMPLE.get(hint.__name__, fields(hint)[0].name)}=...)")
     raise TypeError(f"no normalisation for the type {hint!r} of {name}")  # pragma: no cover
 
 
+_EXAMPLE = {"ScenarioConfig": "inflow", "RewardConfig": "fuel_mode", "EnvConfig": "time_limit",
+            "AgentConfig": "lr", "ModelConfig": "V0"}
 _HINTS: dict[type, dict[str, Any]] = {}
 
 

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
+from replication.config import ConfigError
 from replication.io import atomic_write_json
 from replication.profiles import get_profile
 from replication.scenario import data_dir
 
-__all__ = ["notebooks_dir", "list_notebooks", "reproduce", "NotebookFailed"]
+__all__ = ["notebooks_dir", "list_notebooks", "reproduce", "resolve_data_paths",
+           "NotebookFailed"]
 
 
 class NotebookFailed(RuntimeError):
@@ -20,6 +23,19 @@ class NotebookFailed(RuntimeError):
 def notebooks_dir() -> Path:
     """The repository's ``notebooks/`` folder."""
     return Path(__file__).resolve().parent.parent / "notebooks"
+
+
+def resolve_data_paths() -> None:
+    """Make relative ``REPLICATION_DATA`` / ``REPLICATION_FIGURES`` absolute, once.
+
+    The notebooks run with their own folder as working directory, so a relative path would
+    name another folder there; resolved against the caller's directory before they start,
+    every notebook and worker process sees the same folders.
+    """
+    for var in ("REPLICATION_DATA", "REPLICATION_FIGURES"):
+        value = os.environ.get(var)
+        if value and not os.path.isabs(value):
+            os.environ[var] = str(Path(value).resolve())
 
 
 def list_notebooks(folder: Path | None = None) -> list[Path]:
@@ -57,16 +73,23 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     import papermill as pm
 
     p = get_profile(profile, env_overrides, agent_overrides)  # validate before anything runs
-    if n_workers < 1:
-        raise ValueError(f"n_workers must be >= 1, got {n_workers}")
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
+        raise ConfigError(f"n_workers must be an integer >= 1, got {n_workers!r}")
     if backend not in ("process", "ray"):
-        raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+        raise ConfigError(f"backend must be 'process' or 'ray', got {backend!r}")
+    notebooks = list_notebooks(folder)
+    if only:
+        unmatched = [o for o in only if not any(nb.name.startswith(o) for nb in notebooks)]
+        if unmatched:
+            raise ConfigError(f"--only {', '.join(map(repr, unmatched))} matches no notebook; "
+                              f"the notebooks are {', '.join(nb.name for nb in notebooks)}")
+    resolve_data_paths()
     out_dir = out_dir or notebooks_dir() / "executed" / p.key
     out_dir.mkdir(parents=True, exist_ok=True)
     timings_path = data_dir() / "results" / p.key / "timings.json"
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
     done = []
-    for nb in list_notebooks(folder):
+    for nb in notebooks:
         if only and not any(nb.name.startswith(prefix) for prefix in only):
             continue
         out = out_dir / nb.name
@@ -87,8 +110,9 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
             pm.execute_notebook(str(nb), str(out), parameters=params,
                                 kernel_name=kernel, cwd=str(nb.parent), progress_bar=False)
         except pm.PapermillExecutionError as exc:
+            evalue = " ".join(str(exc.evalue).split())  # one line
             raise NotebookFailed(f"notebook {nb.name} failed in cell {exc.exec_count} "
-                                 f"(index {exc.cell_index}): {exc.ename}: {exc.evalue}; "
+                                 f"(index {exc.cell_index}): {exc.ename}: {evalue}; "
                                  f"executed copy: {out}") from exc
         timings[nb.name] = time.time() - t0
         atomic_write_json(timings_path, timings)
