@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from replication.caches import warmup_ok, write_warmup_hash
 from replication.cells import bin_cells
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
 from replication.reward import reward
@@ -139,7 +140,7 @@ class PlatoonEnv(gym.Env):
         """
         sc = self.config.scenario
         path = self.files.folder / "warmup" / f"state-seed{sc.seed + index}.xml.gz"
-        if not path.exists():
+        if not warmup_ok(path):  # missing, or damaged and deleted (replication.caches)
             arg = json.dumps({"scenario": to_dict(sc), "time_limit": self.config.time_limit,
                               "folder": str(self.files.folder.parent), "seed": sc.seed + index,
                               "path": str(path)})
@@ -274,6 +275,7 @@ def _warmup_main(arg: str) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.parent / f".tmp-{os.getpid()}-{path.name}"
         sim.save_state(tmp)
+        write_warmup_hash(tmp, path)  # first the hash, then the state it describes
         os.replace(tmp, path)  # atomic: a cached state is complete or absent
     finally:
         sim.close()

@@ -23,6 +23,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from replication.caches import record_scenario, scenario_ok
 from replication.config import ScenarioConfig, config_hash, to_json
 from replication.io import umask
 
@@ -205,7 +206,7 @@ def build_scenario(cfg: ScenarioConfig, time_limit: float = 400.0,
     files = ScenarioFiles(folder=folder, sumocfg=folder / "road.sumocfg",
                           net=folder / "road.net.xml", routes=folder / "road.rou.xml",
                           config_json=folder / "scenario.json")
-    if files.config_json.exists() and files.sumocfg.exists():
+    if scenario_ok(folder, to_json(cfg)):  # complete, undamaged (hashes.json) and this config
         return files
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=root))
@@ -215,6 +216,13 @@ def build_scenario(cfg: ScenarioConfig, time_limit: float = 400.0,
         _netconvert(tmp)
         _write_sumocfg(cfg, tmp, time_limit)
         (tmp / "scenario.json").write_text(to_json(cfg))
+        record_scenario(tmp)
+        if folder.exists():  # damaged: set aside (its warm-up states are checked on their own)
+            if (folder / "warmup").is_dir():
+                os.replace(folder / "warmup", tmp / "warmup")
+            aside = root / f".damaged-{folder.name}-{os.getpid()}"
+            os.replace(folder, aside)
+            shutil.rmtree(aside, ignore_errors=True)
         try:
             os.replace(tmp, folder)  # atomic: a folder is complete or absent
         except OSError:  # another process built it first

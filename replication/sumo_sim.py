@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from replication.caches import sumo_error_text, sumo_messages
 from replication.config import ScenarioConfig
 from replication.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
 from replication.simslot import check_free
@@ -99,15 +100,22 @@ class Simulation:
             if other is not self:
                 other.running = False
                 _ACTIVE.remove(other)
-        try:
-            if reuse:
-                ls.load(args)
-            else:
-                ls.start([sumo_binary("sumo"), *args])
-        except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
+        failure: Exception | None = None
+        with sumo_messages() as said:  # libsumo's exception only says "Process Error"
+            try:
+                if reuse:
+                    ls.load(args)
+                else:
+                    ls.start([sumo_binary("sumo"), *args])
+            except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
+                failure = exc
+        if failure is not None:
             self.running = True
             self.close()
-            raise SumoError(f"SUMO failed to start: {exc}") from exc
+            raise SumoError(f"SUMO failed to start {self.files.sumocfg}"
+                            f"{' from ' + str(state) if state is not None else ''}: "
+                            f"{sumo_error_text(said['text']) or 'SUMO gave no message'} "
+                            f"(libsumo: {failure})") from failure
         self.running = True
         self.platoon_arrived = False
         self._speed_mode_set = False
