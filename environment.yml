@@ -17,6 +17,7 @@ dependencies:
   - tqdm>=4.66
   - pytest>=8
   - ruff>=0.5
+  - hypothesis>=6.100
   - pip:
       - torch==2.13.0
       - gymnasium>=1.0

@@ -176,7 +176,7 @@ def _check(name: str, value: float, lo: float | None = None, hi: float | None = 
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
+    if not isinstance(value, str) or value not in choices:
         raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
 
 
@@ -393,7 +393,7 @@ def scenario_variant(name: str = "calibrated", **overrides: Any) -> ScenarioConf
     Raises:
         ConfigError: unknown variant name or invalid field.
     """
-    if name not in VARIANTS:
+    if not isinstance(name, str) or name not in VARIANTS:
         raise ConfigError(f"variant must be one of {', '.join(map(repr, VARIANTS))}; got {name!r}")
     values = {**VARIANTS[name], **overrides, "variant": name}
     return _construct(ScenarioConfig, values)
