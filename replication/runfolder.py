@@ -34,6 +34,7 @@ from replication.io import atomic_write_text
 
 __all__ = ["RunFolderError", "RunLockedError", "ManifestMismatchError", "MANIFEST",
            "FINISHED_FILES", "run_lock", "sha256_file", "read_manifest", "check_finished",
+           "check_unfinished",
            "record_finished", "save_checkpoint", "load_checkpoint"]
 
 MANIFEST = "manifest.json"
@@ -160,6 +161,22 @@ def check_finished(run_dir: Path) -> bool:
             raise ManifestMismatchError(f"{path} does not match the hash in {MANIFEST} (the "
                                         f"file is corrupt or was changed); {_fix(run_dir, name)}")
     return True
+
+
+def check_unfinished(run_dir: Path) -> None:
+    """Refuse to train in a folder whose manifest records a finished run but lacks done.json.
+
+    (A kill between the manifest and done.json leaves the checkpoint, which resumes.)
+
+    Raises:
+        ManifestMismatchError: done.json was deleted from a finished run.
+    """
+    run_dir = Path(run_dir)
+    manifest = read_manifest(run_dir)
+    if (manifest and isinstance(manifest.get("files"), dict)
+            and not (run_dir / "checkpoint.pt").exists()):
+        raise ManifestMismatchError(f"{run_dir / 'done.json'} is missing (its manifest lists "
+                                    f"it: the run is finished); {_fix(run_dir, 'done.json')}")
 
 
 def record_finished(run_dir: Path, extra: dict[str, str] | None = None) -> None:

@@ -47,6 +47,7 @@ from replication.io import atomic_write_text
 from replication.runfolder import (
     RunFolderError,
     check_finished,
+    check_unfinished,
     load_checkpoint,
     record_finished,
     run_lock,
@@ -253,6 +254,7 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
     from replication.agents.dqn import linear_epsilon, seed_torch
 
     _check_config(run_dir, cfg)
+    check_unfinished(run_dir)
 
     if env_fn is None:
         from replication.env import PlatoonEnv
