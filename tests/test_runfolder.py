@@ -178,7 +178,7 @@ def test_legacy_finished_run_without_manifest_is_reused_and_recorded(tmp_path) -
     src = next(p for p in COMMITTED if p.name.startswith("dqn-"))
     run = tmp_path / src.name
     shutil.copytree(src, run)
-    assert not (run / MANIFEST).exists()
+    (run / MANIFEST).unlink(missing_ok=True)  # as committed before manifests existed
     cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
     before = {p.name: p.read_bytes() for p in run.iterdir()}
     assert run_training(cfg, run, env_fn=make_failing_env, progress=False) == run  # no training
