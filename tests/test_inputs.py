@@ -132,6 +132,9 @@ def test_flat_keywords_and_gymnasium_make_are_typed() -> None:
     try:
         assert e.unwrapped.config.scenario.inflow == 3000.0
         assert e.unwrapped.config.count_platoon is True
+        for index in ("1", 1.0, True, 99):  # checked before SUMO starts
+            with pytest.raises(ConfigError, match="warmup_index must be an integer in"):
+                e.reset(options={"warmup_index": index})
     finally:
         e.close()
 

@@ -463,5 +463,5 @@ def save_state(obj: Any, path: str | Path) -> None:
 
 
 def load_state(path: str | Path) -> Any:
-    """Load a file written by :func:`save_state` (a local, trusted checkpoint)."""
-    return torch.load(path, map_location="cpu", weights_only=False)
+    """Load a file written by :func:`save_state`, without unpickling arbitrary objects."""
+    return torch.load(path, map_location="cpu", weights_only=True)
