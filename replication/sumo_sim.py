@@ -1,7 +1,8 @@
 """The one module that imports libsumo: a thin wrapper over one SUMO simulation.
 
-libsumo runs one simulation per process (a second ``start`` silently replaces the first),
-so a :class:`Simulation` owns the process's libsumo; parallel runs use processes.
+libsumo runs one simulation per process (a second ``start`` would silently replace the
+first), so a :class:`Simulation` owns the process's libsumo, and starting one while another
+is open raises :class:`replication.simslot.SimulationInUseError`; parallel runs use processes.
 
 SUMO errors surface as :class:`SumoError` carrying SUMO's own message; after one the
 simulation is closed and can be started again.
