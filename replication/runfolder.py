@@ -233,6 +233,12 @@ def _from_safe(obj: Any) -> Any:
     return obj
 
 
+def _accepted(manifest: dict[str, Any]) -> list[str]:
+    """The checkpoint hashes a manifest accepts (a list of hex strings; anything else: none)."""
+    value = manifest.get("checkpoint")
+    return [h for h in value if isinstance(h, str)] if isinstance(value, list) else []
+
+
 def save_checkpoint(obj: Any, path: Path) -> None:
     """Write ``obj`` to ``path`` atomically, its hash recorded in the folder's manifest first."""
     import torch
@@ -245,7 +251,7 @@ def save_checkpoint(obj: Any, path: Path) -> None:
         os.fsync(f.fileno())
     digest = sha256_file(tmp)
     manifest = read_manifest(path.parent) or {}
-    current = [h for h in manifest.get("checkpoint", [])[:1] if path.exists()]
+    current = [h for h in _accepted(manifest)[:1] if path.exists()]
     manifest["checkpoint"] = [digest, *current]  # either file is accepted until the swap
     _write_manifest(path.parent, manifest)
     os.replace(tmp, path)
@@ -265,8 +271,7 @@ def load_checkpoint(path: Path) -> Any:
     path = Path(path)
     fix = (f"delete {path} to restart the run from its first step (or delete the folder "
            f"{path.parent})")
-    manifest = read_manifest(path.parent) or {}
-    accepted = manifest.get("checkpoint") or []
+    accepted = _accepted(read_manifest(path.parent) or {})
     if not accepted:
         raise ManifestMismatchError(f"{path} has no hash in {path.parent / MANIFEST} (written "
                                     f"by an older version, or the manifest was lost); {fix}")

@@ -267,6 +267,7 @@ def _make_huge(env_cfg=None):
     return _HugeRewardEnv()
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 @pytest.mark.parametrize("algo", ["dqn", "dyna"])
 def test_non_finite_loss_stops_training_and_nothing_is_finished(tmp_path, algo) -> None:
     run = tmp_path / "run"
