@@ -201,6 +201,17 @@ def test_committed_policies_load_safely(run: Path) -> None:
     assert 0 <= policy(obs) < 9
 
 
+def test_damaged_manifest_is_named(tmp_path) -> None:
+    cfg = _cfg(steps=200)
+    run = _train(cfg, tmp_path / "run")
+    (run / MANIFEST).write_text('{"files": ')
+    with pytest.raises(RunFolderError, match=r"manifest\.json is damaged.*delete it"):
+        run_training(cfg, run, env_fn=make_failing_env, progress=False)
+    (run / MANIFEST).unlink()  # as told: the finished run's manifest is rebuilt on next use
+    run_training(cfg, run, env_fn=make_failing_env, progress=False)
+    assert json.loads((run / MANIFEST).read_text())["files"]
+
+
 def test_damaged_config_json_is_named(tmp_path) -> None:
     cfg = _cfg(steps=600)
     run = tmp_path / "run"
