@@ -3,7 +3,9 @@
 Each field carries one docstring and, where the paper gives a value, the paper's value
 as its default with the section it comes from. Every config validates itself on
 construction and raises :class:`ConfigError` (a ``ValueError``) naming the field and
-its allowed range before any simulation starts. ``to_json``/``from_json`` round-trip a
+its allowed range before any simulation starts: first each field's type (bools only bools,
+tuples from lists, numpy scalars as Python numbers, nested configs only as instances; numbers
+normalised, so ``3600`` and ``3600.0`` give the same config and hash), then its range. ``to_json``/``from_json`` round-trip a
 config, and ``config_hash`` keys caches of generated files and run folders.
 
 Imports point one way: this module imports nothing from the rest of the package.
