@@ -5,8 +5,9 @@ as its default with the section it comes from. Every config validates itself on
 construction and raises :class:`ConfigError` (a ``ValueError``) naming the field and
 its allowed range before any simulation starts: first each field's type (bools only bools,
 tuples from lists, numpy scalars as Python numbers, nested configs only as instances; numbers
-normalised, so ``3600`` and ``3600.0`` give the same config and hash), then its range. ``to_json``/``from_json`` round-trip a
-config, and ``config_hash`` keys caches of generated files and run folders.
+normalised, so ``3600`` and ``3600.0`` give the same config and hash), then its range.
+``to_json``/``from_json`` round-trip a config, and ``config_hash`` keys caches of generated
+files and run folders.
 
 Imports point one way: this module imports nothing from the rest of the package.
 """
