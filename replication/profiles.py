@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from replication.config import ConfigError, EvalConfig
+from replication.config import ConfigError, EvalConfig, normalise_field
 
 __all__ = ["Profile", "PROFILES", "get_profile"]
 
@@ -66,6 +66,9 @@ class Profile:
         return f"{self.name}-{hashlib.sha256(blob.encode()).hexdigest()[:8]}"
 
 
+_EVAL_NAMES = frozenset(f.name for f in fields(EvalConfig))
+"""Fields of :class:`EvalConfig`: overrides by these names change the evaluation."""
+
 PROFILES: dict[str, Profile] = {
     "quick": Profile(name="quick", variant="calibrated", seeds=(0,), train_steps=3_000,
                      checkpoint_every=1_000, eval_episodes=(0, 1),
@@ -110,31 +113,31 @@ def get_profile(name: str, env_overrides: dict[str, object] | None = None,
     """
     import dataclasses
 
-    from replication.config import AgentConfig, EnvConfig
+    from replication.params import agent_config, env_config, normalise_overrides
 
-    if name not in PROFILES:
+    if not isinstance(name, str) or name not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(map(repr, PROFILES))}; got {name!r}")
     base = PROFILES[name]
-    if not env_overrides and not agent_overrides:
+    # typed and normalised (3300 -> 3300.0), so that the study's key does not depend on
+    # how its numbers are written
+    eval_over: dict[str, object] = {}
+    if isinstance(env_overrides, dict):  # the evaluation's fields travel with --set too
+        env_overrides = dict(env_overrides)
+        eval_over = {k: env_overrides.pop(k) for k in list(env_overrides)
+                     if k in _EVAL_NAMES or k == "eval_states"}
+        eval_over = {k: v if k == "eval_states" else normalise_field(EvalConfig, k, v)
+                     for k, v in eval_over.items()}
+    env_overrides = normalise_overrides(env_overrides, "env")
+    agent_overrides = normalise_overrides(agent_overrides, "agent")
+    if not env_overrides and not agent_overrides and not eval_over:
         _check_evaluation(base)
         return base
-    eval_names = {f.name for f in fields(EvalConfig)}
-    env_over = {k: v for k, v in (env_overrides or {}).items() if k not in eval_names}
-    eval_over = {k: v for k, v in (env_overrides or {}).items() if k in eval_names}
-    if "eval_states" in env_over:
-        eval_over["eval_states"] = env_over.pop("eval_states")
+    env_over = env_overrides
     env = tuple(sorted({**dict(base.env), **env_over}.items()))
-    agent = tuple(sorted({**dict(base.agent), **(agent_overrides or {})}.items()))
-    fields_ = dict(env)
-    EnvConfig.from_kwargs(variant=fields_.pop("variant", base.variant), **fields_)  # validate now
-    try:
-        AgentConfig(**dict(agent))
-    except TypeError as exc:
-        raise ConfigError(f"unknown agent parameter: {exc}") from exc
+    agent = tuple(sorted({**dict(base.agent), **agent_overrides}.items()))
+    env_config(base.variant, dict(env))  # validate the ranges now, before anything runs
+    agent_config(dict(agent))
     states = eval_over.pop("eval_states", base.eval_states)
-    for key in ("references", "sweep_inflows"):
-        if key in eval_over and isinstance(eval_over[key], list):
-            eval_over[key] = tuple(eval_over[key])
     evaluation = dataclasses.replace(base.evaluation, **eval_over)
     p = dataclasses.replace(base, env=env, agent=agent, custom=True, eval_states=states,
                             evaluation=evaluation)

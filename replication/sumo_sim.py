@@ -1,7 +1,8 @@
 """The one module that imports libsumo: a thin wrapper over one SUMO simulation.
 
-libsumo runs one simulation per process (a second ``start`` silently replaces the first),
-so a :class:`Simulation` owns the process's libsumo; parallel runs use processes.
+libsumo runs one simulation per process (a second ``start`` would silently replace the
+first), so a :class:`Simulation` owns the process's libsumo, and starting one while another
+is open raises :class:`replication.simslot.SimulationInUseError`; parallel runs use processes.
 
 SUMO errors surface as :class:`SumoError` carrying SUMO's own message; after one the
 simulation is closed and can be started again.
@@ -15,8 +16,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from replication.caches import sumo_error_text, sumo_messages
 from replication.config import ScenarioConfig
 from replication.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
+from replication.simslot import check_free
 
 __all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "SPEED_MODE_SAFE"]
 
@@ -116,20 +119,28 @@ class Simulation:
             args += ["--seed", str(int(seed))]
         if state is not None:
             args += ["--load-state", str(state)]
+        check_free(self, _ACTIVE)  # one open owner per process (replication.simslot)
         reuse = bool(_ACTIVE) and _ACTIVE[-1].running
         for other in list(_ACTIVE):
             if other is not self:
                 other.running = False
                 _ACTIVE.remove(other)
-        try:
-            if reuse:
-                ls.load(args)
-            else:
-                ls.start([sumo_binary("sumo"), *args])
-        except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
+        failure: Exception | None = None
+        with sumo_messages() as said:  # libsumo's exception only says "Process Error"
+            try:
+                if reuse:
+                    ls.load(args)
+                else:
+                    ls.start([sumo_binary("sumo"), *args])
+            except Exception as exc:  # libsumo raises its own TraCIException / FatalTraCIError
+                failure = exc
+        if failure is not None:
             self.running = True
             self.close()
-            raise SumoError(f"SUMO failed to start: {exc}") from exc
+            raise SumoError(f"SUMO failed to start {self.files.sumocfg}"
+                            f"{' from ' + str(state) if state is not None else ''}: "
+                            f"{sumo_error_text(said['text']) or 'SUMO gave no message'} "
+                            f"(libsumo: {failure})") from failure
         self.running = True
         self.platoon_arrived = False
         self._speed_mode_set = False
