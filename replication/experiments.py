@@ -40,7 +40,7 @@ __all__ = ["EVAL_SEED_OFFSET", "eval_env_config", "env_config", "capacity_sweep"
 def env_config(profile: Profile | str, **overrides) -> EnvConfig:
     """The environment of a profile (its scenario variant and its ``env`` overrides), with
     optional further field overrides."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     fields = {**dict(p.env), **overrides}
     return EnvConfig.from_kwargs(variant=fields.pop("variant", p.variant), **fields)
 
@@ -55,7 +55,7 @@ def eval_env_config(profile: Profile | str) -> EnvConfig:
 def sweep_scenario(profile: Profile | str, variant: str) -> ScenarioConfig:
     """The scenario of ``variant`` with the profile's other overrides (the diagram draws
     both variants, so a ``variant`` override does not apply to it)."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     fields = {k: v for k, v in p.env if k != "variant"}
     return EnvConfig.from_kwargs(variant=variant, **fields).scenario
 
@@ -69,7 +69,7 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     """
     from replication.calibration import inflow_sweep
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     frames = []
     for v in variants:
         cfg = sweep_scenario(p, v)
@@ -88,7 +88,7 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
 
 def train_configs(profile: Profile | str, env: EnvConfig | None = None) -> list[TrainConfig]:
     """One TrainConfig per (algorithm, seed) of the profile."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     env = env or env_config(p)
     agent = AgentConfig(**dict(p.agent))
     return [TrainConfig(algo=a, seed=s, total_steps=p.train_steps,
@@ -115,7 +115,7 @@ def train_all(profile: Profile | str, n_workers: int = 1, backend: str = "proces
 
     cfgs = train_configs(profile)
     dirs = run_many(cfgs, n_workers=n_workers, backend=backend, ray_address=ray_address)
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     index = {run_name(c): str(d) for c, d in zip(cfgs, dirs, strict=True)}
     atomic_write_text(data_dir() / "runs" / f"index-{p.key}.json",
                       pd.Series(index).to_json(indent=2))
@@ -147,7 +147,7 @@ def figures_dir(profile: Profile | str) -> Path:
     so that a smaller or changed run never overwrites them."""
     from replication.scenario import figures_dir as root
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     path = root() if p.key == "paper" else root() / p.key
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -156,7 +156,7 @@ def figures_dir(profile: Profile | str) -> Path:
 def artifacts(profile: Profile | str) -> Artifacts:
     """The profile's result tables and figures by name (:class:`replication.artifacts.Artifacts`);
     its results folder exists and holds ``profile.json``."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     results_dir(p)
     return Artifacts.of(p.key)
 
@@ -165,7 +165,7 @@ def results_dir(profile: Profile | str) -> Path:
     """``data/results/<profile key>/``: the small tables the report is built from (the key
     is the profile's name, plus a hash when it carries overrides), with ``profile.json``
     describing the profile and its overrides."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     path = data_dir() / "results" / p.key
     path.mkdir(parents=True, exist_ok=True)
     desc = {**dataclasses.asdict(p), "key": p.key}
@@ -193,7 +193,7 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
     from replication.analysis import curves_over_seeds, timeout_free_step
     from replication.train import load_metrics
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     rows, by_algo = [], {}
     for name, d in runs.items():
         m = load_metrics(d)
@@ -223,7 +223,7 @@ def evaluation_controllers(profile: Profile | str, runs: dict[str, Path]) -> lis
     """The references of the profile's evaluation (Krauss first) and every trained run."""
     from replication.evaluation import reference_controllers, trained_controllers
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     return reference_controllers(p.evaluation) + trained_controllers(runs)
 
 
@@ -235,7 +235,7 @@ def _eval_states_config(cfg: EnvConfig, n_states: int) -> EnvConfig:
 def evaluation_env_config(profile: Profile | str) -> EnvConfig:
     """The environment of the profile's evaluation: held-out states, ``eval_states`` of them
     (the recordings of notebook 04 are keyed by it)."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     return _eval_states_config(eval_env_config(p), p.eval_states)
 
 
@@ -258,7 +258,7 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
     """
     from replication.evaluation import Aggregates, evaluate, fuel_reduction, summarise
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     ev = p.evaluation
     if held_out:
         cfg, episodes = eval_env_config(p), list(range(p.eval_states))
@@ -293,7 +293,7 @@ def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame
     """
     from replication.evaluation import evaluate, fuel_reduction, summarise
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     ev = p.evaluation
     base = _eval_states_config(eval_env_config(p), p.eval_states)
     ctrls = evaluation_controllers(p, runs)
@@ -324,7 +324,7 @@ def recording(profile: Profile | str, controller: str, episode: int,
     figure); recorded now if missing."""
     from replication.evaluation import record_controller
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     ctrl = next(c for c in evaluation_controllers(p, runs or {}) if c.name == controller)
     cfg = _eval_states_config(eval_env_config(p), p.eval_states)
     return pd.read_csv(record_controller(cfg, ctrl, [episode], p.evaluation)[0])
@@ -345,7 +345,7 @@ def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str
     from replication.rollout import states_from_table
     from replication.validation import accels_from_table, one_step_errors, table1
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     cfg = _eval_states_config(eval_env_config(p), p.eval_states)
     episodes = list(range(min(len(p.eval_episodes), p.eval_states)))
     frames = []
@@ -373,7 +373,7 @@ def mean_density_panels(profile: Profile | str, methods: tuple[str, ...] = ("kra
                         ) -> dict[str, pd.DataFrame]:
     """Fig. 6 over every held-out state: title -> mean density (window step x cell) of each
     method, from ``density_mean.csv``."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     dens = artifacts(p).read("density_mean")
     labels = {"krauss": "Krauss", "dyna": "Dyna-Q", "dqn": "DQN"}
     out = {}
@@ -390,7 +390,7 @@ def trajectory_panels(profile: Profile | str, runs: dict[str, Path], episode: in
                       ) -> dict[str, pd.DataFrame]:
     """Recordings of Krauss, a Dyna-Q and a DQN policy on the same held-out state, for the
     trajectory figure (title -> recording)."""
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     labels = {"krauss": "Krauss"}
     out = {}
     for k, name in enumerate(n for n in names if n == "krauss" or n in runs):

@@ -97,12 +97,13 @@ seeds and hyperparameters with a quarter of its budget (50k steps, about an hour
 ``paper``: Sec. 4.4's budget (200k steps x 3 seeds x both algorithms)."""
 
 
-def get_profile(name: str, env_overrides: dict[str, object] | None = None,
+def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = None,
                 agent_overrides: dict[str, object] | None = None) -> Profile:
     """The profile called ``name``, optionally with environment and agent field overrides.
 
     Args:
-        name: ``quick``, ``short`` or ``paper``.
+        name: ``quick``, ``short`` or ``paper``; a :class:`Profile` is returned as it is
+            (with no overrides), so every function can take either.
         env_overrides: EnvConfig / ScenarioConfig / RewardConfig fields, e.g.
             ``{"inflow": 3300, "bottleneck_lanes": 1}``.
         agent_overrides: AgentConfig fields, e.g. ``{"planning_steps": 10}``.
@@ -115,6 +116,11 @@ def get_profile(name: str, env_overrides: dict[str, object] | None = None,
 
     from replication.params import agent_config, env_config, normalise_overrides
 
+    if isinstance(name, Profile):
+        if env_overrides or agent_overrides:
+            raise ConfigError("overrides go with a profile's name, not with a Profile object "
+                              f"(got {name.key!r} and overrides)")
+        return name
     if not isinstance(name, str) or name not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(map(repr, PROFILES))}; got {name!r}")
     base = PROFILES[name]

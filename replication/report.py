@@ -1013,7 +1013,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     """
     from replication.io import atomic_write_json, atomic_write_text
 
-    p = get_profile(profile) if isinstance(profile, str) else profile
+    p = get_profile(profile)
     ctx = Context(p, Artifacts.of(p.key, Path(results)))
     prov = _provenance(ctx, wall_time_s)
     lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)

@@ -99,3 +99,10 @@ def test_evaluate_refuses_a_short_window_before_sumo(cfg, tmp_path) -> None:
     with pytest.raises(ConfigError, match="window"):
         evaluate(cfg, reference_controllers(ev), [0, 1], ev, tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+def test_get_profile_takes_a_profile_as_it_is() -> None:
+    study = get_profile("short", {"variant": "paper", "window": 900.0})
+    assert get_profile(study) is study
+    with pytest.raises(ConfigError, match="overrides go with a profile's name"):
+        get_profile(study, {"inflow": 3000.0})
