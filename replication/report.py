@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import json
 import platform
-import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -141,22 +139,11 @@ class Context:
 
 def provenance(profile: str, wall_time_s: float | None = None) -> dict[str, str]:
     """Commit, date, profile, machine and wall time of this run."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, check=True,
-                                capture_output=True, text=True).stdout.strip()
-        # the code and notebooks only: the run itself rewrites figures/, data/ and REPORT.md
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                "replication", "notebooks", ":!notebooks/executed",
-                                "pyproject.toml"],
-                               cwd=root, check=True, capture_output=True, text=True).stdout
-        commit += " (with uncommitted changes to the code)" if dirty.strip() else ""
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
     import os
 
-    return {"commit": commit, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-            "profile": profile,
+    from replication.provenance import code_commit, now
+
+    return {"commit": code_commit(), "date": now(), "profile": profile,
             "machine": f"{platform.machine()}, {os.cpu_count()} cores reported, "
                        f"Python {platform.python_version()}, {platform.system()}",
             "wall time of the notebooks": "unknown" if wall_time_s is None
@@ -1018,6 +1005,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     prov = _provenance(ctx, wall_time_s)
     lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)
     lines += _studies_section(Path(results))
+    lines += _ablations_section(Path(results).parent / "studies")
     notes = Path(results) / "notes.json"
     if notes.exists():
         lines += ["", "## Notes", ""] + [f"- {n}" for n in json.loads(notes.read_text())]
@@ -1085,3 +1073,49 @@ def _studies_section(results: Path) -> list[str]:
              "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | run |",
              "|---|---|---|---|---|---|---|---|"]
     return lines + [_study_line(*s) for s in studies]
+
+
+def _mean_ci(r: pd.Series, metric: str, digits: int = 0, scale: float = 1.0) -> str:
+    m = r.get(f"{metric}_mean", float("nan"))
+    if not np.isfinite(m):
+        return "never" if metric.endswith("step") else "n/a"
+    lo, hi = r.get(f"{metric}_ci_low", float("nan")), r.get(f"{metric}_ci_high", float("nan"))
+    ci = f" [{lo / scale:.{digits}f}, {hi / scale:.{digits}f}]" if np.isfinite(lo) else ""
+    n = r.get(f"{metric}_n", float("nan"))
+    seeds = r.get("seeds_done", float("nan"))
+    part = (f" ({int(n)} of {int(seeds)} seeds)" if np.isfinite(n) and np.isfinite(seeds)
+            and n < seeds else "")
+    return f"{m / scale:.{digits}f}{ci}{part}"
+
+
+def _ablations_section(folder: Path) -> list[str]:
+    """The training studies of issue 13 (``data/results/studies/<study>/``), one table row
+    per variant: what each study asks, its budget and commit, and the learning speed."""
+    found = sorted(folder.glob("*/summary.csv")) if folder.exists() else []
+    if not found:
+        return []
+    lines = ["", "## Ablations (training studies)", "",
+             "Each study trains its variants over seeds with one budget "
+             "(`python -m replication study NAME`, docs/studies.md); finished runs are reused. "
+             "Steps are real environment steps, with the mean over seeds and a 95 % bootstrap "
+             "interval over seeds; \"timeout-free\" is the first episode end after which the "
+             "10-episode mean reward never falls to -3000 again (A15), \"last timeout\" the "
+             "end of the last episode that timed out.", "",
+             "| study | variant | seeds | timeout-free from (k steps) | last timeout (k steps) "
+             "| mean reward, first 20k | final reward | budget | run |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for path in found:
+        summ = pd.read_csv(path)
+        spec = json.loads((path.parent / "study.json").read_text())
+        prov = spec.get("provenance", {})
+        run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
+        budget = f"{spec['budget'] / 1000:.0f}k x {len(spec['seeds'])} seeds"
+        for _, r in summ.iterrows():
+            if not r.get("seeds_done", 0):
+                continue
+            lines.append(f"| {spec['name']} | {r['variant']} | {int(r['seeds_done'])} | "
+                         f"{_mean_ci(r, 'timeout_free_step', 1, 1000.0)} | "
+                         f"{_mean_ci(r, 'last_timeout_step', 1, 1000.0)} | "
+                         f"{_mean_ci(r, 'early_reward')} | {_mean_ci(r, 'final_reward')} | "
+                         f"{budget} | {run} |")
+    return lines

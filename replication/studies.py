@@ -571,7 +571,10 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     runs = study_runs(study, only)
     out = Path(out_dir) if out_dir is not None else study_dir(study)
     out.mkdir(parents=True, exist_ok=True)
+    from replication.provenance import code_commit, now
+
     atomic_write_json(out / "study.json", {
+        "provenance": {"commit": code_commit(), "date": now()},
         "name": study.name, "question": study.question, "base_profile": study.base_profile,
         "budget": study.budget, "seeds": list(study.seeds),
         "checkpoint_every": study.checkpoint_every, "early_steps": study.early_steps,
