@@ -218,53 +218,62 @@ def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
         fuel_all_L (SUMO's emission model), kv_window_L (k(v) summed over the window),
         window_share_congested.
     """
-    sc = cfg.scenario
-    n = sc.n_cells
     first = df.iloc[0]
     out: dict[str, Any] = {k: first[k] for k in ("controller", "method", "algo", "seed",
                                                  "run_dir", "episode")}
-    out["episode"] = int(out["episode"])
-    out["seed"] = int(out["seed"])
+    out["episode"], out["seed"] = int(out["episode"]), int(out["seed"])
     in_ep = df["in_episode"].astype(bool).to_numpy()
-    rho_cols = [f"rho_{i}" for i in range(1, n + 1)]
-    if in_ep.any():
-        ep = df.iloc[: int(np.flatnonzero(in_ep).max()) + 1]  # state 0 and the episode
-        body = ep[ep["step"] > 0]
-        st = congestion_stats(ep[rho_cols].to_numpy(), threshold)
-        states = states_from_table(body, n)
-        slow = body["v_p"].to_numpy() < ev.standing_speed
-        past = body["x_p"].to_numpy() >= sc.bottleneck_position
-        out.update({f"fuel_{m}": float(step_fuel(states, m, sc.dt).sum()) for m in FUEL_MODES})
-        out.update({"reward": float(body["reward"].sum()),
-                    **{k: float(body[k].sum()) for k in REWARD_KEYS},
-                    "fuel": float(body["fuel"].sum()), "steps": int(body["step"].max()),
-                    "travel_time": float(ep["time"].max() - ep["time"].min()),
-                    "arrived": bool(body["terminated"].astype(bool).any()),
-                    "timed_out": bool(body["truncated"].astype(bool).any()),
-                    "share_congested": st["any_share"], "peak_density": st["peak"],
-                    "peak_cell": st["peak_cell"], "max_cell_share": st["max_share"],
-                    "congested_cells": " ".join(map(str, st["congested_cells"])),
-                    "stand_three": int((slow & ~past).sum()),
-                    "stand_two": int((slow & past).sum())})
+    if in_ep.any():  # state 0 and the episode
+        out.update(_paper_measures(df.iloc[: int(np.flatnonzero(in_ep).max()) + 1], cfg, ev,
+                                   threshold))
     else:  # no platoon: no episode
         out.update({"steps": 0, "arrived": False, "timed_out": False})
+    out.update(_window_measures(df, cfg, threshold))
+    return out
+
+
+def _paper_measures(ep: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig, threshold: float
+                    ) -> dict[str, Any]:
+    """The paper's measures of one episode (state 0 and its steps)."""
+    sc = cfg.scenario
+    n = sc.n_cells
+    body = ep[ep["step"] > 0]
+    st = congestion_stats(ep[[f"rho_{i}" for i in range(1, n + 1)]].to_numpy(), threshold)
+    states = states_from_table(body, n)
+    slow = body["v_p"].to_numpy() < ev.standing_speed
+    past = body["x_p"].to_numpy() >= sc.bottleneck_position
+    return {**{f"fuel_{m}": float(step_fuel(states, m, sc.dt).sum()) for m in FUEL_MODES},
+            "reward": float(body["reward"].sum()),
+            **{k: float(body[k].sum()) for k in REWARD_KEYS},
+            "fuel": float(body["fuel"].sum()), "steps": int(body["step"].max()),
+            "travel_time": float(ep["time"].max() - ep["time"].min()),
+            "arrived": bool(body["terminated"].astype(bool).any()),
+            "timed_out": bool(body["truncated"].astype(bool).any()),
+            "share_congested": st["any_share"], "peak_density": st["peak"],
+            "peak_cell": st["peak_cell"], "max_cell_share": st["max_share"],
+            "congested_cells": " ".join(map(str, st["congested_cells"])),
+            "stand_three": int((slow & ~past).sum()), "stand_two": int((slow & past).sum())}
+
+
+def _window_measures(df: pd.DataFrame, cfg: EnvConfig, threshold: float) -> dict[str, Any]:
+    """The road's measures over the whole window (every step after the reset)."""
+    sc = cfg.scenario
+    n = sc.n_cells
     win = df[df["step"] > 0]
     hours = sc.dt / 3600.0
     fuel_hdv = float(win["fuel_hdv"].sum()) / 1000.0
     fuel_p = float(win["fuel_platoon"].sum()) / 1000.0
-    out.update({
-        "tts_vehh": float((win["n_hdv"] + win["n_pending"]).sum()) * hours,
-        "tts_road_vehh": float(win["n_hdv"].sum()) * hours,
-        "pending_mean": float(win["n_pending"].mean()),
-        "discharged": int(win["arrived_hdv"].sum() + df["n_hdv_drop"].iloc[-1]
-                          - df["n_hdv_drop"].iloc[0]),
-        "fuel_hdv_L": fuel_hdv, "fuel_platoon_L": fuel_p, "fuel_all_L": fuel_hdv + fuel_p,
-        "kv_window_L": float(step_fuel(states_from_table(win, n), cfg.reward.fuel_mode,
-                                       sc.dt).sum()),
-        "window_share_congested": float((win[rho_cols].to_numpy() > threshold).any(axis=1)
-                                        .mean()),
-        "window_steps": len(win)})
-    return out
+    rho = win[[f"rho_{i}" for i in range(1, n + 1)]].to_numpy()
+    return {"tts_vehh": float((win["n_hdv"] + win["n_pending"]).sum()) * hours,
+            "tts_road_vehh": float(win["n_hdv"].sum()) * hours,
+            "pending_mean": float(win["n_pending"].mean()),
+            "discharged": int(win["arrived_hdv"].sum() + df["n_hdv_drop"].iloc[-1]
+                              - df["n_hdv_drop"].iloc[0]),
+            "fuel_hdv_L": fuel_hdv, "fuel_platoon_L": fuel_p, "fuel_all_L": fuel_hdv + fuel_p,
+            "kv_window_L": float(step_fuel(states_from_table(win, n), cfg.reward.fuel_mode,
+                                           sc.dt).sum()),
+            "window_share_congested": float((rho > threshold).any(axis=1).mean()),
+            "window_steps": len(win)}
 
 
 def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequence[int],
@@ -437,40 +446,45 @@ def summarise(metrics: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
     agg.columns = [f"{a}_{b}" for a, b in agg.columns]
     agg["n"] = m.groupby("method").size()
     for method, g in m.groupby("method"):
-        if "fuel_baseline" in g and g["fuel"].notna().all() and len(g):
-            iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy(),
-                                     confidence)
-            agg.loc[method, "fuel_reduction_of_means_pct"] = iv["of_means"]
-            for end in ("low", "high"):
-                agg.loc[method, f"fuel_reduction_of_means_pct_ci_{end}"] = iv[f"of_means_ci_{end}"]
-                agg.loc[method, f"fuel_reduction_pct_ci_{end}"] = iv[f"mean_of_ci_{end}"]
-            for part in ("dfuel", "dfuel_length", "dfuel_rate"):
-                if part in g:
-                    x = g[part].to_numpy(dtype=float)
-                    _, lo, hi = _bootstrap(_mean_difference, x, np.zeros_like(x), confidence, 0)
-                    agg.loc[method, f"{part}_ci_low"], agg.loc[method, f"{part}_ci_high"] = lo, hi
-        for col in PAIRED_DIFFERENCES:
-            if f"{col}_baseline" not in g or g[col].isna().any():
-                continue
-            x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
-            if np.isnan(b).any():
-                continue
-            v, lo, hi = _bootstrap(_mean_difference, x, b, confidence, 0)
-            agg.loc[method, f"{col}_diff"] = v
-            agg.loc[method, f"{col}_diff_ci_low"], agg.loc[method, f"{col}_diff_ci_high"] = lo, hi
-        for col in NETWORK_MEASURES:
-            if f"{col}_baseline" not in g:
-                continue
-            x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
-            if col == "discharged":
-                v, lo, hi = _bootstrap(_mean_difference, x, b, confidence, 0)
-                key = "discharged_diff"
-            else:
-                v, lo, hi = _bootstrap(_reduction_of_means, x, b, confidence, 0)
-                key = f"{col}_reduction_pct"
-            agg.loc[method, key] = v
-            agg.loc[method, f"{key}_ci_low"], agg.loc[method, f"{key}_ci_high"] = lo, hi
+        for key, value in _intervals(g, confidence).items():
+            agg.loc[method, key] = value
     return agg.reset_index()
+
+
+def _intervals(g: pd.DataFrame, confidence: float) -> dict[str, float]:
+    """Every paired comparison of one method's episodes with Krauss's, with its interval."""
+    out: dict[str, float] = {}
+
+    def put(key: str, v: float, lo: float, hi: float) -> None:
+        out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = v, lo, hi
+
+    if "fuel_baseline" in g and g["fuel"].notna().all() and len(g):
+        iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy(),
+                                 confidence)
+        out["fuel_reduction_of_means_pct"] = iv["of_means"]
+        for end in ("low", "high"):
+            out[f"fuel_reduction_of_means_pct_ci_{end}"] = iv[f"of_means_ci_{end}"]
+            out[f"fuel_reduction_pct_ci_{end}"] = iv[f"mean_of_ci_{end}"]
+        for part in ("dfuel", "dfuel_length", "dfuel_rate"):
+            if part in g:
+                x = g[part].to_numpy(dtype=float)
+                _, lo, hi = _bootstrap(_mean_difference, x, np.zeros_like(x), confidence, 0)
+                out[f"{part}_ci_low"], out[f"{part}_ci_high"] = lo, hi
+    for col in PAIRED_DIFFERENCES:
+        if f"{col}_baseline" not in g or g[col].isna().any():
+            continue
+        x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
+        if not np.isnan(b).any():
+            put(f"{col}_diff", *_bootstrap(_mean_difference, x, b, confidence, 0))
+    for col in NETWORK_MEASURES:
+        if f"{col}_baseline" not in g:
+            continue
+        x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
+        if col == "discharged":
+            put("discharged_diff", *_bootstrap(_mean_difference, x, b, confidence, 0))
+        else:
+            put(f"{col}_reduction_pct", *_bootstrap(_reduction_of_means, x, b, confidence, 0))
+    return out
 
 
 class Aggregates:

@@ -386,6 +386,7 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     ax.set_ylabel("total time spent: reduction vs Krauss (%)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
+    return _save(fig, path)
 
 
 # --------------------------------------------------------------------------------------
