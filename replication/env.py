@@ -6,7 +6,6 @@ See :class:`PlatoonEnv` for the full specification.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +19,7 @@ from numpy.typing import NDArray
 from replication.caches import warmup_ok, write_warmup_hash
 from replication.cells import bin_cells
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
+from replication.io import atomic_path
 from replication.reward import reward
 from replication.scenario import ScenarioFiles, build_scenario
 from replication.simslot import bind
@@ -303,11 +303,9 @@ def _warmup_main(arg: str) -> None:
             if snap.platoon_state == "arrived" or snap.time > limit:
                 raise SumoError(f"the platoon never entered the three-lane section by t = "
                                 f"{snap.time:g} s (state {snap.platoon_state})")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.parent / f".tmp-{os.getpid()}-{path.name}"
-        sim.save_state(tmp)
-        write_warmup_hash(tmp, path)  # first the hash, then the state it describes
-        os.replace(tmp, path)  # atomic: a cached state is complete or absent
+        with atomic_path(path) as tmp:  # a cached state is complete or absent
+            sim.save_state(tmp)
+            write_warmup_hash(tmp, path)  # first the hash, then the state it describes
     finally:
         sim.close()
 

@@ -5,13 +5,15 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
     import pandas as pd
 
-__all__ = ["umask", "atomic_write_text", "atomic_write_json", "atomic_to_csv"]
+__all__ = ["umask", "atomic_path", "atomic_write_text", "atomic_write_json", "atomic_to_csv"]
 
 
 def umask() -> int:
@@ -28,24 +30,43 @@ def umask() -> int:
     return old
 
 
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``.
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; on success it is fsynced and moved onto
+    ``path`` (``os.replace``), on any error removed: ``path`` is complete or absent.
 
-    The file gets the permissions a plain ``open`` would give (0666 minus the umask), not
-    the private 0600 of a temporary file.
+    The project's one way to write a file atomically: the text writers below, the training
+    metrics, the model parameters, the checkpoints and SUMO's warm-up states all use it.
+    The file gets the permissions a plain ``open`` would give (0666 minus the umask), not the
+    private 0600 of a temporary file.
+
+    Example::
+
+        with atomic_path(run_dir / "model_params.npz") as tmp:
+            np.savez(tmp, **params)
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        os.fchmod(fd, 0o666 & ~umask())
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+        yield tmp
+        os.chmod(tmp, 0o666 & ~umask())
+        with open(tmp, "rb+") as fh:  # the data reach the disk before the name does
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
-    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
 
 
 def atomic_write_json(path: Path, data: Any) -> Path:

@@ -33,7 +33,6 @@ import csv
 import hashlib
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -43,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from replication.config import TrainConfig, config_hash, to_dict, to_json
-from replication.io import atomic_write_text
+from replication.io import atomic_path, atomic_write_text
 from replication.runfolder import (
     RunFolderError,
     check_finished,
@@ -162,12 +161,10 @@ def _check_config(run_dir: Path, cfg: TrainConfig) -> bool:
 
 def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     """Rewrite ``metrics.csv`` atomically with ``rows``."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def _append_metrics(path: Path, row: dict[str, Any]) -> None:
@@ -342,9 +339,8 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
     model = getattr(agent, "model", None)
     if model is not None and hasattr(model, "params"):
         # the Kalman-estimated V and R at the end of training, for the model validation
-        tmp = run_dir / ".model_params.tmp.npz"
-        np.savez(tmp, **{k: np.asarray(v) for k, v in model.params().items()})
-        os.replace(tmp, run_dir / "model_params.npz")
+        with atomic_path(run_dir / "model_params.npz") as tmp:
+            np.savez(tmp, **{k: np.asarray(v) for k, v in model.params().items()})
     wall = elapsed_before + time.perf_counter() - t0
     done = json.dumps({"steps": step, "episodes": episode, "wall_time": wall,
                        "config_hash": config_hash(cfg)}, indent=2)
