@@ -31,6 +31,7 @@ from replication.io import atomic_to_csv, atomic_write_text
 from replication.reward import REWARD_KEYS, step_fuel
 from replication.rollout import states_from_table, window_rollout
 from replication.scenario import data_dir
+from replication.state import StateLayout
 
 __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
@@ -238,7 +239,7 @@ def _paper_measures(ep: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig, threshold:
     sc = cfg.scenario
     n = sc.n_cells
     body = ep[ep["step"] > 0]
-    st = congestion_stats(ep[[f"rho_{i}" for i in range(1, n + 1)]].to_numpy(), threshold)
+    st = congestion_stats(ep[StateLayout(n).rho_columns()].to_numpy(), threshold)
     states = states_from_table(body, n)
     slow = body["v_p"].to_numpy() < ev.standing_speed
     past = body["x_p"].to_numpy() >= sc.bottleneck_position
@@ -263,7 +264,7 @@ def _window_measures(df: pd.DataFrame, cfg: EnvConfig, threshold: float) -> dict
     hours = sc.dt / 3600.0
     fuel_hdv = float(win["fuel_hdv"].sum()) / 1000.0
     fuel_p = float(win["fuel_platoon"].sum()) / 1000.0
-    rho = win[[f"rho_{i}" for i in range(1, n + 1)]].to_numpy()
+    rho = win[StateLayout(n).rho_columns()].to_numpy()
     return {"tts_vehh": float((win["n_hdv"] + win["n_pending"]).sum()) * hours,
             "tts_road_vehh": float(win["n_hdv"].sum()) * hours,
             "pending_mean": float(win["n_pending"].mean()),
@@ -513,7 +514,7 @@ class Aggregates:
             acc = self._net.setdefault((ctrl.method, int(step)), [0.0, 0])
             acc[0] += fuel
             acc[1] += 1
-        rho = df[[f"rho_{i}" for i in range(1, self.n + 1)]].to_numpy(dtype=float)
+        rho = df[StateLayout(self.n).rho_columns()].to_numpy(dtype=float)
         if ctrl.method in self._rho and self._rho[ctrl.method].shape == rho.shape:
             self._rho[ctrl.method] += rho
         else:
@@ -539,7 +540,7 @@ class Aggregates:
         frames = []
         for method, total in sorted(self._rho.items()):
             mean = total / self._rho_count[method]
-            df = pd.DataFrame(mean, columns=[f"rho_{i}" for i in range(1, self.n + 1)])
+            df = pd.DataFrame(mean, columns=StateLayout(self.n).rho_columns())
             df.insert(0, "step", np.arange(len(df)))
             df.insert(0, "method", method)
             frames.append(df)

@@ -13,6 +13,7 @@ from replication.config import EnvConfig
 from replication.env import PlatoonEnv
 from replication.io import atomic_to_csv
 from replication.reward import REWARD_KEYS
+from replication.state import StateLayout
 
 __all__ = ["rollout", "record_episodes", "state_columns", "states_from_table", "window_rollout",
            "NETWORK_KEYS"]
@@ -25,8 +26,7 @@ Policy = Callable[[np.ndarray], int]
 
 def state_columns(n_cells: int) -> list[str]:
     """Column names of the state vector: x_p, v_p, rho_1..rho_n, vbar_1..vbar_n."""
-    return (["x_p", "v_p"] + [f"rho_{i}" for i in range(1, n_cells + 1)]
-            + [f"vbar_{i}" for i in range(1, n_cells + 1)])
+    return StateLayout(n_cells).columns()
 
 
 def states_from_table(df: pd.DataFrame, n_cells: int) -> np.ndarray:

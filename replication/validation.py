@@ -69,6 +69,7 @@ from replication.io import atomic_to_csv, atomic_write_text
 from replication.model import MacroModel
 from replication.rollout import record_episodes, rollout, states_from_table
 from replication.scenario import data_dir
+from replication.state import StateLayout
 
 __all__ = [
     "PARAM_SETS",
@@ -159,8 +160,9 @@ def _check_inputs(states: ArrayLike, accels: ArrayLike, n_cells: int
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     S = np.asarray(states, dtype=np.float64)
     a = np.asarray(accels, dtype=np.float64)
-    if S.ndim != 2 or S.shape[1] != 2 + 2 * n_cells:
-        raise ValueError(f"states must have shape (T + 1, {2 + 2 * n_cells}), got {S.shape}")
+    dim = StateLayout(n_cells).dim
+    if S.ndim != 2 or S.shape[1] != dim:
+        raise ValueError(f"states must have shape (T + 1, {dim}), got {S.shape}")
     if a.shape != (S.shape[0] - 1,):
         raise ValueError(f"accels must have shape (T,) = ({S.shape[0] - 1},), got {a.shape}")
     if S.shape[0] < 2:
@@ -176,10 +178,10 @@ def _errors(pred: NDArray[np.float64], true: NDArray[np.float64], R0: NDArray[np
 
     Returns a dict of arrays of shape (...,); see the module docstring for definitions.
     """
-    n = (pred.shape[-1] - 2) // 2
+    lay = StateLayout.of(pred)
     e = np.abs(pred - true)
-    e_rho, e_v = e[..., 2:2 + n], e[..., 2 + n:]
-    t_rho, t_v = np.abs(true[..., 2:2 + n]), np.abs(true[..., 2 + n:])
+    e_rho, e_v = e[..., lay.rho], e[..., lay.vbar]
+    t_rho, t_v = np.abs(true[..., lay.rho]), np.abs(true[..., lay.vbar])
     with np.errstate(divide="ignore", invalid="ignore"):
         rho_rel = np.where(t_rho.sum(-1) > 0, e_rho.sum(-1) / t_rho.sum(-1), np.nan)
         v_rel = np.where(t_v.sum(-1) > 0, e_v.sum(-1) / t_v.sum(-1), np.nan)
@@ -192,8 +194,8 @@ def _errors(pred: NDArray[np.float64], true: NDArray[np.float64], R0: NDArray[np
         "speed_rel_max": e_v.mean(-1) / V0,
         "density_true": t_rho.mean(-1),
         "speed_true": t_v.mean(-1),
-        "x_p_abs": e[..., 0],
-        "v_p_abs": e[..., 1],
+        "x_p_abs": e[..., lay.X_P],
+        "v_p_abs": e[..., lay.V_P],
     }
 
 
@@ -389,10 +391,12 @@ def persistence_predict(s: ArrayLike, accel: ArrayLike, env_cfg: EnvConfig
 
     s = np.asarray(s, dtype=np.float64)
     sc = env_cfg.scenario
+    lay = StateLayout.of(s)
     v_ahead = np.full(s.shape[:-1], sc.speed_limit)
-    x, v = platoon_step(s[..., 0], s[..., 1], accel, v_ahead, sc.dt, sc.speed_limit)
+    x, v = platoon_step(s[..., lay.X_P], s[..., lay.V_P], accel, v_ahead, sc.dt,
+                        sc.speed_limit)
     out = s.copy()
-    out[..., 0], out[..., 1] = x, v
+    out[..., lay.X_P], out[..., lay.V_P] = x, v
     return out
 
 
