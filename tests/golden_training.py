@@ -1,0 +1,111 @@
+"""Seeded short training runs whose results are pinned in ``tests/data/golden_training.json``.
+
+The fixture was generated from the code *before* the faster update path (issue 12) with
+``python tests/golden_training.py --write``; ``tests/test_agents.py`` recomputes the same
+runs and requires every per-update loss and the final weights to be bit for bit the same,
+so the committed training runs in ``data/runs`` stay valid.
+
+Runs (real network size 34-256-256-9, batch 64):
+
+- ``fake-*``: the 34-number fake platoon environment of ``scripts/bench_agents.py`` (numpy,
+  no SUMO), DQN and Dyna-Q N = 5 with the real ``MacroModel``, MSE and Huber loss;
+- ``sumo-*``: the calibrated SUMO road (real ``PlatoonEnv``), DQN and Dyna-Q N = 5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURE = Path(__file__).resolve().parent / "data" / "golden_training.json"
+
+BASE = dict(learning_starts=100, target_update=100, eps_decay_steps=300, planning_steps=5)
+
+
+def params_sha(agent) -> str:
+    h = hashlib.sha256()
+    for t in agent.q_net.state_dict().values():
+        h.update(t.detach().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def drive(agent, env, steps: int, seed: int) -> dict:
+    """``steps`` real steps of ``agent`` on ``env``; every update's loss and the weights."""
+    losses: list[float] = []
+    obs, _ = env.reset(seed=seed)
+    episode = 0
+    for step in range(steps):
+        a = agent.act(obs, step)
+        obs2, r, term, trunc, _ = env.step(a)
+        out = agent.observe(obs, a, float(r), obs2, bool(term), step)
+        losses += [out["loss"], out.get("plan_loss", float("nan"))]
+        obs = obs2
+        if term or trunc:
+            episode += 1
+            obs, _ = env.reset(seed=seed * 1000 + episode)
+    return {"losses": [None if np.isnan(x) else float(x) for x in losses],
+            "params_sha256": params_sha(agent),
+            "q0": agent.q_values(obs).astype(float).tolist()}
+
+
+def run(name: str, **agent_overrides) -> dict:
+    """The named golden run with the current code (optionally other AgentConfig fields)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from replication.agents.dqn import DQNAgent
+    from replication.agents.dyna import DynaQAgent
+    from replication.config import AgentConfig, EnvConfig
+    from replication.model import MacroModel
+
+    torch.set_num_threads(1)
+    kind, algo, loss = name.split("-")
+    cfg = AgentConfig(**{**BASE, "loss": loss, **agent_overrides})
+    if kind == "fake":
+        from bench_agents import FakePlatoonEnv
+
+        env_cfg = EnvConfig()
+        env = FakePlatoonEnv(env_cfg)
+        steps = 300
+    else:
+        from replication.env import PlatoonEnv
+
+        env_cfg = EnvConfig.from_kwargs(variant="calibrated", time_limit=100,
+                                        n_warmup_states=2)
+        env = PlatoonEnv(env_cfg)
+        steps = 250
+    sp = env.observation_space
+    args = (sp.shape[0], int(env.action_space.n), cfg, sp.low, sp.high, 7)
+    if algo == "dqn":
+        agent = DQNAgent(*args)
+    else:
+        agent = DynaQAgent(*args, model=MacroModel(env_cfg))
+    try:
+        return drive(agent, env, steps, seed=7)
+    finally:
+        env.close()
+
+
+NAMES = ("fake-dqn-mse", "fake-dyna-mse", "fake-dqn-huber", "fake-dyna-huber",
+         "sumo-dqn-mse", "sumo-dyna-mse")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--write", action="store_true", help="(re)write the fixture")
+    args = p.parse_args()
+    out = {name: run(name) for name in NAMES}
+    text = json.dumps(out, indent=1)
+    if args.write:
+        FIXTURE.write_text(text + "\n")
+    print({k: v["params_sha256"][:12] for k, v in out.items()})
+
+
+if __name__ == "__main__":
+    main()
