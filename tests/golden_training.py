@@ -15,7 +15,6 @@ Runs (real network size 34-256-256-9, batch 64):
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import sys

@@ -32,6 +32,7 @@ from toy_envs import (
 
 from replication.agents.dqn import (
     DQNAgent,
+    FusedTD,
     ReplayBuffer,
     linear_epsilon,
     load_greedy_policy,
@@ -39,6 +40,7 @@ from replication.agents.dqn import (
     numpy_forward,
     numpy_layers,
     td_target,
+    td_update,
 )
 from replication.agents.dyna import DynaQAgent
 from replication.config import AgentConfig, TrainConfig, to_json
@@ -166,6 +168,82 @@ def test_numpy_views_follow_updates():
         q_torch = agent.q_net(torch.as_tensor(one_hot(0, N))).numpy()
     assert not np.allclose(before, q_torch)
     np.testing.assert_allclose(agent.q_values(one_hot(0, N)), q_torch, atol=1e-5)
+
+
+# --------------------------------------------------------------------------------------
+# The fast update path (issue 12) is the autograd update, bit for bit
+# --------------------------------------------------------------------------------------
+
+
+def _twin_agents(cfg: AgentConfig, obs_dim: int = 34, n_actions: int = 9, seed: int = 3):
+    rng = np.random.default_rng(seed)
+    low, high = np.zeros(obs_dim, np.float32), np.full(obs_dim, 100.0, np.float32)
+    agents = [DQNAgent(obs_dim, n_actions, cfg, low, high, seed) for _ in range(2)]
+    for _ in range(500):
+        tr = (rng.uniform(0, 100, obs_dim).astype(np.float32), int(rng.integers(n_actions)),
+              float(rng.normal(0, 10)), rng.uniform(0, 100, obs_dim).astype(np.float32),
+              bool(rng.random() < 0.1))
+        for ag in agents:
+            ag.buffer.add(*tr)
+    return agents, rng
+
+
+@pytest.mark.parametrize("over", [{}, {"loss": "huber"}, {"double_q": True},
+                                  {"grad_clip": 0.0}, {"grad_clip": 0.01},
+                                  {"hidden": (64, 32, 16), "batch_size": 16}])
+def test_fused_update_equals_autograd_update(over):
+    """FusedTD.update and td_update, run side by side from the same state on the same
+    minibatches, give the same losses and weights to the last bit (Adam state included)."""
+    cfg = dataclasses.replace(AgentConfig(lr=1e-3), **over)
+    (ref, fast), rng = _twin_agents(cfg)
+    for k in range(30):
+        idx = rng.integers(0, len(ref.buffer), cfg.batch_size)
+        l_ref = td_update(ref.q_net, ref.target_net, ref.optimizer, **ref.buffer.batch(idx),
+                          cfg=cfg)
+        l_fast = fast._td.update_rows(idx)
+        assert l_ref == l_fast
+        if k % 10 == 9:
+            for ag in (ref, fast):
+                ag.target_net.load_state_dict(ag.q_net.state_dict())
+    for a, b in zip(ref.q_net.state_dict().values(), fast.q_net.state_dict().values(),
+                    strict=True):
+        assert torch.equal(a, b)
+    sa, sb = ref.optimizer.state_dict()["state"], fast.optimizer.state_dict()["state"]
+    for i in sa:
+        for key in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(sa[i][key], sb[i][key])
+
+
+def test_batched_targets_equal_per_minibatch_targets():
+    """One target pass over (N + 1) x 64 rows gives each row the value a 64-row pass
+    gives it (true of the installed BLAS; Dyna-Q relies on it for bit-identical runs)."""
+    (agent, _), rng = _twin_agents(AgentConfig())
+    td: FusedTD = agent._td
+    for n in (1, 2, 6, 11):
+        idx = torch.from_numpy(rng.integers(0, len(agent.buffer), 64 * n))
+        _, s, a, r, s2, d = td._bound
+        rows = [t.index_select(0, idx) for t in (r, s2, d)]
+        big = td.targets(*rows)
+        parts = [td.targets(*(t[64 * k:64 * (k + 1)] for t in rows)) for k in range(n)]
+        assert torch.equal(big, torch.cat(parts))
+
+
+GOLDEN = json.loads((TESTS / "data" / "golden_training.json").read_text())
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
+                                  if n.startswith("sumo") else n for n in GOLDEN])
+def test_training_reproduces_fixture_of_the_autograd_code(name):
+    """Seeded short runs (real network size, fake env and real SUMO, DQN and Dyna-Q N = 5)
+    give every loss and the final weights of the code before issue 12 bit for bit
+    (``tests/golden_training.py`` made the fixture), so the committed runs stay valid."""
+    import golden_training
+
+    got = golden_training.run(name)
+    want = GOLDEN[name]
+    assert got["losses"] == want["losses"]
+    assert got["q0"] == want["q0"]
+    assert got["params_sha256"] == want["params_sha256"]
 
 
 @pytest.mark.parametrize("algo", ["dqn", "dyna"])

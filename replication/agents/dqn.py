@@ -43,6 +43,7 @@ __all__ = [
     "make_optimizer",
     "td_target",
     "td_update",
+    "FusedTD",
     "DQNAgent",
     "GreedyPolicy",
     "load_greedy_policy",
@@ -263,6 +264,163 @@ def td_update(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Op
     return float(loss.item())
 
 
+class FusedTD:
+    """:func:`td_update` without autograd, module calls or optimiser bookkeeping.
+
+    The same mathematics and, op for op, the same kernels in the same order as
+    :func:`td_update` (the backward pass autograd would run, written out: the ``mm`` calls of
+    ``AddmmBackward``, ``threshold_backward`` for ReLU, ``mse_loss_backward`` /
+    ``smooth_l1_loss_backward``, the scatter of ``gather``'s backward; ``clip_grad_norm_``'s
+    ``_foreach_norm``; fused Adam's ``_fused_adam_``), so a seeded run gives bit-for-bit the
+    same weights (``tests/test_agents.py`` pins it against a fixture made with the autograd
+    code). What it saves is the overhead around ~40 MFLOP of matrix products: the autograd
+    graph, ``nn.Module`` calls, per-update allocations (activations and gradients live in
+    preallocated buffers), the optimiser's and the clipping's Python grouping code, and the
+    numpy fancy-indexing copies of the minibatch (rows are gathered straight from the
+    replay memory into the input buffers).
+
+    Works for the networks :func:`make_q_network` builds (``Normalize``, then ``Linear`` /
+    ``ReLU`` pairs, then ``Linear``) with an ``Adam`` optimiser (fused or not; the non-fused
+    one goes through ``optimizer.step()``).
+    """
+
+    def __init__(self, q_net: nn.Sequential, target_net: nn.Sequential,
+                 optimizer: torch.optim.Optimizer, cfg: AgentConfig, batch_size: int) -> None:
+        self.q_net, self.target_net, self.optimizer, self.cfg = q_net, target_net, optimizer, cfg
+        norm = q_net[0]
+        assert isinstance(norm, Normalize)
+        self.offset, self.scale = norm.offset, norm.scale
+        self.lin = [m for m in q_net if isinstance(m, nn.Linear)]
+        self.tlin = [m for m in target_net if isinstance(m, nn.Linear)]
+        self.params = [t for m in self.lin for t in (m.weight, m.bias)]
+        assert self.params == [p for g in optimizer.param_groups for p in g["params"]]
+        self.grads = [torch.zeros_like(p) for p in self.params]
+        for p, g in zip(self.params, self.grads, strict=True):
+            p.grad = g  # also what a non-fused optimizer.step() reads
+        B = int(batch_size)
+        self.B = B
+        widths = [self.lin[0].in_features] + [m.out_features for m in self.lin]
+        self.x = torch.empty(B, widths[0])  # normalised input
+        self.h = [torch.empty(B, w) for w in widths[1:]]  # layer outputs (ReLU'd but last)
+        self.x2 = torch.empty(B, widths[0])
+        self.h2 = [torch.empty(B, w) for w in widths[1:]]
+        self.h2_online = [torch.empty(B, w) for w in widths[1:]]  # Double DQN only
+        self.dz = [torch.empty(B, w) for w in widths[1:]]  # gradients w.r.t. layer outputs
+        self.dq = torch.zeros(B, widths[-1])
+        self.one = torch.ones(())
+        self.fused = bool(optimizer.defaults.get("fused"))
+        self._bound: tuple | None = None
+        self._tbufs: dict[int, tuple] = {}
+
+    def bind(self, buffer: ReplayBuffer) -> None:
+        """Use ``buffer``'s arrays as zero-copy tensors for :meth:`update_rows`."""
+        self._bound = (buffer, torch.from_numpy(buffer.s), torch.from_numpy(buffer.a),
+                       torch.from_numpy(buffer.r), torch.from_numpy(buffer.s_next),
+                       torch.from_numpy(buffer.terminated))
+
+    def _forward(self, lin: list, s: torch.Tensor, x: torch.Tensor,
+                 h: list[torch.Tensor]) -> torch.Tensor:
+        torch.sub(s, self.offset, out=x)
+        x.div_(self.scale)
+        inp, last = x, len(lin) - 1
+        for i, m in enumerate(lin):
+            torch.addmm(m.bias, inp, m.weight.t(), out=h[i])
+            if i < last:
+                torch.clamp_min(h[i], 0, out=h[i])  # relu (aten::relu is clamp_min)
+            inp = h[i]
+        return h[-1]
+
+    @torch.no_grad()
+    def targets(self, r: torch.Tensor, s_next: torch.Tensor,
+                terminated: torch.Tensor) -> torch.Tensor:
+        """TD targets ``r + gamma (1 - terminated) max_a' Q_target(s', a')`` of any number of
+        rows in one target-network forward pass (not for Double DQN, whose target depends
+        on the online network of the moment). Row for row the same numbers as separate
+        passes of ``batch_size`` rows: the matrix products compute each row on its own
+        (``tests/test_agents.py`` checks this on the installed BLAS)."""
+        n = s_next.shape[0]
+        bufs = self._tbufs.get(n)
+        if bufs is None:
+            bufs = self._tbufs[n] = (torch.empty(n, self.x.shape[1]),
+                                     [torch.empty(n, h.shape[1]) for h in self.h])
+        q_next_target = self._forward(self.tlin, s_next, *bufs)
+        return td_target(r, q_next_target, terminated, self.cfg.gamma)
+
+    @torch.no_grad()
+    def update(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor, s_next: torch.Tensor,
+               terminated: torch.Tensor, target: torch.Tensor | None = None) -> float:
+        """One TD update on float32 tensors ``s`` (B, obs_dim), ``a`` (B,) int64, ``r``,
+        ``s_next``, ``terminated``; returns the loss (as :func:`td_update`). ``target``:
+        the TD targets if already computed by :meth:`targets` (then ``r``, ``s_next`` and
+        ``terminated`` are not used)."""
+        cfg = self.cfg
+        if s.shape[0] != self.B:
+            raise ValueError(f"FusedTD was built for batches of {self.B}, got {s.shape[0]}")
+        if target is None:
+            q_next_target = self._forward(self.tlin, s_next, self.x2, self.h2)
+            q_next_online = None
+            if cfg.double_q:
+                q_next_online = self._forward(self.lin, s_next, self.x2, self.h2_online)
+            target = td_target(r, q_next_target, terminated, cfg.gamma, q_next_online)
+        q = self._forward(self.lin, s, self.x, self.h)
+        a_idx = a.unsqueeze(1)
+        q_sa = q.gather(1, a_idx).squeeze(1)
+        if cfg.loss == "huber":
+            loss = F.smooth_l1_loss(q_sa, target)
+            g = torch.ops.aten.smooth_l1_loss_backward(self.one, q_sa, target, 1, 1.0)
+        else:
+            loss = F.mse_loss(q_sa, target)
+            g = torch.ops.aten.mse_loss_backward(self.one, q_sa, target, 1)
+        dz = self.dq
+        dz.zero_()
+        dz.scatter_add_(1, a_idx, g.unsqueeze(1))  # gather's backward
+        grads, clip = self.grads, cfg.grad_clip > 0
+        norms: list[torch.Tensor] = []
+        for i in range(len(self.lin) - 1, -1, -1):
+            inp = self.h[i - 1] if i > 0 else self.x
+            torch.mm(dz.t(), inp, out=grads[2 * i])  # dW = dz^T inp (AddmmBackward, mat2)
+            torch.sum(dz, 0, out=grads[2 * i + 1])  # db
+            if clip:  # clip_grad_norm_'s per-tensor norms (CPU _foreach_norm), cache-hot
+                norms += [torch.linalg.vector_norm(grads[2 * i + 1], 2.0),
+                          torch.linalg.vector_norm(grads[2 * i], 2.0)]
+            if i > 0:
+                dh = self.dz[i - 1]
+                torch.mm(dz, self.lin[i].weight, out=dh)  # d inp = dz W (AddmmBackward, mat1)
+                dz = torch.ops.aten.threshold_backward.grad_input(dh, self.h[i - 1], 0,
+                                                                  grad_input=dh)
+        if clip:
+            total = torch.linalg.vector_norm(torch.stack(norms[::-1]), 2.0)
+            coef = torch.clamp(cfg.grad_clip / (total + 1e-6), max=1.0)
+            torch._foreach_mul_(grads, coef)
+        self._adam_step()
+        return float(loss.item())
+
+    def _adam_step(self) -> None:
+        opt = self.optimizer
+        state = opt.state
+        p0 = self.params[0]
+        if not self.fused or p0 not in state or len(state[p0]) == 0:
+            opt.step()  # also initialises Adam's state on the first update
+            return
+        group = opt.param_groups[0]
+        sts = [state[p] for p in self.params]
+        steps = [st["step"] for st in sts]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(self.params, self.grads, [st["exp_avg"] for st in sts],
+                           [st["exp_avg_sq"] for st in sts], [], steps,
+                           amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1, beta2=beta2,
+                           weight_decay=group["weight_decay"], eps=group["eps"],
+                           maximize=group["maximize"], grad_scale=None, found_inf=None)
+
+    def update_rows(self, idx: np.ndarray) -> float:
+        """:meth:`update` on the replay rows ``idx`` of the bound buffer (see :meth:`bind`)."""
+        _, s, a, r, s2, d = self._bound
+        i = torch.from_numpy(idx)
+        return self.update(s.index_select(0, i), a.index_select(0, i), r.index_select(0, i),
+                           s2.index_select(0, i), d.index_select(0, i))
+
+
 # --------------------------------------------------------------------------------------
 # The agent
 # --------------------------------------------------------------------------------------
@@ -313,6 +471,8 @@ class DQNAgent:
         self.n_updates = 0  # TD updates on real data
         self.n_target_copies = 0
         self._np_net = numpy_layers(self.q_net)
+        self._td = FusedTD(self.q_net, self.target_net, self.optimizer, cfg, cfg.batch_size)
+        self._td.bind(self.buffer)
 
     # -- acting --------------------------------------------------------------------------
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -337,8 +497,7 @@ class DQNAgent:
     def real_update(self) -> float:
         """One TD update on a minibatch of stored real transitions."""
         idx = self.buffer.sample_indices(self.rng, self.cfg.batch_size)
-        loss = td_update(self.q_net, self.target_net, self.optimizer,
-                         **self.buffer.batch(idx), cfg=self.cfg)
+        loss = self._td.update_rows(idx)  # = td_update(..., **self.buffer.batch(idx))
         self.n_updates += 1
         return loss
 

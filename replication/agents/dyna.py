@@ -22,8 +22,9 @@ import math
 from typing import Any, Protocol
 
 import numpy as np
+import torch
 
-from replication.agents.dqn import DQNAgent, td_update
+from replication.agents.dqn import DQNAgent
 from replication.config import AgentConfig
 
 __all__ = ["Model", "DynaQAgent"]
@@ -58,27 +59,68 @@ class DynaQAgent(DQNAgent):
         self.model = model
         self.n_planning_updates = 0
 
-    def planning_updates(self, n: int) -> list[float]:
-        """Algorithm 1, lines 11-16: ``n`` TD updates on model-predicted transitions.
+    def _planning_batch(self, n: int) -> tuple[torch.Tensor, ...]:
+        """``n`` minibatches of planned transitions as tensors (s, a, r, s', terminated).
 
         The model does not change during the planning loop, so the ``n`` minibatches of
         (s, a) are drawn first and predicted in one batched ``model.transition`` call
         (the same transitions as ``n`` separate calls, at under half the model's cost).
+        With ``cfg.planning_model == "replay"`` there is no model: the rows' own stored
+        (r, s', terminated) are used, i.e. ``n`` more minibatches of real transitions.
         """
-        B = self.cfg.batch_size
-        idx = self.buffer.sample_indices(self.rng, n * B)
+        idx = self.buffer.sample_indices(self.rng, n * self.cfg.batch_size)
+        if self.model is None:
+            b = self._td._bound
+            i = torch.from_numpy(idx)
+            return tuple(t.index_select(0, i) for t in b[1:])
         s, a = self.buffer.s[idx], self.buffer.a[idx]
         r_m, s_next_m, term_m = self.model.transition(s, a)
-        r_m = np.asarray(r_m, dtype=np.float32)
-        s_next_m = np.asarray(s_next_m, dtype=np.float32)
-        term_m = np.asarray(term_m, dtype=np.float32)
+        return (torch.from_numpy(s), torch.from_numpy(a),
+                torch.from_numpy(np.ascontiguousarray(r_m, dtype=np.float32)),
+                torch.from_numpy(np.ascontiguousarray(s_next_m, dtype=np.float32)),
+                torch.from_numpy(np.ascontiguousarray(term_m, dtype=np.float32)))
+
+    def planning_updates(self, n: int) -> list[float]:
+        """Algorithm 1, lines 11-16: ``n`` TD updates on model-predicted transitions."""
+        B = self.cfg.batch_size
+        s_t, a_t, r_t, s2_t, d_t = self._planning_batch(n)
         losses = []
         for k in range(n):
             b = slice(k * B, (k + 1) * B)
-            losses.append(td_update(self.q_net, self.target_net, self.optimizer, s[b], a[b],
-                                    r_m[b], s_next_m[b], term_m[b], cfg=self.cfg))
+            # = td_update(q_net, target_net, optimizer, s[b], a[b], r_m[b], ...), see FusedTD
+            losses.append(self._td.update(s_t[b], a_t[b], r_t[b], s2_t[b], d_t[b]))
         self.n_planning_updates += n
         return losses
+
+    def _learn_batched(self, s_next: np.ndarray, n: int) -> tuple[float, list[float]]:
+        """The real update, the Kalman update and ``n`` planning updates of one real step,
+        with the TD targets of all ``n + 1`` minibatches from one target-network pass.
+
+        The target network is fixed for the whole real step (it is copied after the
+        planning loop), so this gives the same numbers as :meth:`real_update`,
+        ``model.update`` and :meth:`planning_updates` one after the other: the minibatches
+        are drawn from the agent's generator in the same order and the target pass computes
+        each row on its own (see :meth:`FusedTD.targets`).
+        """
+        B, td = self.cfg.batch_size, self._td
+        idx = torch.from_numpy(self.buffer.sample_indices(self.rng, B))  # real_update's draw
+        if self.model is not None:
+            self.model.update(s_next)
+        s_p, a_p, r_p, s2_p, d_p = self._planning_batch(n)
+        _, bs, ba, br, bs2, bd = td._bound
+        target = td.targets(torch.cat([br.index_select(0, idx), r_p]),
+                            torch.cat([bs2.index_select(0, idx), s2_p]),
+                            torch.cat([bd.index_select(0, idx), d_p]))
+        loss = td.update(bs.index_select(0, idx), ba.index_select(0, idx), None, None, None,
+                         target=target[:B])
+        self.n_updates += 1
+        losses = []
+        for k in range(n):
+            b = slice(k * B, (k + 1) * B)
+            losses.append(td.update(s_p[b], a_p[b], None, None, None,
+                                    target=target[B + k * B:B + (k + 1) * B]))
+        self.n_planning_updates += n
+        return loss, losses
 
     def observe(self, s: np.ndarray, a: int, r: float, s_next: np.ndarray, terminated: bool,
                 step: int) -> dict[str, float]:
@@ -89,20 +131,26 @@ class DynaQAgent(DQNAgent):
         """
         self.buffer.add(s, a, r, s_next, terminated)
         learn = self.learn_now(step)
-        loss = self.real_update() if learn else math.nan
-        self.model.update(np.asarray(s_next))
-        plan_loss = math.nan
-        if learn and self.cfg.planning_steps > 0:
-            plan_loss = float(np.mean(self.planning_updates(self.cfg.planning_steps)))
+        n = self.cfg.planning_steps if learn else 0
+        if n > 0 and not self.cfg.double_q:
+            loss, plan = self._learn_batched(np.asarray(s_next), n)
+        else:  # Double DQN: each target needs the online network of its own update
+            loss = self.real_update() if learn else math.nan
+            if self.model is not None:
+                self.model.update(np.asarray(s_next))
+            plan = self.planning_updates(n) if n > 0 else []
+        plan_loss = float(np.mean(plan)) if plan else math.nan
         self.maybe_copy_target(step)
         return {"loss": loss, "plan_loss": plan_loss}
 
     def state_dict(self) -> dict[str, Any]:
         """:meth:`DQNAgent.state_dict` plus the model's state and the planning counter."""
-        return {**super().state_dict(), "model": self.model.state_dict(),
+        model = None if self.model is None else self.model.state_dict()
+        return {**super().state_dict(), "model": model,
                 "n_planning_updates": self.n_planning_updates}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        self.model.load_state_dict(state["model"])
+        if self.model is not None:
+            self.model.load_state_dict(state["model"])
         self.n_planning_updates = int(state["n_planning_updates"])
