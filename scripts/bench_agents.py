@@ -1,18 +1,24 @@
-"""Benchmark (not a test): training speed of our DQN and Dyna-Q on a cheap fake environment.
+"""Benchmark (not a test): the agents' training speed, every target a ratio from one run.
 
-Measures, on one thread,
+Measures, on one thread, side by side in one process:
 
-1. our DQN's training steps/s against Stable-Baselines3's DQN (if installed) with the same
-   hyperparameters: 34-256-256-9 Q network, batch 64, one update per step
-   (train_freq 1), target copy every 1000 steps, Huber loss (SB3's), epsilon fixed at 0.05;
-2. Dyna-Q's cost per real step as a multiple of DQN's, with N = 5 planning updates and
-   ``replication.model.MacroModel`` (if importable) or a cheap numpy fake model;
-3. one greedy action: numpy forward pass on views of the weights vs torch.
+1. the machine's single-thread sgemm rate (``torch.mm`` of 256 x 256 matrices, best of
+   several blocks) and from it the FLOP floor of one TD update of the 34-256-256-9 network
+   on a batch of 64 (target forward + online forward + backward; Adam and the clipping
+   are not counted); then the measured update, ours (``FusedTD``) and the autograd
+   ``td_update`` it replaces ("before"), as a multiple of that floor;
+2. our DQN's training steps/s against Stable-Baselines3's DQN (if installed) with the same
+   hyperparameters: batch 64, one update per step (train_freq 1), target copy every 1000
+   steps, Huber loss (SB3's), epsilon fixed at 0.05;
+3. Dyna-Q's cost per real step (N = 5, ``MacroModel``) as a multiple of DQN's, on the cheap
+   fake environment (the agents' own cost) and on the calibrated SUMO road (what training
+   pays; ``--no-sumo`` skips it), with the fast path and with the autograd one;
+4. one greedy action: numpy forward pass on views of the weights vs torch.
 
-The environment is a cheap numpy stand-in with the platoon MDP's shapes (obs (34,) in the
-real observation bounds, 9 actions), so the numbers are the agents' own cost.
+The fake environment is a numpy stand-in with the platoon MDP's shapes (obs (34,) in the
+real observation bounds, 9 actions).
 
-    .venv/bin/python scripts/bench_agents.py [--steps 2000] [--out docs/benchmarks_agents.md]
+    .venv/bin/python scripts/bench_agents.py [--steps 2000] [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from replication.agents.dqn import DQNAgent
+from replication.agents.dqn import DQNAgent, td_update
 from replication.agents.dyna import DynaQAgent
 from replication.config import AgentConfig, EnvConfig
 
@@ -118,30 +124,113 @@ class FakeModel:
         self.V = np.array(state["V"])
 
 
+class AutogradDQN(DQNAgent):
+    """DQN with the autograd update of before issue 12 (``td_update``), for comparison."""
+
+    def real_update(self) -> float:
+        idx = self.buffer.sample_indices(self.rng, self.cfg.batch_size)
+        loss = td_update(self.q_net, self.target_net, self.optimizer,
+                         **self.buffer.batch(idx), cfg=self.cfg)
+        self.n_updates += 1
+        return loss
+
+
+class AutogradDynaQ(DynaQAgent):
+    """Dyna-Q as before issue 12: autograd updates, one target pass per update."""
+
+    real_update = AutogradDQN.real_update
+
+    def observe(self, s, a, r, s_next, terminated, step):
+        self.buffer.add(s, a, r, s_next, terminated)
+        learn = self.learn_now(step)
+        loss = self.real_update() if learn else float("nan")
+        self.model.update(np.asarray(s_next))
+        if learn:
+            B, n = self.cfg.batch_size, self.cfg.planning_steps
+            idx = self.buffer.sample_indices(self.rng, n * B)
+            s_, a_ = self.buffer.s[idx], self.buffer.a[idx]
+            r_m, s2_m, d_m = self.model.transition(s_, a_)
+            for k in range(n):
+                b = slice(k * B, (k + 1) * B)
+                td_update(self.q_net, self.target_net, self.optimizer, s_[b], a_[b],
+                          np.asarray(r_m[b], np.float32), np.asarray(s2_m[b], np.float32),
+                          np.asarray(d_m[b], np.float32), cfg=self.cfg)
+        self.maybe_copy_target(step)
+        return {"loss": loss}
+
+
+def _best_us(f, n: int, blocks: int = 5) -> float:
+    """Best over ``blocks`` of the mean time of ``n`` calls of ``f``, in microseconds."""
+    f()
+    best = float("inf")
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best * 1e6
+
+
+def sgemm_gflops(size: int = 256, n: int = 400) -> float:
+    """Single-thread sgemm rate of ``torch.mm`` on ``size`` x ``size`` float32 matrices."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    out = torch.empty(size, size)
+    us = _best_us(lambda: torch.mm(a, b, out=out), n)
+    return 2.0 * size**3 / (us * 1e-6) / 1e9
+
+
+def update_flops(obs_dim: int, hidden: tuple[int, ...], n_actions: int, batch: int) -> float:
+    """FLOPs of one TD update's matrix products: target forward, online forward, backward
+    (weight gradients of every layer, input gradients of all but the first)."""
+    widths = [obs_dim, *hidden, n_actions]
+    fwd = sum(2.0 * batch * i * o for i, o in zip(widths[:-1], widths[1:], strict=True))
+    bwd = 2 * fwd - 2.0 * batch * widths[0] * widths[1]
+    return 2 * fwd + bwd
+
+
+def bench_update(cls, cfg: AgentConfig, n: int = 300, seed: int = 0) -> float:
+    """Microseconds per real TD update (``real_update``) of an agent with a full buffer."""
+    env = FakePlatoonEnv()
+    sp = env.observation_space
+    agent = cls(sp.shape[0], env.action_space.n, cfg, sp.low, sp.high, seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(5000):
+        agent.buffer.add(rng.uniform(sp.low, sp.high).astype(np.float32),
+                         int(rng.integers(9)), float(rng.normal()),
+                         rng.uniform(sp.low, sp.high).astype(np.float32), False)
+    return _best_us(agent.real_update, n)
+
+
 AGENT_CFG = AgentConfig(hidden=(256, 256), batch_size=64, train_freq=1, learning_starts=1000,
                         target_update=1000, loss="huber", eps_start=0.05, eps_end=0.05,
                         eps_decay_steps=1, planning_steps=5)
 
 
-def bench_ours(algo: str, steps: int, warmup: int, model=None, seed: int = 0) -> float:
-    """Training steps/s of our agent over ``steps`` steps after ``warmup`` (no-update) steps."""
-    env = FakePlatoonEnv()
+def bench_ours(algo: str, steps: int, warmup: int, model=None, seed: int = 0,
+               env_fn=FakePlatoonEnv, autograd: bool = False) -> float:
+    """Training steps/s of our agent over ``steps`` steps after ``warmup`` (no-update) steps
+    (``autograd``: the update path of before issue 12)."""
+    env = env_fn()
     sp = env.observation_space
     cfg = dataclasses.replace(AGENT_CFG, learning_starts=warmup)
+    args = (sp.shape[0], env.action_space.n, cfg, sp.low, sp.high, seed)
     if algo == "dqn":
-        agent = DQNAgent(sp.shape[0], env.action_space.n, cfg, sp.low, sp.high, seed)
+        agent = (AutogradDQN if autograd else DQNAgent)(*args)
     else:
-        agent = DynaQAgent(sp.shape[0], env.action_space.n, cfg, sp.low, sp.high, seed, model)
+        agent = (AutogradDynaQ if autograd else DynaQAgent)(*args, model)
     obs, _ = env.reset(seed=seed)
     t0 = 0.0
-    for step in range(warmup + steps):
-        if step == warmup:
-            t0 = time.perf_counter()
-        a = agent.act(obs, step)
-        obs2, r, term, trunc, _ = env.step(a)
-        agent.observe(obs, a, r, obs2, term, step)
-        obs = env.reset()[0] if term or trunc else obs2
-    return steps / (time.perf_counter() - t0)
+    try:
+        for step in range(warmup + steps):
+            if step == warmup:
+                t0 = time.perf_counter()
+            a = agent.act(obs, step)
+            obs2, r, term, trunc, _ = env.step(a)
+            agent.observe(obs, a, r, obs2, term, step)
+            obs = env.reset()[0] if term or trunc else obs2
+        return steps / (time.perf_counter() - t0)
+    finally:
+        env.close()
 
 
 def bench_sb3(steps: int, warmup: int, seed: int = 0) -> float | None:
@@ -186,48 +275,85 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=2000, help="timed training steps (DQN, SB3)")
     p.add_argument("--dyna-steps", type=int, default=500, help="timed real steps (Dyna-Q)")
     p.add_argument("--warmup", type=int, default=1000, help="steps before learning starts")
-    p.add_argument("--out", help="also write the table to this markdown file")
+    p.add_argument("--no-sumo", action="store_true", help="skip the runs on the SUMO road")
+    p.add_argument("--out", help="also write the tables to this markdown file")
     args = p.parse_args()
     torch.set_num_threads(1)
+    from replication.model import MacroModel
 
-    rows: list[tuple[str, str, str]] = []
+    # 1. the TD update against its FLOP floor
+    rate = sgemm_gflops()
+    flops = update_flops(34, AGENT_CFG.hidden, 9, AGENT_CFG.batch_size)
+    floor_us = flops / (rate * 1e9) * 1e6
+    mse = dataclasses.replace(AGENT_CFG, loss="mse")
+    upd_fast = bench_update(DQNAgent, mse)
+    upd_auto = bench_update(AutogradDQN, mse)
+    rate_after = sgemm_gflops()
+    # 2. DQN against SB3
     dqn = bench_ours("dqn", args.steps, args.warmup)
-    rows.append(("our DQN", f"{dqn:.0f}", "1.00"))
+    dqn_auto = bench_ours("dqn", args.steps, args.warmup, autograd=True)
     sb3 = bench_sb3(args.steps, args.warmup)
-    if sb3 is None:
-        print("stable_baselines3 is not installed: SB3 comparison skipped")
-        rows.append(("SB3 DQN", "skipped (not installed)", ""))
-    else:
-        rows.append(("SB3 DQN", f"{sb3:.0f}", f"{dqn / sb3:.2f} (ours / SB3)"))
-    models = [("numpy fake model", FakeModel())]
-    try:
-        from replication.model import MacroModel
+    # 3. Dyna-Q against DQN
+    dyna = bench_ours("dyna", args.dyna_steps, args.warmup, model=MacroModel(ENV_CFG))
+    dyna_auto = bench_ours("dyna", args.dyna_steps, args.warmup, model=MacroModel(ENV_CFG),
+                           autograd=True)
+    sumo = None
+    if not args.no_sumo:
+        from replication.env import PlatoonEnv
 
-        models.insert(0, ("MacroModel", MacroModel(ENV_CFG)))
-    except ImportError:
-        pass
-    for name, model in models:
-        dyna = bench_ours("dyna", args.dyna_steps, args.warmup, model=model)
-        rows.append((f"our Dyna-Q, N=5, {name}", f"{dyna:.0f}",
-                     f"{dqn / dyna:.2f} x DQN's cost per real step"))
+        def env_fn():
+            return PlatoonEnv(ENV_CFG)
+
+        sumo = {(algo, auto): bench_ours(algo, args.dyna_steps if algo == "dyna" else
+                                         args.steps, args.warmup,
+                                         model=MacroModel(ENV_CFG), env_fn=env_fn,
+                                         autograd=auto)
+                for algo in ("dqn", "dyna") for auto in (False, True)}
     t_np, t_torch = bench_greedy()
 
     try:
         sb3_version = importlib.metadata.version("stable-baselines3")
     except importlib.metadata.PackageNotFoundError:
         sb3_version = "not installed"
+    if sb3 is None:
+        sb3_row = "| SB3 DQN, fake env; ratio = ours / SB3 | skipped (not installed) | | | >= 2 |"
+    else:
+        sb3_row = (f"| SB3 DQN, fake env; ratio = ours / SB3 | {sb3:.0f} steps/s | "
+                   f"{dqn / sb3:.2f} | {dqn_auto / sb3:.2f} | >= 2 |")
+    rows = [
+        "| quantity | value | ratio (after) | ratio (before: autograd update) | target |",
+        "|---|---|---|---|---|",
+        f"| sgemm rate, 256^3, one thread (before / after the update timings) | "
+        f"{rate:.0f} / {rate_after:.0f} GFLOP/s | | | |",
+        f"| TD update FLOP floor ({flops / 1e6:.1f} MFLOP at {rate:.0f} GFLOP/s) | "
+        f"{floor_us:.0f} us | 1 | 1 | |",
+        f"| TD update (MSE, grad clip 10, fused Adam) | {upd_fast:.0f} us "
+        f"(before {upd_auto:.0f} us) | {upd_fast / floor_us:.2f} x floor | "
+        f"{upd_auto / floor_us:.2f} x floor | <= 1.5 x floor |",
+        f"| our DQN, fake env | {dqn:.0f} steps/s (before {dqn_auto:.0f}) | | | |",
+        sb3_row,
+        f"| Dyna-Q N=5, fake env; ratio = cost per real step / DQN's | {dyna:.0f} steps/s "
+        f"(before {dyna_auto:.0f}) | {dqn / dyna:.2f} | {dqn_auto / dyna_auto:.2f} | <= 2 |",
+    ]
+    if sumo is not None:
+        rows += [
+            f"| our DQN, SUMO calibrated road | {sumo['dqn', False]:.0f} steps/s (before "
+            f"{sumo['dqn', True]:.0f}) | | | |",
+            f"| Dyna-Q N=5, SUMO road; ratio = cost per real step / DQN's | "
+            f"{sumo['dyna', False]:.0f} steps/s (before {sumo['dyna', True]:.0f}) | "
+            f"{sumo['dqn', False] / sumo['dyna', False]:.2f} | "
+            f"{sumo['dqn', True] / sumo['dyna', True]:.2f} | <= 2 |",
+        ]
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, Python "
         f"{platform.python_version()}, torch {torch.__version__}, 1 thread; "
         f"SB3 {sb3_version}.",
         "",
         f"Settings: 34-256-256-9 MLP, batch 64, train_freq 1, target copy every 1000, Huber "
-        f"loss, eps 0.05, {args.warmup} warm-up steps, then {args.steps} timed steps "
-        f"({args.dyna_steps} for Dyna-Q).",
+        f"loss (the TD update row: MSE), eps 0.05, {args.warmup} warm-up steps, then "
+        f"{args.steps} timed steps ({args.dyna_steps} for Dyna-Q).",
         "",
-        "| agent | training steps/s | relative |",
-        "|---|---|---|",
-        *[f"| {a} | {b} | {c} |" for a, b, c in rows],
+        *rows,
         "",
         f"Greedy action for one observation: numpy views {t_np:.1f} us, "
         f"torch.no_grad {t_torch:.1f} us.",
