@@ -28,6 +28,7 @@ __all__ = [
     "TrainConfig",
     "VARIANTS",
     "FUEL_MODES",
+    "PLANNING_MODELS",
     "scenario_variant",
     "config_hash",
     "to_dict",
@@ -464,6 +465,9 @@ class ModelConfig:
 # Agents (Sec. 3.2, 4.2)
 # --------------------------------------------------------------------------------------
 
+PLANNING_MODELS = ("kalman", "untrained", "persistence", "replay")
+"""Choices of ``AgentConfig.planning_model``."""
+
 
 @dataclass(frozen=True)
 class AgentConfig:
@@ -499,6 +503,13 @@ class AgentConfig:
     """Max gradient norm per update (0 disables)."""
     double_q: bool = False
     """Use the Double-DQN target (not in the paper; off by default)."""
+    planning_model: str = field(default="kalman", metadata={"omit_if_default": True})
+    """What Dyna-Q plans with (issue 13, docs/assumptions.md A17): ``kalman`` (the paper:
+    the macroscopic model with Kalman-updated V and R), ``untrained`` (the same model with
+    V and R fixed at their initial values), ``persistence`` (traffic unchanged, the platoon
+    moved by its own kinematics) or ``replay`` (no model: each planning update is a TD
+    update on another minibatch of real replayed transitions, i.e. DQN with N + 1 updates
+    per real step). Left out of the JSON and the config hash at its default."""
 
     def __post_init__(self) -> None:
         if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1
@@ -518,6 +529,7 @@ class AgentConfig:
         _check_int("planning_steps", self.planning_steps, 0, 10_000)
         _check_choice("loss", self.loss, ("mse", "huber"))
         _check("grad_clip", self.grad_clip, 0.0, 1e9)
+        _check_choice("planning_model", self.planning_model, PLANNING_MODELS)
 
 
 # --------------------------------------------------------------------------------------
@@ -558,9 +570,32 @@ class TrainConfig:
 # --------------------------------------------------------------------------------------
 
 
+def _drop_omitted_defaults(cfg: Any, data: dict[str, Any]) -> None:
+    """Remove from ``data`` (``asdict(cfg)``) every field declared with
+    ``metadata={"omit_if_default": True}`` whose value is its default, recursively.
+
+    Fields added after runs were committed are declared so: at their default the JSON, and
+    so :func:`config_hash` and every run folder's name, stay what they were before the
+    field existed; :func:`from_dict` fills a missing field with its default.
+    """
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.metadata.get("omit_if_default") and value == f.default:
+            data.pop(f.name, None)
+        elif dataclasses.is_dataclass(value) and isinstance(data.get(f.name), dict):
+            _drop_omitted_defaults(value, data[f.name])
+
+
 def to_dict(cfg: Any) -> dict[str, Any]:
-    """Nested plain-dict form of a config dataclass (tuples become lists); dicts pass."""
-    data = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else cfg
+    """Nested plain-dict form of a config dataclass (tuples become lists); dicts pass.
+
+    Fields declared ``omit_if_default`` are left out while at their default
+    (:func:`_drop_omitted_defaults`)."""
+    if dataclasses.is_dataclass(cfg):
+        data = dataclasses.asdict(cfg)
+        _drop_omitted_defaults(cfg, data)
+    else:
+        data = cfg
     return json.loads(json.dumps(data))
 
 

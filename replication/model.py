@@ -46,6 +46,8 @@ __all__ = [
     "predict_step",
     "kalman_update",
     "MacroModel",
+    "FrozenModel",
+    "PersistenceModel",
 ]
 
 Array = NDArray[np.float64]
@@ -588,3 +590,92 @@ class MacroModel:
         self.V = V
         self.R = np.clip(R, R_lo, R_hi)
         self.P = P
+
+
+# --------------------------------------------------------------------------------------
+# Planning models for the ablations (issue 13): AgentConfig.planning_model
+# --------------------------------------------------------------------------------------
+
+
+class FrozenModel:
+    """A model whose parameters never change (``planning_model="untrained"``).
+
+    Wraps a model (a :class:`MacroModel` at its initial V0, R0 and P0) and turns
+    :meth:`update` into a no-op; prediction, state and every other attribute (``params``,
+    ``V``, ``R``, ...) are the wrapped model's.
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def transition(self, s: ArrayLike, action: ArrayLike) -> Any:
+        return self.model.transition(s, action)
+
+    def update(self, s_obs: ArrayLike) -> None:
+        """No Kalman update: the parameters stay at their initial values."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.model.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "model":  # not yet set (unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.model, name)
+
+
+class PersistenceModel:
+    """"Nothing changes" (``planning_model="persistence"``): the naive predictor.
+
+    The cells keep their densities and speeds, ``rho(k+1) = rho(k)``,
+    ``vbar(k+1) = vbar(k)``; the platoon moves by its own kinematics with no traffic ahead,
+    v' = clip(v + a dt, 0, speed limit) and x' = x + (v + v') / 2 dt, which is
+    x + v dt + a dt^2 / 2 whenever the speed is not clipped (as :func:`platoon_step`, M1);
+    terminal once x' reaches the road end. The reward is :func:`replication.reward.reward`
+    with ``truncated=False``, as in :meth:`MacroModel.transition`. With
+    ``EnvConfig.count_platoon`` the platoon's count stays in the cell it was in. It has no
+    parameters: :meth:`update` does nothing and the state is empty.
+    """
+
+    def __init__(self, env_cfg: EnvConfig, model_cfg: ModelConfig | None = None) -> None:
+        self.env_cfg = env_cfg
+        self.n_cells = env_cfg.scenario.n_cells
+
+    def predict(self, s: ArrayLike, accel: ArrayLike) -> tuple[Array, NDArray[np.bool_]]:
+        """Next states (cells unchanged, platoon moved) and terminal flags; the shapes of
+        :meth:`MacroModel.predict`."""
+        s = np.asarray(s, dtype=np.float64)
+        if s.shape[-1] != 2 + 2 * self.n_cells or s.ndim not in (1, 2):
+            raise ValueError(f"states must have shape (B, {2 + 2 * self.n_cells}), got {s.shape}")
+        sc = self.env_cfg.scenario
+        x, v = s[..., 0], s[..., 1]
+        a = np.broadcast_to(np.asarray(accel, dtype=np.float64), x.shape)
+        x_next, v_next = platoon_step(x, v, a, np.full(x.shape, np.inf), sc.dt, sc.speed_limit)
+        s_next = s.copy()
+        s_next[..., 0] = x_next
+        s_next[..., 1] = v_next
+        return s_next, x_next >= sc.road_length
+
+    def transition(self, s: ArrayLike, action: ArrayLike
+                   ) -> tuple[Array, Array, NDArray[np.bool_]]:
+        """(reward, next state, terminated) of discrete actions, as
+        :meth:`MacroModel.transition`."""
+        action = np.asarray(action)
+        if np.any(action < 0) or np.any(action >= self.env_cfg.n_actions):
+            raise ValueError(f"actions must be in [0, {self.env_cfg.n_actions - 1}]")
+        accel = (self.env_cfg.a_min + action).astype(np.float64)
+        s_next, term = self.predict(s, accel)
+        a_b = np.broadcast_to(accel, np.shape(term))
+        r = reward(s, a_b, s_next, term, False, self.env_cfg)["reward"]
+        return r, s_next, term
+
+    def update(self, s_obs: ArrayLike) -> None:
+        """Nothing to fit."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Nothing to restore."""

@@ -135,12 +135,16 @@ def _make_agent(cfg: TrainConfig, env: Any, model_fn: Callable | None):
             cfg.seed)
     if cfg.algo == "dqn":
         return DQNAgent(*args)
-    if model_fn is None:
-        from replication.model import MacroModel
+    from replication.model import FrozenModel, MacroModel, PersistenceModel
 
-        model = MacroModel(cfg.env, cfg.model)
-    else:
-        model = model_fn(cfg.env, cfg.model)
+    kind = cfg.agent.planning_model  # docs/assumptions.md A17
+    model = None  # "replay": planning updates on real replayed transitions, no model
+    if kind in ("kalman", "untrained"):
+        model = (MacroModel if model_fn is None else model_fn)(cfg.env, cfg.model)
+        if kind == "untrained":
+            model = FrozenModel(model)
+    elif kind == "persistence":
+        model = PersistenceModel(cfg.env, cfg.model)
     return DynaQAgent(*args, model=model)
 
 
@@ -156,7 +160,9 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
         env_fn: ``env_fn(cfg.env) -> gymnasium.Env``; default
             ``replication.env.PlatoonEnv(cfg.env)``.
         model_fn: ``model_fn(cfg.env, cfg.model) -> model`` for ``dyna``; default
-            ``replication.model.MacroModel(cfg.env, cfg.model)``.
+            ``replication.model.MacroModel(cfg.env, cfg.model)``. Used by
+            ``cfg.agent.planning_model`` ``kalman`` and ``untrained`` (wrapped in
+            ``FrozenModel``); ``persistence`` and ``replay`` do not use it.
         progress: show a tqdm progress bar.
 
     Returns:

@@ -226,6 +226,14 @@ def test_batched_targets_equal_per_minibatch_targets():
         big = td.targets(*rows)
         parts = [td.targets(*(t[64 * k:64 * (k + 1)] for t in rows)) for k in range(n)]
         assert torch.equal(big, torch.cat(parts))
+    assert td.rows_independent(6 * 64)
+    from replication.model import MacroModel
+
+    sp_low, sp_high = np.zeros(34, np.float32), np.full(34, 100.0, np.float32)
+    from replication.config import EnvConfig
+
+    dyna = DynaQAgent(34, 9, AgentConfig(), sp_low, sp_high, 0, MacroModel(EnvConfig()))
+    assert dyna._batch_targets, "the paper's Dyna-Q should use the one-pass targets here"
 
 
 GOLDEN = json.loads((TESTS / "data" / "golden_training.json").read_text())
@@ -459,3 +467,151 @@ def test_run_many_ray_missing_says_how_to_install(tmp_path):
     with pytest.raises(ImportError, match=r"pip install \.\[ray\]"):
         run_many([toy_cfg("dqn")], backend="ray", run_dirs=[tmp_path / "a"],
                  env_fn=make_chain_env)
+
+
+# --------------------------------------------------------------------------------------
+# planning_model (issue 13's ablation hooks) and the config hash of committed runs
+# --------------------------------------------------------------------------------------
+
+ROOT = TESTS.parent
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "data" / "runs").glob("*/config.json")),
+                         ids=lambda p: p.parent.name)
+def test_committed_run_folders_keep_their_names(path):
+    """New AgentConfig fields at their defaults leave config.json and the config hash, and
+    so ``default_run_dir``, of every committed run unchanged."""
+    from replication.config import from_dict
+    from replication.train import default_run_dir
+
+    cfg = from_dict(TrainConfig, json.loads(path.read_text()))
+    assert default_run_dir(cfg).name == path.parent.name
+    assert json.loads(to_json(cfg)) == json.loads(path.read_text())
+
+
+def test_planning_model_is_validated_and_hashed_only_when_set():
+    from replication.config import ConfigError, config_hash, from_dict
+
+    with pytest.raises(ConfigError, match="planning_model"):
+        AgentConfig(planning_model="oracle")
+    base = TrainConfig()
+    assert "planning_model" not in to_json(base)
+    for kind in ("untrained", "persistence", "replay"):
+        cfg = dataclasses.replace(base, agent=AgentConfig(planning_model=kind))
+        assert f'"planning_model": "{kind}"' in to_json(cfg)
+        assert config_hash(cfg) != config_hash(base)
+        assert from_dict(TrainConfig, json.loads(to_json(cfg))) == cfg
+
+
+def _fake_env(env_cfg=None):
+    import sys
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from bench_agents import FakePlatoonEnv
+
+    return FakePlatoonEnv()
+
+
+PLAN_AGENT = AgentConfig(hidden=(32, 32), buffer_size=5_000, batch_size=32,
+                         learning_starts=50, eps_decay_steps=200, target_update=50,
+                         planning_steps=3)
+
+
+@pytest.mark.parametrize("kind", ["kalman", "untrained", "persistence", "replay"])
+def test_each_planning_model_trains_on_the_fake_platoon_env(tmp_path, kind):
+    from replication.model import MacroModel
+
+    cfg = TrainConfig(algo="dyna", seed=1, total_steps=300, checkpoint_every=100,
+                      agent=dataclasses.replace(PLAN_AGENT, planning_model=kind))
+    run_training(cfg, tmp_path / kind, env_fn=_fake_env, progress=False)
+    m = load_metrics(tmp_path / kind)
+    assert len(m) >= 1 and np.isfinite(m["loss"].dropna()).all()
+    params = tmp_path / kind / "model_params.npz"
+    assert params.exists() == (kind in ("kalman", "untrained"))
+    if kind == "untrained":  # no Kalman update: V and R are the initial ones
+        init = MacroModel(cfg.env, cfg.model)
+        with np.load(params) as p:
+            np.testing.assert_array_equal(p["V"], init.V)
+            np.testing.assert_array_equal(p["R"], init.R)
+    if kind == "kalman":
+        with np.load(params) as p:
+            assert not np.array_equal(p["V"], MacroModel(cfg.env, cfg.model).V)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["untrained", "persistence", "replay"])
+def test_each_planning_model_trains_on_sumo(tmp_path, kind):
+    from replication.config import EnvConfig
+
+    env = EnvConfig.from_kwargs(variant="calibrated", time_limit=60, n_warmup_states=2)
+    cfg = TrainConfig(algo="dyna", seed=2, total_steps=150, checkpoint_every=100, env=env,
+                      agent=dataclasses.replace(PLAN_AGENT, planning_model=kind))
+    run_training(cfg, tmp_path / kind, progress=False)
+    assert (tmp_path / kind / "done.json").exists()
+    assert np.isfinite(load_metrics(tmp_path / kind)["reward"]).all()
+
+
+def test_replay_planning_is_dqn_with_n_plus_one_updates():
+    """Dyna-Q with planning_model="replay" makes N + 1 TD updates per learning step, all on
+    real replayed minibatches: step for step the same weights as N + 1 autograd updates on
+    the same rows of the replay memory."""
+    n = 3
+    cfg = AgentConfig(hidden=(16,), buffer_size=1_000, batch_size=8, learning_starts=10,
+                      target_update=7, planning_steps=n, planning_model="replay", lr=1e-3)
+    env = ChainEnv(N)
+    sp = env.observation_space
+    agent = DynaQAgent(N, 3, cfg, sp.low, sp.high, 0, model=None)
+    ref = DQNAgent(N, 3, cfg, sp.low, sp.high, 0)
+    with pytest.raises(ValueError, match="replay"):
+        DynaQAgent(N, 3, cfg, sp.low, sp.high, 0, model=ChainModel(N))
+    obs, _ = env.reset(seed=0)
+    learn_steps = 0
+    for step in range(60):
+        a = agent.act(obs, step)
+        ref.rng.random()  # keep the generators in step with act()'s draws
+        ref.rng.bit_generator.state = agent.rng.bit_generator.state
+        obs2, r, term, trunc, _ = env.step(a)
+        ref.buffer.add(obs, a, r, obs2, term)
+        if ref.learn_now(step):
+            learn_steps += 1
+            idx = [ref.buffer.sample_indices(ref.rng, cfg.batch_size)]
+            idx += np.split(ref.buffer.sample_indices(ref.rng, n * cfg.batch_size), n)
+            for i in idx:
+                td_update(ref.q_net, ref.target_net, ref.optimizer, **ref.buffer.batch(i),
+                          cfg=cfg)
+        ref.maybe_copy_target(step)
+        agent.observe(obs, a, r, obs2, term, step)
+        assert ref.rng.bit_generator.state == agent.rng.bit_generator.state
+        obs = env.reset()[0] if term or trunc else obs2
+    assert agent.n_updates == learn_steps and agent.n_planning_updates == n * learn_steps
+    for x, y in zip(agent.q_net.state_dict().values(), ref.q_net.state_dict().values(),
+                    strict=True):
+        assert torch.equal(x, y)
+
+
+def test_persistence_model_keeps_the_cells_and_moves_the_platoon():
+    from replication.config import EnvConfig
+    from replication.model import PersistenceModel
+    from replication.reward import reward
+
+    env_cfg = EnvConfig()
+    model = PersistenceModel(env_cfg)
+    rng = np.random.default_rng(0)
+    low, high = _fake_env().observation_space.low, _fake_env().observation_space.high
+    s = rng.uniform(low, high, (200, low.size))
+    s[:, 0] = rng.uniform(200, 990, 200)
+    s[:, 1] = rng.uniform(5, 10, 200)  # so that no speed clips for a in [-5, 3]
+    action = rng.integers(0, env_cfg.n_actions, 200)
+    r, s2, term = model.transition(s, action)
+    np.testing.assert_array_equal(s2[:, 2:], s[:, 2:])  # traffic unchanged
+    a = env_cfg.a_min + action
+    dt = env_cfg.scenario.dt
+    np.testing.assert_allclose(s2[:, 1], s[:, 1] + a * dt)
+    np.testing.assert_allclose(s2[:, 0], s[:, 0] + s[:, 1] * dt + a * dt**2 / 2)
+    np.testing.assert_array_equal(term, s2[:, 0] >= env_cfg.scenario.road_length)
+    np.testing.assert_array_equal(r, reward(s, a.astype(float), s2, term, False,
+                                            env_cfg)["reward"])
+    s[:, 1] = 1.0  # clipped at 0: the platoon stops, it does not roll back
+    _, s2, _ = model.transition(s, np.zeros(200, dtype=int))
+    assert (s2[:, 1] == 0).all() and (s2[:, 0] >= s[:, 0]).all()
+    assert model.state_dict() == {} and model.update(s[0]) is None

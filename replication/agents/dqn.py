@@ -347,6 +347,24 @@ class FusedTD:
         return td_target(r, q_next_target, terminated, self.cfg.gamma)
 
     @torch.no_grad()
+    def rows_independent(self, n_rows: int) -> bool:
+        """Whether a target pass over ``n_rows`` rows gives every row the same bits as passes
+        over ``batch_size`` rows, probed on random inputs with these shapes (the BLAS picks
+        its kernels by shape; MKL here computes rows independently for the paper's network
+        and batch, not for some tiny ones). Dyna-Q batches its targets only if true."""
+        B = self.B
+        if n_rows % B:
+            return False
+        gen = torch.Generator().manual_seed(0)
+        s2 = torch.rand(n_rows, self.x.shape[1], generator=gen) * self.scale * 2 + (
+            self.offset - self.scale)
+        r, d = torch.zeros(n_rows), torch.zeros(n_rows)
+        big = self.targets(r, s2, d).clone()
+        parts = [self.targets(r[k:k + B], s2[k:k + B], d[k:k + B]).clone()
+                 for k in range(0, n_rows, B)]
+        return bool(torch.equal(big, torch.cat(parts)))
+
+    @torch.no_grad()
     def update(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor, s_next: torch.Tensor,
                terminated: torch.Tensor, target: torch.Tensor | None = None) -> float:
         """One TD update on float32 tensors ``s`` (B, obs_dim), ``a`` (B,) int64, ``r``,

@@ -13,7 +13,10 @@ the real TD update and the target copy (Algorithm 1, lines 11-16),
 
 The model is anything with ``transition(s (B, obs_dim), a (B,)) -> (r (B,),
 s' (B, obs_dim), terminated (B,))``, ``update(s' (obs_dim,))``, ``state_dict()`` and
-``load_state_dict()``; the project's is :class:`replication.model.MacroModel`.
+``load_state_dict()``; the project's is :class:`replication.model.MacroModel`
+(``AgentConfig.planning_model``: ``kalman``; ``untrained`` wraps it in ``FrozenModel``,
+``persistence`` is ``PersistenceModel``, and ``replay`` has no model: each planning update
+is a TD update on another minibatch of real replayed transitions).
 """
 
 from __future__ import annotations
@@ -48,16 +51,26 @@ class DynaQAgent(DQNAgent):
 
     Args:
         obs_dim, n_actions, cfg, obs_low, obs_high, seed: as for :class:`DQNAgent`.
-        model: the environment model (see :class:`Model`).
+        model: the environment model (see :class:`Model`); ``None`` exactly when
+            ``cfg.planning_model == "replay"`` (planning on replayed real transitions).
     """
 
     algo = "dyna"
 
     def __init__(self, obs_dim: int, n_actions: int, cfg: AgentConfig, obs_low: np.ndarray,
-                 obs_high: np.ndarray, seed: int, model: Model) -> None:
+                 obs_high: np.ndarray, seed: int, model: Model | None) -> None:
         super().__init__(obs_dim, n_actions, cfg, obs_low, obs_high, seed)
+        if (model is None) != (cfg.planning_model == "replay"):
+            raise ValueError(f"planning_model={cfg.planning_model!r} with model={model!r}: "
+                             f"'replay' plans without a model (model=None), every other "
+                             f"planning_model needs one")
         self.model = model
         self.n_planning_updates = 0
+        # one target pass for the N + 1 minibatches of a real step, where that is bit for bit
+        # the same as N + 1 passes (Double DQN's targets need the online net of the moment)
+        n_rows = (cfg.planning_steps + 1) * cfg.batch_size
+        self._batch_targets = (cfg.planning_steps > 0 and not cfg.double_q
+                               and self._td.rows_independent(n_rows))
 
     def _planning_batch(self, n: int) -> tuple[torch.Tensor, ...]:
         """``n`` minibatches of planned transitions as tensors (s, a, r, s', terminated).
@@ -100,7 +113,7 @@ class DynaQAgent(DQNAgent):
         planning loop), so this gives the same numbers as :meth:`real_update`,
         ``model.update`` and :meth:`planning_updates` one after the other: the minibatches
         are drawn from the agent's generator in the same order and the target pass computes
-        each row on its own (see :meth:`FusedTD.targets`).
+        each row on its own (used only where :meth:`FusedTD.rows_independent` says so).
         """
         B, td = self.cfg.batch_size, self._td
         idx = torch.from_numpy(self.buffer.sample_indices(self.rng, B))  # real_update's draw
@@ -132,9 +145,9 @@ class DynaQAgent(DQNAgent):
         self.buffer.add(s, a, r, s_next, terminated)
         learn = self.learn_now(step)
         n = self.cfg.planning_steps if learn else 0
-        if n > 0 and not self.cfg.double_q:
+        if n > 0 and self._batch_targets:
             loss, plan = self._learn_batched(np.asarray(s_next), n)
-        else:  # Double DQN: each target needs the online network of its own update
+        else:
             loss = self.real_update() if learn else math.nan
             if self.model is not None:
                 self.model.update(np.asarray(s_next))
