@@ -91,6 +91,42 @@ def run(name: str, **agent_overrides) -> dict:
         env.close()
 
 
+def env_trace(steps: int = 600, **env_kwargs) -> dict:
+    """Observations, rewards and info of ``steps`` seeded SUMO steps with varied actions
+    (pins ``PlatoonEnv.step``/``_observe``, ``Simulation.snapshot`` and the reward)."""
+    from replication.config import EnvConfig
+    from replication.env import PlatoonEnv
+
+    cfg = EnvConfig.from_kwargs(**{"variant": "calibrated", "time_limit": 150,
+                                   "n_warmup_states": 2, **env_kwargs})
+    env = PlatoonEnv(cfg)
+    rng = np.random.default_rng(5)
+    h = hashlib.sha256()
+    rewards, infos = [], []
+    try:
+        obs, _ = env.reset(seed=11)
+        h.update(obs.tobytes())
+        episode = 0
+        for _ in range(steps):
+            obs, r, term, trunc, info = env.step(int(rng.integers(cfg.n_actions)))
+            h.update(obs.tobytes())
+            rewards.append(float(r))
+            infos.append(json.dumps({k: info[k] for k in sorted(info)}))
+            if term or trunc:
+                episode += 1
+                obs, _ = env.reset(seed=11 + episode)
+                h.update(obs.tobytes())
+    finally:
+        env.close()
+    return {"obs_sha256": h.hexdigest(), "rewards": rewards,
+            "info_sha256": hashlib.sha256("\n".join(infos).encode()).hexdigest()}
+
+
+ENV_TRACES = {"env-calibrated": {}, "env-count-platoon-vehicles": {
+    "count_platoon": True, "fuel_mode": "vehicles"}, "env-platoon-fuel-krauss": {
+    "fuel_mode": "platoon", "platoon_control": "krauss"}}
+
+
 NAMES = ("fake-dqn-mse", "fake-dyna-mse", "fake-dqn-huber", "fake-dyna-huber",
          "sumo-dqn-mse", "sumo-dyna-mse")
 
@@ -100,10 +136,11 @@ def main() -> None:
     p.add_argument("--write", action="store_true", help="(re)write the fixture")
     args = p.parse_args()
     out = {name: run(name) for name in NAMES}
+    out.update({name: env_trace(**kw) for name, kw in ENV_TRACES.items()})
     text = json.dumps(out, indent=1)
     if args.write:
         FIXTURE.write_text(text + "\n")
-    print({k: v["params_sha256"][:12] for k, v in out.items()})
+    print({k: (v.get("params_sha256") or v["obs_sha256"])[:12] for k, v in out.items()})
 
 
 if __name__ == "__main__":

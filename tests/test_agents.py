@@ -240,7 +240,8 @@ GOLDEN = json.loads((TESTS / "data" / "golden_training.json").read_text())
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
-                                  if n.startswith("sumo") else n for n in GOLDEN])
+                                  if n.startswith("sumo") else n for n in GOLDEN
+                                  if not n.startswith("env")])
 def test_training_reproduces_fixture_of_the_autograd_code(name):
     """Seeded short runs (real network size, fake env and real SUMO, DQN and Dyna-Q N = 5)
     give every loss and the final weights of the code before issue 12 bit for bit
@@ -467,6 +468,21 @@ def test_run_many_ray_missing_says_how_to_install(tmp_path):
     with pytest.raises(ImportError, match=r"pip install \.\[ray\]"):
         run_many([toy_cfg("dqn")], backend="ray", run_dirs=[tmp_path / "a"],
                  env_fn=make_chain_env)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in GOLDEN if n.startswith("env")])
+def test_env_step_reproduces_fixture_of_the_code_before_issue_12(name):
+    """The leaner observation and reward path gives the observations, rewards and info of
+    the code before issue 12 bit for bit (three settings: the default, count_platoon with
+    fuel_mode=vehicles, Krauss control with fuel_mode=platoon)."""
+    import golden_training
+
+    got = golden_training.env_trace(**golden_training.ENV_TRACES[name])
+    want = GOLDEN[name]
+    assert got["rewards"] == want["rewards"]
+    assert got["obs_sha256"] == want["obs_sha256"]
+    assert got["info_sha256"] == want["info_sha256"]
 
 
 # --------------------------------------------------------------------------------------
