@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from replication.cells import bin_cells
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
-from replication.reward import reward
+from replication.reward import reward_one
 from replication.scenario import ScenarioFiles, build_scenario
 from replication.sumo_sim import Simulation, SumoError
 
@@ -115,6 +115,7 @@ class PlatoonEnv(gym.Env):
         self._steps = 0
         self._needs_reset = True
         self._n = sc.n_cells
+        self._n_actions = config.n_actions
         self._empty_speed = sc.speed_limit if config.empty_cell_speed == "speed_limit" else 0.0
 
     # -- warm-up states ---------------------------------------------------------------------
@@ -185,7 +186,8 @@ class PlatoonEnv(gym.Env):
         if self._needs_reset or self._obs is None:
             raise RuntimeError("call reset() before step() (and after an episode ends or a "
                                "SUMO error)")
-        if not self.action_space.contains(action):
+        if not ((isinstance(action, (int, np.integer)) and 0 <= action < self._n_actions)
+                or self.action_space.contains(action)):
             raise ValueError(f"action must be an integer in [0, {self.config.n_actions - 1}], "
                              f"got {action!r}")
         cfg = self.config
@@ -195,7 +197,7 @@ class PlatoonEnv(gym.Env):
         v_p = float(self._obs[1])
         if cfg.platoon_control == "agent":
             accel = float(cfg.action_to_accel(int(action)))
-            speed_cmd = float(np.clip(v_p + accel * sc.dt, 0.0, sc.speed_limit))
+            speed_cmd = min(max(v_p + accel * sc.dt, 0.0), float(sc.speed_limit))  # np.clip
         else:
             accel, speed_cmd = np.nan, np.nan
         try:
@@ -211,11 +213,11 @@ class PlatoonEnv(gym.Env):
         truncated = (not terminated) and self._steps >= cfg.time_limit
         if cfg.platoon_control == "krauss":
             accel = (float(obs[1]) - v_p) / sc.dt
-        comps = reward(self._obs, accel, obs, terminated, truncated, cfg)
+        comps = reward_one(self._obs, accel, obs, terminated, truncated, cfg)  # = reward()
         self._obs = obs
         if terminated or truncated:
             self._needs_reset = True
-        info = {k: float(v) for k, v in comps.items() if k != "reward"}
+        info = {k: v for k, v in comps.items() if k != "reward"}
         info.update(time=sim.time(), accel=accel, speed_cmd=speed_cmd)
         return obs.copy(), float(comps["reward"]), terminated, truncated, info
 
@@ -231,8 +233,14 @@ class PlatoonEnv(gym.Env):
             x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
         else:
             x_p, v_p = snap.platoon_pos, snap.platoon_speed
-        obs = np.concatenate([[x_p, v_p], rho, vbar]).astype(np.float32)
-        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+        n = self._n
+        obs = np.empty(2 + 2 * n, dtype=np.float32)  # = concatenate(...).astype(float32)
+        obs[0], obs[1] = x_p, v_p
+        obs[2:2 + n] = rho
+        obs[2 + n:] = vbar
+        # = np.clip(obs, low, high), without np.clip's Python-level overhead
+        np.maximum(obs, self.observation_space.low, out=obs)
+        return np.minimum(obs, self.observation_space.high, out=obs)
 
     def close(self) -> None:
         """Close SUMO."""

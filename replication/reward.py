@@ -13,13 +13,15 @@ speed in m/s, ``rho_i`` vehicles in cell ``i`` and ``vbar_i`` their mean speed i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from replication.config import EnvConfig, RewardConfig
 
 __all__ = ["FUEL_COEFFS", "fuel_rate", "step_fuel", "split_state", "cell_index", "reward",
-           "REWARD_KEYS"]
+           "reward_one", "REWARD_KEYS"]
 
 # Sec. 3.1 (after Ramadan et al. 2017): k(v) in L/s, highest power first (for np.polyval)
 FUEL_COEFFS = np.array([5.7e-12, -3.6e-9, 7.6e-7, -6.1e-5, 1.9e-3, 1.6e-2, 0.99])
@@ -145,3 +147,55 @@ def reward(s: ArrayLike, a: ArrayLike, s_next: ArrayLike, terminated: ArrayLike,
     total = r_fc + r_bonus + r_ot + r_acc
     return {"r_fc": r_fc, "r_bonus": np.asarray(r_bonus, dtype=np.float64), "r_ot": r_ot,
             "r_acc": r_acc, "reward": total, "fuel": fuel}
+
+
+_COEFFS = tuple(float(c) for c in FUEL_COEFFS)
+
+
+def reward_one(s: NDArray, a: float, s_next: NDArray, terminated: bool, truncated: bool,
+               cfg: EnvConfig) -> dict[str, float]:
+    """:func:`reward` of one transition, as Python floats: the environment's per-step path.
+
+    The same numbers bit for bit (the same float64 operations in the same order: scalars
+    as Python floats, the cell sums still numpy reductions over float64 arrays), without
+    the batch machinery's array conversions, which cost more than the arithmetic for a
+    single state (``tests/test_reward.py`` compares the two).
+    """
+    rc = cfg.reward
+    sc = cfg.scenario
+    n = (s_next.shape[-1] - 2) // 2
+    x, x_next, v_p = float(s[0]), float(s_next[0]), float(s_next[1])
+    if not (math.isfinite(x) and math.isfinite(x_next)):  # math.floor needs finite numbers
+        return {k: float(v) for k, v in reward(s, a, s_next, terminated, truncated,
+                                                cfg).items()}
+    mode = rc.fuel_mode
+    if mode == "platoon":
+        v = v_p
+    elif mode == "network_mean":
+        sn = s_next.astype(np.float64)
+        rho, vbar = sn[2:2 + n], sn[2 + n:2 + 2 * n]
+        n_veh = float(rho.sum())
+        v = float((rho * vbar).sum()) / max(n_veh, 1e-12) if n_veh > 0 else float(vbar.max())
+    else:
+        v = None
+    if v is None:
+        fuel = float(step_fuel(s_next, mode, sc.dt))
+    else:
+        k = _COEFFS[0]
+        for c in _COEFFS[1:]:  # Horner, as fuel_rate
+            k = k * v + c
+        fuel = k * sc.dt
+    r_fc = -rc.fuel_weight * fuel
+    start, dx, n_cells = sc.preheat_length, sc.dx, sc.n_cells
+    c0 = min(max(math.floor((x - start) / dx), -1), n_cells)
+    c1 = min(min(max(math.floor((x_next - start) / dx), -1), n_cells), n_cells - 1)
+    crossed = max(c1 - max(c0, 0), 0)
+    r_bonus = float(rc.bonus_cell * crossed + rc.bonus_end * bool(terminated))
+    remaining = max(sc.road_length - x_next, 0.0)
+    r_ot = (-(rc.timeout_base + rc.timeout_per_m * remaining)
+            if truncated and not terminated else 0.0)
+    a = float(a)
+    r_acc = -rc.acc_weight * (a * a)  # numpy's a**2 is a*a
+    total = r_fc + r_bonus + r_ot + r_acc
+    return {"r_fc": r_fc, "r_bonus": r_bonus, "r_ot": r_ot, "r_acc": r_acc, "reward": total,
+            "fuel": fuel}

@@ -204,12 +204,15 @@ class Simulation:
         p_speed = np.nan
         try:
             for edge, off in self._edge_offsets(include_preheat):
-                for vid in get_ids(edge):
-                    if vid == PLATOON_ID:
-                        p_pos, p_speed = off + get_pos(vid), get_speed(vid)
-                        continue
-                    pos.append(off + get_pos(vid))
-                    speed.append(get_speed(vid))
+                ids = get_ids(edge)
+                if not ids:
+                    continue
+                if PLATOON_ID in ids:
+                    p_pos, p_speed = off + get_pos(PLATOON_ID), get_speed(PLATOON_ID)
+                    ids = [vid for vid in ids if vid != PLATOON_ID]
+                # one comprehension per edge instead of two appends per vehicle
+                pos += [off + get_pos(vid) for vid in ids]
+                speed += [get_speed(vid) for vid in ids]
             if (np.isnan(p_pos) and self.platoon_departed and not self.platoon_arrived):
                 edge = veh.getRoadID(PLATOON_ID)
                 off = dict(self._edge_offsets(True)).get(edge, 0.0)

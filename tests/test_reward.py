@@ -65,3 +65,26 @@ def test_fuel_modes() -> None:
     assert step_fuel(s, "vehicles", 1.0) == pytest.approx(32.0 * fuel_rate(10.0))
     with pytest.raises(ValueError, match="fuel_mode"):
         step_fuel(s, "bogus", 1.0)
+
+
+@pytest.mark.parametrize("fuel_mode", ["network_mean", "platoon", "vehicles"])
+def test_reward_one_equals_batched_reward_bit_for_bit(fuel_mode):
+    """The environment's one-transition path (issue 12) gives reward()'s numbers exactly."""
+    from replication.reward import reward_one
+
+    cfg = EnvConfig.from_kwargs(fuel_mode=fuel_mode)
+    sc = cfg.scenario
+    rng = np.random.default_rng(1)
+    n = sc.n_cells
+    for k in range(3000):
+        s = np.concatenate([[rng.uniform(150, 1050), rng.uniform(0, 15)],
+                            rng.integers(0, 25, n) * (rng.random(n) < 0.8),
+                            rng.uniform(0, 15, n)]).astype(np.float32)
+        s2 = s.copy()
+        s2[0] += rng.uniform(0, 40)
+        s2[1] = rng.uniform(0, 15)
+        s2[2:2 + n] = rng.permutation(s[2:2 + n]) if k % 7 else 0.0  # some empty roads
+        a = float(rng.integers(-5, 4))
+        term, trunc = bool(rng.random() < 0.3), bool(rng.random() < 0.3)
+        want = {key: float(v) for key, v in reward(s, a, s2, term, trunc, cfg).items()}
+        assert reward_one(s, a, s2, term, trunc, cfg) == want
