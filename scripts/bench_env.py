@@ -1,7 +1,11 @@
 """Benchmark: SUMO alone, bare libsumo stepping, and the environment's step rate.
 
 Usage: ``.venv/bin/python scripts/bench_env.py [--variant calibrated] [--steps 3000]``.
-Prints a markdown table; docs/benchmarks_env.md holds the numbers of a run.
+Prints a markdown table (docs/benchmarks.md holds the numbers of a run). Bare libsumo, the
+environment and the environment as it was before issue 12 (``LegacyPlatoonEnv``: the same
+step with the former observation, snapshot and reward code) are measured in turns,
+``--rounds`` times each, and the best round of each is reported, so that the ratios compare
+the same load.
 """
 
 from __future__ import annotations
@@ -11,9 +15,78 @@ import platform
 import subprocess
 import time
 
+import numpy as np
+
+from replication.cells import bin_cells
 from replication.config import EnvConfig
 from replication.env import PlatoonEnv
+from replication.reward import reward
 from replication.scenario import build_scenario, sumo_binary
+from replication.sumo_sim import PLATOON_ID, Snapshot, SumoError, _libsumo
+
+
+class LegacyPlatoonEnv(PlatoonEnv):
+    """The environment's step as before issue 12 (same numbers, former code path)."""
+
+    def _snapshot(self):
+        sim = self._sim
+        ls = _libsumo()
+        raw = getattr(ls, "_libsumo", None)
+        get_ids = getattr(raw, "edge_getLastStepVehicleIDs", ls.edge.getLastStepVehicleIDs)
+        get_pos = getattr(raw, "vehicle_getLanePosition", ls.vehicle.getLanePosition)
+        get_speed = getattr(raw, "vehicle_getSpeed", ls.vehicle.getSpeed)
+        pos, speed, p_pos, p_speed = [], [], np.nan, np.nan
+        for edge, off in sim._edge_offsets(False):
+            for vid in get_ids(edge):
+                if vid == PLATOON_ID:
+                    p_pos, p_speed = off + get_pos(vid), get_speed(vid)
+                    continue
+                pos.append(off + get_pos(vid))
+                speed.append(get_speed(vid))
+        state = "arrived" if sim.platoon_arrived else ("pending" if np.isnan(p_pos)
+                                                        else "running")
+        if state == "arrived":
+            p_pos = self.config.scenario.road_length
+        return Snapshot(sim.time(), np.array(pos), np.array(speed), float(p_pos),
+                        float(p_speed), state)
+
+    def _observe(self, v_prev):
+        sc = self.config.scenario
+        snap = self._snapshot()
+        rho, vbar = bin_cells(snap.pos, snap.speed, sc.preheat_length, sc.dx, self._n,
+                              self._empty_speed)
+        if snap.platoon_state == "arrived":
+            x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
+        else:
+            x_p, v_p = snap.platoon_pos, snap.platoon_speed
+        obs = np.concatenate([[x_p, v_p], rho, vbar]).astype(np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(action)
+        cfg, sim = self.config, self._sim
+        sc = cfg.scenario
+        v_p = float(self._obs[1])
+        accel = float(cfg.action_to_accel(int(action)))
+        speed_cmd = float(np.clip(v_p + accel * sc.dt, 0.0, sc.speed_limit))
+        try:
+            sim.set_platoon_speed(speed_cmd)
+            sim.step()
+            obs = self._observe(v_p)
+        except SumoError:
+            self._needs_reset = True
+            raise
+        self._steps += 1
+        terminated = bool(sim.platoon_arrived)
+        truncated = (not terminated) and self._steps >= cfg.time_limit
+        comps = reward(self._obs, accel, obs, terminated, truncated, cfg)
+        self._obs = obs
+        if terminated or truncated:
+            self._needs_reset = True
+        info = {k: float(v) for k, v in comps.items() if k != "reward"}
+        info.update(time=sim.time(), accel=accel, speed_cmd=speed_cmd)
+        return obs.copy(), float(comps["reward"]), terminated, truncated, info
 
 
 def bench_sumo_binary(cfg: EnvConfig, steps: int) -> float:
@@ -53,13 +126,13 @@ def bench_libsumo(cfg: EnvConfig, steps: int) -> float:
     return steps / elapsed
 
 
-def bench_env(cfg: EnvConfig, steps: int) -> tuple[float, float]:
+def bench_env(cfg: EnvConfig, steps: int, cls=PlatoonEnv) -> tuple[float, float]:
     """(steps/s of ``env.step`` with observation and reward, ms per ``reset``).
 
     The platoon holds its speed (action 5, +0 m/s^2), so episodes last as long as the
     traffic lets it; resets are timed separately.
     """
-    env = PlatoonEnv(cfg)
+    env = cls(cfg)
     env.reset(seed=0)  # builds the warm-up states outside the timing
     for i in range(cfg.n_warmup_states):
         env.warmup_state(i)
@@ -85,19 +158,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--variant", action="append", default=[])
     parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     variants = args.variant or ["paper", "calibrated"]
     print(f"machine: {platform.processor() or platform.machine()}, python "
-          f"{platform.python_version()}, steps per measurement: {args.steps}\n")
+          f"{platform.python_version()}, steps per measurement: {args.steps}, best of "
+          f"{args.rounds} rounds\n")
     print("| variant | sumo binary (steps/s) | bare libsumo (steps/s) | env.step (steps/s) "
-          "| env / libsumo | reset (ms) |")
-    print("|---|---|---|---|---|---|")
+          "| env / libsumo | env's own cost per step (us) | before: env.step (steps/s) "
+          "| before: env / libsumo | before: own cost (us) | reset (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for v in variants:
         cfg = EnvConfig.from_kwargs(variant=v)
         sb = bench_sumo_binary(cfg, args.steps)
-        ls = bench_libsumo(cfg, args.steps)
-        es, rs = bench_env(cfg, args.steps)
-        print(f"| {v} | {sb:.0f} | {ls:.0f} | {es:.0f} | {es / ls:.2f} | {rs:.1f} |")
+        ls, es, old, rs = 0.0, 0.0, 0.0, float("inf")
+        for _ in range(args.rounds):  # in turns, so that all three see the same load
+            ls = max(ls, bench_libsumo(cfg, args.steps))
+            e, r = bench_env(cfg, args.steps)
+            es, rs = max(es, e), min(rs, r)
+            old = max(old, bench_env(cfg, args.steps, LegacyPlatoonEnv)[0])
+        own, own_old = 1e6 / es - 1e6 / ls, 1e6 / old - 1e6 / ls
+        print(f"| {v} | {sb:.0f} | {ls:.0f} | {es:.0f} | {es / ls:.2f} | {own:.0f} | "
+              f"{old:.0f} | {old / ls:.2f} | {own_old:.0f} | {rs:.1f} |")
 
 
 if __name__ == "__main__":
