@@ -409,7 +409,8 @@ class FusedTD:
         if clip:
             total = torch.linalg.vector_norm(torch.stack(norms[::-1]), 2.0)
             coef = torch.clamp(cfg.grad_clip / (total + 1e-6), max=1.0)
-            torch._foreach_mul_(grads, coef)
+            if coef.item() != 1.0:  # x * 1.0 == x exactly: skip the pass when not clipping
+                torch._foreach_mul_(grads, coef)
         self._adam_step()
         return float(loss.item())
 
