@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.metadata
+import math
 import platform
 import time
 
@@ -276,74 +277,95 @@ def main() -> None:
     p.add_argument("--dyna-steps", type=int, default=500, help="timed real steps (Dyna-Q)")
     p.add_argument("--warmup", type=int, default=1000, help="steps before learning starts")
     p.add_argument("--no-sumo", action="store_true", help="skip the runs on the SUMO road")
+    p.add_argument("--rounds", type=int, default=3, help="rounds of every measurement")
     p.add_argument("--out", help="also write the tables to this markdown file")
     args = p.parse_args()
     torch.set_num_threads(1)
     from replication.model import MacroModel
 
-    # 1. the TD update against its FLOP floor
-    rate = sgemm_gflops()
     flops = update_flops(34, AGENT_CFG.hidden, 9, AGENT_CFG.batch_size)
-    floor_us = flops / (rate * 1e9) * 1e6
     mse = dataclasses.replace(AGENT_CFG, loss="mse")
-    upd_fast = bench_update(DQNAgent, mse)
-    upd_auto = bench_update(AutogradDQN, mse)
-    rate_after = sgemm_gflops()
-    # 2. DQN against SB3
-    dqn = bench_ours("dqn", args.steps, args.warmup)
-    dqn_auto = bench_ours("dqn", args.steps, args.warmup, autograd=True)
-    sb3 = bench_sb3(args.steps, args.warmup)
-    # 3. Dyna-Q against DQN
-    dyna = bench_ours("dyna", args.dyna_steps, args.warmup, model=MacroModel(ENV_CFG))
-    dyna_auto = bench_ours("dyna", args.dyna_steps, args.warmup, model=MacroModel(ENV_CFG),
-                           autograd=True)
-    sumo = None
+    env_fn = None
     if not args.no_sumo:
         from replication.env import PlatoonEnv
 
         def env_fn():
             return PlatoonEnv(ENV_CFG)
 
-        sumo = {(algo, auto): bench_ours(algo, args.dyna_steps if algo == "dyna" else
-                                         args.steps, args.warmup,
-                                         model=MacroModel(ENV_CFG), env_fn=env_fn,
-                                         autograd=auto)
-                for algo in ("dqn", "dyna") for auto in (False, True)}
+    rounds: list[dict[str, float]] = []
+    for _ in range(args.rounds):  # everything once per round, so that a round shares a load
+        m: dict[str, float] = {"rate": sgemm_gflops()}
+        m["upd"] = bench_update(DQNAgent, mse)
+        m["upd_auto"] = bench_update(AutogradDQN, mse)
+        m["rate"] = max(m["rate"], sgemm_gflops())
+        m["dqn"] = bench_ours("dqn", args.steps, args.warmup)
+        m["dqn_auto"] = bench_ours("dqn", args.steps, args.warmup, autograd=True)
+        sb3 = bench_sb3(args.steps, args.warmup)
+        m["sb3"] = math.nan if sb3 is None else sb3
+        for auto, tag in ((False, ""), (True, "_auto")):
+            m["dyna" + tag] = bench_ours("dyna", args.dyna_steps, args.warmup,
+                                         model=MacroModel(ENV_CFG), autograd=auto)
+            if env_fn is not None:
+                for algo in ("dqn", "dyna"):
+                    m[f"sumo_{algo}{tag}"] = bench_ours(
+                        algo, args.dyna_steps if algo == "dyna" else args.steps,
+                        args.warmup, model=MacroModel(ENV_CFG), env_fn=env_fn,
+                        autograd=auto)
+        rounds.append(m)
     t_np, t_torch = bench_greedy()
 
+    def med(f) -> float:
+        """Median over the rounds of ``f(round)`` (a ratio is taken within each round)."""
+        return float(np.median([f(r) for r in rounds]))
+
+    def val(key: str) -> float:
+        return med(lambda r: r[key])
+
+    rate = val("rate")
+    rows = [
+        "| quantity | value (before: the autograd update) | ratio | ratio before | target |",
+        "|---|---|---|---|---|",
+        f"| sgemm rate, 256^3, one thread | {rate:.0f} GFLOP/s | | | |",
+        f"| TD update FLOP floor ({flops / 1e6:.1f} MFLOP at the sgemm rate) | "
+        f"{flops / (rate * 1e9) * 1e6:.0f} us | 1 | 1 | |",
+        f"| TD update (MSE, grad clip 10, fused Adam); ratio = time / floor | "
+        f"{val('upd'):.0f} us (before {val('upd_auto'):.0f} us) | "
+        f"{med(lambda r: r['upd'] * r['rate'] * 1e3 / flops):.2f} | "
+        f"{med(lambda r: r['upd_auto'] * r['rate'] * 1e3 / flops):.2f} | <= 1.5 |",
+        f"| our DQN, fake env | {val('dqn'):.0f} steps/s (before {val('dqn_auto'):.0f}) "
+        f"| | | |",
+    ]
+    if math.isnan(rounds[0]["sb3"]):
+        rows.append("| SB3 DQN, fake env; ratio = ours / SB3 | skipped (not installed) "
+                    "| | | >= 2 |")
+    else:
+        rows.append(f"| SB3 DQN, fake env; ratio = ours / SB3 | {val('sb3'):.0f} steps/s | "
+                    f"{med(lambda r: r['dqn'] / r['sb3']):.2f} | "
+                    f"{med(lambda r: r['dqn_auto'] / r['sb3']):.2f} | >= 2 |")
+    rows.append(f"| Dyna-Q N=5, fake env; ratio = cost per real step / DQN's | "
+                f"{val('dyna'):.0f} steps/s (before {val('dyna_auto'):.0f}) | "
+                f"{med(lambda r: r['dqn'] / r['dyna']):.2f} | "
+                f"{med(lambda r: r['dqn_auto'] / r['dyna_auto']):.2f} | <= 2 |")
+    if env_fn is not None:
+        # the paper profile: 3 seeds x 200k real steps of each algorithm
+        def paper(r, tag=""):
+            return 3 * 200_000 * (1 / r["sumo_dqn" + tag] + 1 / r["sumo_dyna" + tag]) / 60
+
+        rows += [
+            f"| our DQN, SUMO calibrated road | {val('sumo_dqn'):.0f} steps/s (before "
+            f"{val('sumo_dqn_auto'):.0f}) | | | |",
+            f"| Dyna-Q N=5, SUMO road; ratio = cost per real step / DQN's | "
+            f"{val('sumo_dyna'):.0f} steps/s (before {val('sumo_dyna_auto'):.0f}) | "
+            f"{med(lambda r: r['sumo_dqn'] / r['sumo_dyna']):.2f} | "
+            f"{med(lambda r: r['sumo_dqn_auto'] / r['sumo_dyna_auto']):.2f} | <= 2 |",
+            f"| paper profile's training at these rates (3 x 200k real steps each of DQN "
+            f"and Dyna-Q) | {med(paper):.0f} min (before "
+            f"{med(lambda r: paper(r, '_auto')):.0f} min) | | | <= 60 min |",
+        ]
     try:
         sb3_version = importlib.metadata.version("stable-baselines3")
     except importlib.metadata.PackageNotFoundError:
         sb3_version = "not installed"
-    if sb3 is None:
-        sb3_row = "| SB3 DQN, fake env; ratio = ours / SB3 | skipped (not installed) | | | >= 2 |"
-    else:
-        sb3_row = (f"| SB3 DQN, fake env; ratio = ours / SB3 | {sb3:.0f} steps/s | "
-                   f"{dqn / sb3:.2f} | {dqn_auto / sb3:.2f} | >= 2 |")
-    rows = [
-        "| quantity | value | ratio (after) | ratio (before: autograd update) | target |",
-        "|---|---|---|---|---|",
-        f"| sgemm rate, 256^3, one thread (before / after the update timings) | "
-        f"{rate:.0f} / {rate_after:.0f} GFLOP/s | | | |",
-        f"| TD update FLOP floor ({flops / 1e6:.1f} MFLOP at {rate:.0f} GFLOP/s) | "
-        f"{floor_us:.0f} us | 1 | 1 | |",
-        f"| TD update (MSE, grad clip 10, fused Adam) | {upd_fast:.0f} us "
-        f"(before {upd_auto:.0f} us) | {upd_fast / floor_us:.2f} x floor | "
-        f"{upd_auto / floor_us:.2f} x floor | <= 1.5 x floor |",
-        f"| our DQN, fake env | {dqn:.0f} steps/s (before {dqn_auto:.0f}) | | | |",
-        sb3_row,
-        f"| Dyna-Q N=5, fake env; ratio = cost per real step / DQN's | {dyna:.0f} steps/s "
-        f"(before {dyna_auto:.0f}) | {dqn / dyna:.2f} | {dqn_auto / dyna_auto:.2f} | <= 2 |",
-    ]
-    if sumo is not None:
-        rows += [
-            f"| our DQN, SUMO calibrated road | {sumo['dqn', False]:.0f} steps/s (before "
-            f"{sumo['dqn', True]:.0f}) | | | |",
-            f"| Dyna-Q N=5, SUMO road; ratio = cost per real step / DQN's | "
-            f"{sumo['dyna', False]:.0f} steps/s (before {sumo['dyna', True]:.0f}) | "
-            f"{sumo['dqn', False] / sumo['dyna', False]:.2f} | "
-            f"{sumo['dqn', True] / sumo['dyna', True]:.2f} | <= 2 |",
-        ]
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, Python "
         f"{platform.python_version()}, torch {torch.__version__}, 1 thread; "
@@ -351,14 +373,13 @@ def main() -> None:
         "",
         f"Settings: 34-256-256-9 MLP, batch 64, train_freq 1, target copy every 1000, Huber "
         f"loss (the TD update row: MSE), eps 0.05, {args.warmup} warm-up steps, then "
-        f"{args.steps} timed steps ({args.dyna_steps} for Dyna-Q).",
+        f"{args.steps} timed steps ({args.dyna_steps} for Dyna-Q). Every number is the "
+        f"median over {args.rounds} rounds, every ratio taken within a round.",
         "",
         *rows,
         "",
         f"Greedy action for one observation: numpy views {t_np:.1f} us, "
         f"torch.no_grad {t_torch:.1f} us.",
-        "",
-        "The core is shared with other processes: repeated runs vary by 10-20 %.",
     ]
     table = "\n".join(lines)
     print(table)

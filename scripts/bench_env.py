@@ -4,8 +4,8 @@ Usage: ``.venv/bin/python scripts/bench_env.py [--variant calibrated] [--steps 3
 Prints a markdown table (docs/benchmarks.md holds the numbers of a run). Bare libsumo, the
 environment and the environment as it was before issue 12 (``LegacyPlatoonEnv``: the same
 step with the former observation, snapshot and reward code) are measured in turns,
-``--rounds`` times each, and the best round of each is reported, so that the ratios compare
-the same load.
+``--rounds`` times each; the row shows the round with the median ratio env / libsumo (every
+ratio of the rounds in brackets), so that the numbers of a row share one load.
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ def main() -> None:
     args = parser.parse_args()
     variants = args.variant or ["paper", "calibrated"]
     print(f"machine: {platform.processor() or platform.machine()}, python "
-          f"{platform.python_version()}, steps per measurement: {args.steps}, best of "
+          f"{platform.python_version()}, steps per measurement: {args.steps}, median of "
           f"{args.rounds} rounds\n")
     print("| variant | sumo binary (steps/s) | bare libsumo (steps/s) | env.step (steps/s) "
           "| env / libsumo | env's own cost per step (us) | before: env.step (steps/s) "
@@ -171,14 +171,18 @@ def main() -> None:
     for v in variants:
         cfg = EnvConfig.from_kwargs(variant=v)
         sb = bench_sumo_binary(cfg, args.steps)
-        ls, es, old, rs = 0.0, 0.0, 0.0, float("inf")
-        for _ in range(args.rounds):  # in turns, so that all three see the same load
-            ls = max(ls, bench_libsumo(cfg, args.steps))
-            e, r = bench_env(cfg, args.steps)
-            es, rs = max(es, e), min(rs, r)
-            old = max(old, bench_env(cfg, args.steps, LegacyPlatoonEnv)[0])
+        rounds = []
+        for _ in range(args.rounds):  # in turns, so that the three of a round share the load
+            ls = bench_libsumo(cfg, args.steps)
+            es, rs = bench_env(cfg, args.steps)
+            old = bench_env(cfg, args.steps, LegacyPlatoonEnv)[0]
+            rounds.append((es / ls, ls, es, old, rs))
+        # the round with the median ratio env / libsumo, so that every number of a row comes
+        # from one round
+        r, ls, es, old, rs = sorted(rounds)[len(rounds) // 2]
         own, own_old = 1e6 / es - 1e6 / ls, 1e6 / old - 1e6 / ls
-        print(f"| {v} | {sb:.0f} | {ls:.0f} | {es:.0f} | {es / ls:.2f} | {own:.0f} | "
+        spread = ", ".join(f"{x[0]:.2f}" for x in rounds)
+        print(f"| {v} | {sb:.0f} | {ls:.0f} | {es:.0f} | {r:.2f} ({spread}) | {own:.0f} | "
               f"{old:.0f} | {old / ls:.2f} | {own_old:.0f} | {rs:.1f} |")
 
 

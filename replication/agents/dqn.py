@@ -264,6 +264,11 @@ def td_update(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Op
     return float(loss.item())
 
 
+_SMOOTH_L1_BACKWARD = torch.ops.aten.smooth_l1_loss_backward.default
+_MSE_BACKWARD = torch.ops.aten.mse_loss_backward.default
+_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
+
+
 class FusedTD:
     """:func:`td_update` without autograd, module calls or optimiser bookkeeping.
 
@@ -324,7 +329,7 @@ class FusedTD:
         x.div_(self.scale)
         inp, last = x, len(lin) - 1
         for i, m in enumerate(lin):
-            torch.addmm(m.bias, inp, m.weight.t(), out=h[i])
+            torch.addmm(m.bias, inp, m.weight.T, out=h[i])
             if i < last:
                 torch.clamp_min(h[i], 0, out=h[i])  # relu (aten::relu is clamp_min)
             inp = h[i]
@@ -383,12 +388,14 @@ class FusedTD:
         q = self._forward(self.lin, s, self.x, self.h)
         a_idx = a.unsqueeze(1)
         q_sa = q.gather(1, a_idx).squeeze(1)
+        # the kernels behind F.smooth_l1_loss / F.mse_loss (reduction 1 = mean, beta 1),
+        # called directly: the Python wrappers and overload resolution cost more than them
         if cfg.loss == "huber":
-            loss = F.smooth_l1_loss(q_sa, target)
-            g = torch.ops.aten.smooth_l1_loss_backward(self.one, q_sa, target, 1, 1.0)
+            loss = torch._C._nn.smooth_l1_loss(q_sa, target, 1, 1.0)
+            g = _SMOOTH_L1_BACKWARD(self.one, q_sa, target, 1, 1.0)
         else:
-            loss = F.mse_loss(q_sa, target)
-            g = torch.ops.aten.mse_loss_backward(self.one, q_sa, target, 1)
+            loss = torch._C._nn.mse_loss(q_sa, target, 1)
+            g = _MSE_BACKWARD(self.one, q_sa, target, 1)
         dz = self.dq
         dz.zero_()
         dz.scatter_add_(1, a_idx, g.unsqueeze(1))  # gather's backward
@@ -404,8 +411,7 @@ class FusedTD:
             if i > 0:
                 dh = self.dz[i - 1]
                 torch.mm(dz, self.lin[i].weight, out=dh)  # d inp = dz W (AddmmBackward, mat1)
-                dz = torch.ops.aten.threshold_backward.grad_input(dh, self.h[i - 1], 0,
-                                                                  grad_input=dh)
+                dz = _THRESHOLD_BACKWARD(dh, self.h[i - 1], 0, grad_input=dh)
         if clip:
             total = torch.linalg.vector_norm(torch.stack(norms[::-1]), 2.0)
             coef = torch.clamp(cfg.grad_clip / (total + 1e-6), max=1.0)
