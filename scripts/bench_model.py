@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from replication.config import EnvConfig
-from replication.model import MacroModel, kalman_update
+from replication.model import MacroModel, PersistenceModel, kalman_update
 
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:
@@ -87,6 +87,14 @@ def main() -> None:
     def copy_only() -> object:
         return model.copy()
 
+    persistence = PersistenceModel(env)
+
+    def persistence_batched() -> object:
+        return persistence.transition(s, actions)
+
+    def persistence_looped() -> object:
+        return [persistence.transition(s[b], int(actions[b])) for b in range(B)]
+
     def update_looped() -> object:
         # the same update, one segment and one cell at a time
         rho, vbar = obs[2:2 + n], obs[2 + n:]
@@ -105,6 +113,8 @@ def main() -> None:
     t_ploop = _best_time(predict_looped, loop_repeats)
     t_batch = _best_time(batched, args.repeats)
     t_loop = _best_time(looped, loop_repeats)
+    t_pers = _best_time(persistence_batched, args.repeats)
+    t_pers_loop = _best_time(persistence_looped, loop_repeats)
     t_copy = _best_time(copy_only, args.repeats * 5)
     t_upd = max(_best_time(update_all, args.repeats * 5) - t_copy, 0.0)
     t_upd_loop = _best_time(update_looped, args.repeats)
@@ -123,6 +133,10 @@ def main() -> None:
           f"{args.planning_steps}) | {t_batch * 1e3:.2f} ms = {t_batch / B * 1e6:.2f} us/transition"
           f" | {t_loop * 1e3:.1f} ms = {t_loop / B * 1e6:.1f} us/transition | "
           f"{t_loop / t_batch:.0f}x |")
+    print(f"| `PersistenceModel.transition` (issue 13's naive model) | {B} transitions | "
+          f"{t_pers * 1e3:.2f} ms = {t_pers / B * 1e6:.2f} us/transition | "
+          f"{t_pers_loop * 1e3:.1f} ms = {t_pers_loop / B * 1e6:.1f} us/transition | "
+          f"{t_pers_loop / t_pers:.0f}x |")
     print(f"| `update` (Kalman, Eq. 6) | {seg} segments x {model.cfg.cells_per_segment} cells |"
           f" {t_upd * 1e6:.1f} us = {t_upd / seg * 1e6:.2f} us/segment |"
           f" {t_upd_loop * 1e6:.1f} us = {t_upd_loop / seg * 1e6:.2f} us/segment |"
