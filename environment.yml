@@ -18,6 +18,7 @@ dependencies:
   - pytest>=8
   - ruff>=0.5
   - hypothesis>=6.100
+  - import-linter>=2.1
   - pip:
       - torch==2.13.0
       - gymnasium>=1.0

@@ -13,7 +13,8 @@ def _register() -> None:
     import gymnasium
 
     if "replication/Platoon-v0" not in gymnasium.registry:
-        gymnasium.register(id="replication/Platoon-v0", entry_point="replication.env:PlatoonEnv")
+        gymnasium.register(id="replication/Platoon-v0",
+                           entry_point="replication.sim.env:PlatoonEnv")
 
 
 _register()

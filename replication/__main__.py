@@ -25,7 +25,7 @@ def _env(args: argparse.Namespace):
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from replication.scenario import build_scenario
+    from replication.sim.scenario import build_scenario
 
     cfg = _env(args)
     files = build_scenario(cfg.scenario, cfg.time_limit)
@@ -34,7 +34,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from replication.baseline import load_baseline
+    from replication.studies.baseline import load_baseline
 
     cfg = _env(args)
     df = load_baseline(cfg, list(range(args.episodes)))
@@ -49,7 +49,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     from replication.config import TrainConfig
     from replication.params import agent_config
-    from replication.train import run_training
+    from replication.training.train import run_training
 
     env = _env(args)
     agent = agent_config(_parse_sets(args.agent, "--agent"))
@@ -63,7 +63,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from replication.reproduce import NotebookFailed, reproduce
+    from replication.pipeline.reproduce import NotebookFailed, reproduce
 
     try:
         reproduce(args.profile, only=args.only or None, n_workers=args.workers,
@@ -77,21 +77,21 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from replication import studies
+    from replication.pipeline import ablations
 
-    study = studies.get_study(args.name, args.seeds, args.steps)
+    study = ablations.get_study(args.name, args.seeds, args.steps)
     only = args.only or None
     if args.dry_run:
-        print(studies.describe_runs(study, only))
+        print(ablations.describe_runs(study, only))
         return 0
-    summary = studies.run_study(study, workers=args.workers, only=only)
-    print(f"summary: {studies.study_dir(study)}")
+    summary = ablations.run_study(study, workers=args.workers, only=only)
+    print(f"summary: {ablations.study_dir(study)}")
     if summary is not None and len(summary):
         cols = ["variant", "seeds_done", "seeds_skipped", "last_timeout_step_mean",
                 "timeout_free_step_mean", "early_reward_mean", "final_reward_mean"]
         print(summary[cols].to_string(index=False))
     if args.evaluate:
-        standing = studies.evaluate_study(study, only)
+        standing = ablations.evaluate_study(study, only)
         if len(standing):
             print(standing[["variant", "seeds", "standing_share_mean", "arrived_mean",
                             "steps_mean"]].to_string(index=False))
@@ -122,9 +122,9 @@ def _count(text: str) -> int:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's to fix: reported in one line, exit status 2."""
-    from replication.runfolder import RunFolderError
-    from replication.simslot import SimulationInUseError
-    from replication.train import ConfigMismatchError, TrainingDiverged
+    from replication.sim.simslot import SimulationInUseError
+    from replication.training.runfolder import RunFolderError
+    from replication.training.train import ConfigMismatchError, TrainingDiverged
 
     return (ConfigError, ConfigMismatchError, RunFolderError, SimulationInUseError,
             TrainingDiverged)
@@ -134,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m replication``."""
     import shlex
 
-    from replication.reproduce import resolve_data_paths
-    from replication.sumo_sim import SumoError
+    from replication.pipeline.reproduce import resolve_data_paths
+    from replication.sim.sumo_sim import SumoError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _Parser(prog="python -m replication", description=__doc__)
@@ -182,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(fn=_cmd_reproduce)
 
     p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary")
-    p.add_argument("name", help="study name (replication.studies.STUDIES), e.g. planning_steps")
+    p.add_argument("name", help="study name (replication.pipeline.ablations.STUDIES), "
+                                "e.g. planning_steps")
     p.add_argument("--workers", type=int, default=1, help="parallel training processes")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: study's)")
     p.add_argument("--steps", type=int, default=None, help="real steps per run (default: budget)")

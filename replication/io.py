@@ -13,7 +13,14 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
     import pandas as pd
 
-__all__ = ["umask", "atomic_path", "atomic_write_text", "atomic_write_json", "atomic_to_csv"]
+__all__ = ["repo_root", "umask", "atomic_path", "atomic_write_text", "atomic_write_json",
+           "atomic_to_csv"]
+
+
+def repo_root() -> Path:
+    """The repository's root folder (the one holding ``replication/``, ``data/``,
+    ``notebooks/``)."""
+    return Path(__file__).resolve().parent.parent
 
 
 def umask() -> int:

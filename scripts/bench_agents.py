@@ -43,7 +43,7 @@ ENV_CFG = EnvConfig()
 
 def obs_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     try:
-        from replication.env import obs_bounds as real_bounds
+        from replication.sim.env import obs_bounds as real_bounds
 
         return real_bounds(cfg)
     except ImportError:
@@ -281,13 +281,13 @@ def main() -> None:
     p.add_argument("--out", help="also write the tables to this markdown file")
     args = p.parse_args()
     torch.set_num_threads(1)
-    from replication.model import MacroModel
+    from replication.core.model import MacroModel
 
     flops = update_flops(34, AGENT_CFG.hidden, 9, AGENT_CFG.batch_size)
     mse = dataclasses.replace(AGENT_CFG, loss="mse")
     env_fn = None
     if not args.no_sumo:
-        from replication.env import PlatoonEnv
+        from replication.sim.env import PlatoonEnv
 
         def env_fn():
             return PlatoonEnv(ENV_CFG)

@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 
-from replication.cells import bin_cells
 from replication.config import EnvConfig
-from replication.env import PlatoonEnv
-from replication.reward import reward
-from replication.scenario import build_scenario, sumo_binary
-from replication.sumo_sim import PLATOON_ID, Snapshot, SumoError, _libsumo
+from replication.core.cells import bin_cells
+from replication.core.reward import reward
+from replication.sim.env import PlatoonEnv
+from replication.sim.scenario import build_scenario, sumo_binary
+from replication.sim.sumo_sim import PLATOON_ID, Snapshot, SumoError, _libsumo
 
 
 class LegacyPlatoonEnv(PlatoonEnv):

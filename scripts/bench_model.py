@@ -1,4 +1,4 @@
-"""Benchmark of the macroscopic model (replication/model.py); not a test.
+"""Benchmark of the macroscopic model (replication/core/model.py); not a test.
 
 Times (a) one batched prediction of ``64 x N`` transitions (the planning minibatches of one
 real step of Dyna-Q with N planning updates) against a per-sample Python loop, and (b) one
@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from replication.config import EnvConfig
-from replication.model import MacroModel, PersistenceModel, kalman_update
+from replication.core.model import MacroModel, PersistenceModel, kalman_update
 
 
 def _best_time(fn: Callable[[], object], repeats: int) -> float:

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from replication import experiments
 from replication.config import AgentConfig, TrainConfig
-from replication.train import load_metrics, run_training
+from replication.pipeline import experiments
+from replication.training.train import load_metrics, run_training
 
 
 def main() -> None:

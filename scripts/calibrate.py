@@ -8,7 +8,7 @@ Runs the scenario with the platoon left to SUMO (Krauss, no control) and prints 
 2. the exploration: one change at a time from the literal setting, capacity knobs on the
    calibrated base, and the calibrated variant with each override undone or varied;
 3. the evidence per seed for both variants (the acceptance criteria of
-   :data:`replication.calibration.ACCEPTANCE`);
+   :data:`replication.studies.calibration.ACCEPTANCE`);
 4. the stationarity of the calibrated jam over a long run.
 
 Usage::
@@ -31,14 +31,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.calibration import (
+from replication.config import VARIANTS, ScenarioConfig, scenario_variant
+from replication.studies.calibration import (
     acceptance,
     density_matrix,
     episode_summary,
     inflow_sweep,
     run_uncontrolled,
 )
-from replication.config import VARIANTS, ScenarioConfig, scenario_variant
 
 EPISODE_S = 900.0
 """Seconds simulated after the platoon's departure (the traverse must end within them)."""

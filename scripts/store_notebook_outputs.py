@@ -16,7 +16,7 @@ from pathlib import Path
 import nbformat
 import papermill as pm
 
-from replication.reproduce import list_notebooks
+from replication.pipeline.reproduce import list_notebooks
 
 MARK = "# NBVAL_CHECK_OUTPUT"
 

@@ -61,7 +61,7 @@ def run(name: str, **agent_overrides) -> dict:
     from replication.agents.dqn import DQNAgent
     from replication.agents.dyna import DynaQAgent
     from replication.config import AgentConfig, EnvConfig
-    from replication.model import MacroModel
+    from replication.core.model import MacroModel
 
     torch.set_num_threads(1)
     kind, algo, loss = name.split("-")
@@ -73,7 +73,7 @@ def run(name: str, **agent_overrides) -> dict:
         env = FakePlatoonEnv(env_cfg)
         steps = 300
     else:
-        from replication.env import PlatoonEnv
+        from replication.sim.env import PlatoonEnv
 
         env_cfg = EnvConfig.from_kwargs(variant="calibrated", time_limit=100,
                                         n_warmup_states=2)
@@ -95,7 +95,7 @@ def env_trace(steps: int = 600, **env_kwargs) -> dict:
     """Observations, rewards and info of ``steps`` seeded SUMO steps with varied actions
     (pins ``PlatoonEnv.step``/``_observe``, ``Simulation.snapshot`` and the reward)."""
     from replication.config import EnvConfig
-    from replication.env import PlatoonEnv
+    from replication.sim.env import PlatoonEnv
 
     cfg = EnvConfig.from_kwargs(**{"variant": "calibrated", "time_limit": 150,
                                    "n_warmup_states": 2, **env_kwargs})

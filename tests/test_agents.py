@@ -44,8 +44,8 @@ from replication.agents.dqn import (
 )
 from replication.agents.dyna import DynaQAgent
 from replication.config import AgentConfig, TrainConfig, to_json
-from replication.parallel import run_many
-from replication.train import (
+from replication.training.parallel import run_many
+from replication.training.train import (
     METRIC_COLUMNS,
     ConfigMismatchError,
     load_metrics,
@@ -227,7 +227,7 @@ def test_batched_targets_equal_per_minibatch_targets():
         parts = [td.targets(*(t[64 * k:64 * (k + 1)] for t in rows)) for k in range(n)]
         assert torch.equal(big, torch.cat(parts))
     assert td.rows_independent(6 * 64)
-    from replication.model import MacroModel
+    from replication.core.model import MacroModel
 
     sp_low, sp_high = np.zeros(34, np.float32), np.full(34, 100.0, np.float32)
     from replication.config import EnvConfig
@@ -388,7 +388,7 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 from toy_envs import make_chain_env, make_chain_model
 from replication.config import TrainConfig, from_dict
-from replication.train import run_training
+from replication.training.train import run_training
 cfg = from_dict(TrainConfig, json.loads(open(sys.argv[2]).read()))
 run_training(cfg, sys.argv[3], env_fn=make_chain_env, model_fn=make_chain_model,
              progress=False)
@@ -499,7 +499,7 @@ def test_committed_run_folders_keep_their_names(path):
     """New AgentConfig fields at their defaults leave config.json and the config hash, and
     so ``default_run_dir``, of every committed run unchanged."""
     from replication.config import from_dict
-    from replication.train import default_run_dir
+    from replication.training.train import default_run_dir
 
     cfg = from_dict(TrainConfig, json.loads(path.read_text()))
     assert default_run_dir(cfg).name == path.parent.name
@@ -536,7 +536,7 @@ PLAN_AGENT = AgentConfig(hidden=(32, 32), buffer_size=5_000, batch_size=32,
 
 @pytest.mark.parametrize("kind", ["kalman", "untrained", "persistence", "replay"])
 def test_each_planning_model_trains_on_the_fake_platoon_env(tmp_path, kind):
-    from replication.model import MacroModel
+    from replication.core.model import MacroModel
 
     cfg = TrainConfig(algo="dyna", seed=1, total_steps=300, checkpoint_every=100,
                       agent=dataclasses.replace(PLAN_AGENT, planning_model=kind))
@@ -608,8 +608,8 @@ def test_replay_planning_is_dqn_with_n_plus_one_updates():
 
 def test_persistence_model_keeps_the_cells_and_moves_the_platoon():
     from replication.config import EnvConfig
-    from replication.model import PersistenceModel
-    from replication.reward import reward
+    from replication.core.model import PersistenceModel
+    from replication.core.reward import reward
 
     env_cfg = EnvConfig()
     model = PersistenceModel(env_cfg)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from replication.baseline import load_baseline, run_krauss_baseline
-from replication.calibration import congestion_stats
 from replication.config import EnvConfig
-from replication.rollout import state_columns
+from replication.sim.rollout import state_columns
+from replication.studies.baseline import load_baseline, run_krauss_baseline
+from replication.studies.calibration import congestion_stats
 
 
 @pytest.mark.slow

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from replication.calibration import (
+from replication.config import scenario_variant
+from replication.studies.calibration import (
     _crossings,
     acceptance,
     congestion_stats,
@@ -21,7 +22,6 @@ from replication.calibration import (
     inflow_sweep,
     run_uncontrolled,
 )
-from replication.config import scenario_variant
 
 # -- fast ------------------------------------------------------------------------------
 

@@ -6,7 +6,7 @@ import nbformat
 import pytest
 
 from replication.__main__ import main
-from replication.reproduce import NotebookFailed, reproduce
+from replication.pipeline.reproduce import NotebookFailed, reproduce
 
 
 def test_scenario_command_prints_sumocfg(capsys) -> None:
@@ -60,7 +60,7 @@ def test_reproduce_validates_before_running(tmp_path) -> None:
 
 def test_profile_overrides_are_validated_and_keyed() -> None:
     from replication.config import ConfigError
-    from replication.experiments import env_config, results_dir, train_configs
+    from replication.pipeline.experiments import env_config, results_dir, train_configs
     from replication.profiles import get_profile
 
     base = get_profile("quick")
@@ -73,7 +73,7 @@ def test_profile_overrides_are_validated_and_keyed() -> None:
     literal = get_profile("quick", {"variant": "paper"})
     assert env_config(literal).scenario.variant == "paper"
     assert env_config(literal).scenario.hdv_tau == 1.0  # the literal drivers, not calibrated
-    from replication.experiments import sweep_scenario  # the capacity diagram draws both
+    from replication.pipeline.experiments import sweep_scenario  # the capacity diagram draws both
     both = get_profile("quick", {"variant": "paper", "inflow": 3300.0})
     assert sweep_scenario(both, "calibrated").hdv_tau == 1.5
     assert sweep_scenario(both, "calibrated").inflow == 3300.0

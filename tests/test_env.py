@@ -9,8 +9,8 @@ from gymnasium.utils.env_checker import check_env
 
 import replication  # noqa: F401  (registers replication/Platoon-v0)
 from replication.config import ConfigError, EnvConfig
-from replication.env import PlatoonEnv
-from replication.sumo_sim import SumoError
+from replication.sim.env import PlatoonEnv
+from replication.sim.sumo_sim import SumoError
 
 
 @pytest.fixture(scope="module")

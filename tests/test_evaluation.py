@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication.evaluation import fuel_reduction, reduction_intervals, summarise
+from replication.studies.evaluation import fuel_reduction, reduction_intervals, summarise
 
 
 def _metrics(krauss: list[float], policy: dict[str, list[float]]) -> pd.DataFrame:
@@ -63,7 +63,7 @@ def test_summarise_pairs_every_seed_with_the_same_krauss_episode() -> None:
 
 
 def test_random_policy_is_seeded_and_uses_every_action() -> None:
-    from replication.evaluation import random_policy
+    from replication.studies.evaluation import random_policy
 
     obs = np.zeros(34, dtype=np.float32)
     first = random_policy(9, seed=5)(obs)
@@ -86,7 +86,7 @@ def test_the_fuel_difference_splits_into_length_and_rate() -> None:
 
 def test_speed_hold_holds_its_speed_then_drives_on() -> None:
     from replication.config import EnvConfig
-    from replication.evaluation import speed_hold_policy
+    from replication.studies.evaluation import speed_hold_policy
 
     cfg = EnvConfig()
     pol = speed_hold_policy(cfg, 8.0)
@@ -101,8 +101,8 @@ def test_speed_hold_holds_its_speed_then_drives_on() -> None:
 def test_recordings_are_keyed_by_the_policy_not_only_its_name(tmp_path) -> None:
     """Two policies called ``dyna-seed0`` (say of two profiles) never share an episode file."""
     from replication.config import EvalConfig
-    from replication.evaluation import Controller, evaluate, record_controller
-    from replication.experiments import env_config
+    from replication.pipeline.experiments import env_config
+    from replication.studies.evaluation import Controller, evaluate, record_controller
 
     cfg, ev = env_config("quick"), EvalConfig()
     fast = Controller("max_accel", "max_accel", "policy", stem="dyna-seed0-aaaa")

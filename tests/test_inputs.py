@@ -40,7 +40,7 @@ from replication.params import (
     parse_sets,
 )
 from replication.profiles import get_profile
-from replication.train import default_run_dir
+from replication.training.train import default_run_dir
 
 REPO = Path(__file__).resolve().parent.parent
 COMMITTED_RUNS = sorted((REPO / "data" / "runs").glob("*/config.json"))
@@ -214,7 +214,7 @@ def test_ctrl_c_prints_the_resume_command(monkeypatch, capsys) -> None:
 
 
 def test_relative_data_paths_are_resolved_once(monkeypatch, tmp_path) -> None:
-    from replication.reproduce import resolve_data_paths
+    from replication.pipeline.reproduce import resolve_data_paths
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("REPLICATION_DATA", "mydata")
@@ -260,7 +260,7 @@ def test_notebook_parameters_are_checked() -> None:
 def test_papermill_with_a_misspelt_parameter_fails_before_anything_runs(tmp_path) -> None:
     import papermill as pm
 
-    from replication.reproduce import notebooks_dir
+    from replication.pipeline.reproduce import notebooks_dir
 
     nb = notebooks_dir() / "01_scenario.ipynb"
     with pytest.raises(pm.PapermillExecutionError) as err:

@@ -1,4 +1,4 @@
-"""Tests of the macroscopic model (replication/model.py): CTM, platoon ODE, Kalman filter."""
+"""Tests of the macroscopic model (replication/core/model.py): CTM, platoon ODE, Kalman filter."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from replication.config import ConfigError, EnvConfig, ModelConfig, ScenarioConfig
-from replication.model import (
+from replication.core.model import (
     MacroModel,
     ctm_step,
     flow,
@@ -17,7 +17,7 @@ from replication.model import (
     platoon_step,
     predict_step,
 )
-from replication.reward import reward
+from replication.core.reward import reward
 
 N = 16
 DIM = 2 + 2 * N

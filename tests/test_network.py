@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 
 from replication.config import ConfigError, EvalConfig
-from replication.env import PlatoonEnv
-from replication.experiments import env_config
+from replication.pipeline.experiments import env_config
 from replication.profiles import get_profile
-from replication.rollout import NETWORK_KEYS, rollout, state_columns, window_rollout
+from replication.sim.env import PlatoonEnv
+from replication.sim.rollout import NETWORK_KEYS, rollout, state_columns, window_rollout
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_no_platoon_and_the_release_after_a_timeout(cfg) -> None:
 
 @pytest.mark.slow
 def test_same_state_same_recording(cfg, tmp_path) -> None:
-    from replication.evaluation import Controller, record_controller
+    from replication.studies.evaluation import Controller, record_controller
 
     ctrl = Controller("random", "random", "policy", stem="random")
     ev = EvalConfig()
@@ -93,7 +93,7 @@ def test_evaluation_overrides_key_a_study_of_their_own() -> None:
 
 
 def test_evaluate_refuses_a_short_window_before_sumo(cfg, tmp_path) -> None:
-    from replication.evaluation import evaluate, reference_controllers
+    from replication.studies.evaluation import evaluate, reference_controllers
 
     ev = EvalConfig(window=50.0)
     with pytest.raises(ConfigError, match="window"):

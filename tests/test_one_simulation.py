@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import replication  # noqa: F401  (registers replication/Platoon-v0)
-from replication.caches import warmup_sidecar
 from replication.config import scenario_variant
-from replication.env import PlatoonEnv
-from replication.scenario import build_scenario
-from replication.simslot import SimulationInUseError
-from replication.sumo_sim import Simulation, SumoError
+from replication.sim.caches import warmup_sidecar
+from replication.sim.env import PlatoonEnv
+from replication.sim.scenario import build_scenario
+from replication.sim.simslot import SimulationInUseError
+from replication.sim.sumo_sim import Simulation, SumoError
 
 KW = {"variant": "paper", "time_limit": 20, "n_warmup_states": 2}
 

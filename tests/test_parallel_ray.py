@@ -12,8 +12,8 @@ ray = pytest.importorskip("ray")
 from toy_envs import make_chain_env, make_chain_model  # noqa: E402
 
 from replication.config import AgentConfig, TrainConfig  # noqa: E402
-from replication.parallel import run_many  # noqa: E402
-from replication.train import load_metrics, run_training  # noqa: E402
+from replication.training.parallel import run_many  # noqa: E402
+from replication.training.train import load_metrics, run_training  # noqa: E402
 
 TESTS = Path(__file__).resolve().parent
 

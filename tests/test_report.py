@@ -9,10 +9,10 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from replication import report
-from replication.artifacts import Artifacts, MissingArtifact
+from replication.pipeline import report
+from replication.pipeline.artifacts import Artifacts, MissingArtifact
+from replication.pipeline.report import Context, build_report
 from replication.profiles import get_profile
-from replication.report import Context, build_report
 
 
 def _summary(red: float, half_width: float = 3.0, **extra: float) -> pd.DataFrame:
@@ -136,7 +136,7 @@ def test_sweep_row_says_where_a_controller_helps(tmp_path) -> None:
 def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> None:
     import json
 
-    from replication import experiments
+    from replication.pipeline import experiments
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
     study = get_profile("short", {"variant": "paper"})

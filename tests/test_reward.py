@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from replication.config import EnvConfig
-from replication.reward import fuel_rate, reward, step_fuel
+from replication.core.reward import fuel_rate, reward, step_fuel
 
 
 def test_fuel_polynomial_values() -> None:
@@ -70,7 +70,7 @@ def test_fuel_modes() -> None:
 @pytest.mark.parametrize("fuel_mode", ["network_mean", "platoon", "vehicles"])
 def test_reward_one_equals_batched_reward_bit_for_bit(fuel_mode):
     """The environment's one-transition path (issue 12) gives reward()'s numbers exactly."""
-    from replication.reward import reward_one
+    from replication.core.reward import reward_one
 
     cfg = EnvConfig.from_kwargs(fuel_mode=fuel_mode)
     sc = cfg.scenario

@@ -26,14 +26,14 @@ from toy_envs import (
 
 from replication.config import AgentConfig, TrainConfig, from_dict, to_json
 from replication.io import atomic_write_text
-from replication.runfolder import (
+from replication.training.runfolder import (
     MANIFEST,
     ManifestMismatchError,
     RunFolderError,
     RunLockedError,
     run_lock,
 )
-from replication.train import TrainingDiverged, load_metrics, load_policy, run_training
+from replication.training.train import TrainingDiverged, load_metrics, load_policy, run_training
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -82,7 +82,7 @@ def test_second_writer_in_the_same_process_is_refused(tmp_path) -> None:
 _HOLD = """
 import sys, time
 from pathlib import Path
-from replication.runfolder import run_lock
+from replication.training.runfolder import run_lock
 with run_lock(Path(sys.argv[1])):
     print("locked", flush=True)
     time.sleep(120)
@@ -109,7 +109,7 @@ def test_second_training_process_is_refused_and_kill9_leaves_no_stale_lock(tmp_p
 
 def test_cli_reports_a_locked_folder_in_one_line(tmp_path, capsys, monkeypatch) -> None:
     from replication.__main__ import main
-    from replication.train import default_run_dir
+    from replication.training.train import default_run_dir
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
     from replication.params import env_config
@@ -241,7 +241,7 @@ def test_crafted_checkpoint_does_not_execute_code(tmp_path) -> None:
     marker = tmp_path / "pwned"
     torch.save({"version": 2, "evil": _Payload(str(marker))}, run / "checkpoint.pt")
     # the attacker controls the folder, so the manifest agrees with the file
-    from replication.runfolder import sha256_file
+    from replication.training.runfolder import sha256_file
 
     manifest = json.loads((run / MANIFEST).read_text())
     manifest["checkpoint"] = [sha256_file(run / "checkpoint.pt")]
@@ -288,7 +288,7 @@ def test_non_finite_loss_stops_training_and_nothing_is_finished(tmp_path, algo) 
 
 
 def test_checkpoint_with_non_finite_parameters_is_refused(tmp_path) -> None:
-    from replication.runfolder import load_checkpoint, save_checkpoint
+    from replication.training.runfolder import load_checkpoint, save_checkpoint
 
     cfg = _cfg(steps=600)
     run = tmp_path / "run"

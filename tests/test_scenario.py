@@ -5,7 +5,7 @@ from __future__ import annotations
 import sumolib
 
 from replication.config import scenario_variant
-from replication.scenario import build_scenario
+from replication.sim.scenario import build_scenario
 
 
 def test_network_matches_config(tmp_path) -> None:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from replication.config import EnvConfig
-from replication.reward import split_state
-from replication.rollout import state_columns
-from replication.state import StateLayout
+from replication.core.reward import split_state
+from replication.core.state import StateLayout
+from replication.sim.rollout import state_columns
 
 
 def test_split_and_pack_are_inverse() -> None:

@@ -1,4 +1,5 @@
-"""Studies (replication.studies): definitions, keyed and reused runs, a tiny real study."""
+"""Ablation studies (replication.pipeline.ablations): definitions, keyed and reused runs, a
+tiny real study."""
 
 from __future__ import annotations
 
@@ -9,16 +10,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import studies
 from replication.config import ConfigError, config_hash
-from replication.studies import Study, Variant
-from replication.train import METRIC_COLUMNS, default_run_dir
+from replication.pipeline import ablations
+from replication.pipeline.ablations import Study, Variant
+from replication.training.train import METRIC_COLUMNS, default_run_dir
 
 
 def test_registry_validates_and_shares_runs_between_studies() -> None:
-    for name in studies.STUDIES:
-        runs = studies.study_runs(name)
-        study = studies.get_study(name)
+    for name in ablations.STUDIES:
+        runs = ablations.study_runs(name)
+        study = ablations.get_study(name)
         assert len(runs) == len(study.variants) * len(study.seeds)
         for r in runs:
             assert (r.cfg is None) == bool(r.skipped)
@@ -26,20 +27,20 @@ def test_registry_validates_and_shares_runs_between_studies() -> None:
                 assert r.cfg.total_steps == study.budget
                 assert r.run_dir == default_run_dir(r.cfg)
                 assert r.run_dir.name.endswith(config_hash(r.cfg))
-    n = {r.cfg.agent.planning_steps for r in studies.study_runs("planning_steps")}
+    n = {r.cfg.agent.planning_steps for r in ablations.study_runs("planning_steps")}
     assert n == {0, 1, 2, 5, 10, 20}
     # the same run (Dyna-Q N = 5, default reward, seed 0) in three studies: one folder
-    dirs = {studies.study_runs(s, only=[v])[0].run_dir
+    dirs = {ablations.study_runs(s, only=[v])[0].run_dir
             for s, v in (("planning_steps", "N=5"), ("planning_model", "kalman"),
                          ("reward_density", "dyna default"))}
     assert len(dirs) == 1
     # a default value given explicitly is the same run as the default
-    assert (studies.study_runs("fuel_mode", only=["dqn network_mean"])[0].run_dir
-            == studies.study_runs("reward_density", only=["dqn default"])[0].run_dir)
-    sparse = studies.study_runs("reward_density", only=["dqn no_cell_bonus"])[0].cfg
+    assert (ablations.study_runs("fuel_mode", only=["dqn network_mean"])[0].run_dir
+            == ablations.study_runs("reward_density", only=["dqn default"])[0].run_dir)
+    sparse = ablations.study_runs("reward_density", only=["dqn no_cell_bonus"])[0].cfg
     assert sparse.env.reward.bonus_cell == 0.0 and sparse.algo == "dqn"
     # another budget or seed is another run
-    other = studies.study_runs(studies.get_study("planning_steps", seeds=[4], steps=1000),
+    other = ablations.study_runs(ablations.get_study("planning_steps", seeds=[4], steps=1000),
                                only=["N=5"])
     assert [r.seed for r in other] == [4] and other[0].run_dir not in dirs
 
@@ -48,39 +49,39 @@ def test_unknown_fields_and_values_fail_before_anything_runs(monkeypatch) -> Non
     def boom(*a, **k):  # pragma: no cover - must not be reached
         raise AssertionError("run_many called")
 
-    monkeypatch.setattr("replication.parallel.run_many", boom)
+    monkeypatch.setattr("replication.training.parallel.run_many", boom)
     bad_agent = Study("t", "?", (Variant("ok", "dqn"), Variant("bad", "dyna", {"bogus": 1})))
     with pytest.raises(ConfigError, match=r"variant 'bad'.*'bogus'"):
-        studies.study_runs(bad_agent, only=["ok"])  # the whole study is validated
+        ablations.study_runs(bad_agent, only=["ok"])  # the whole study is validated
     with pytest.raises(ConfigError, match="bogus"):
-        studies.run_study(bad_agent)
+        ablations.run_study(bad_agent)
     bad_env = Study("t", "?", (Variant("e", "dqn", env={"no_such_field": 1}),))
     with pytest.raises(ConfigError, match="no_such_field"):
-        studies.study_runs(bad_env)
+        ablations.study_runs(bad_env)
     bad_value = Study("t", "?", (Variant("v", "dyna", {"planning_steps": -1}),))
     with pytest.raises(ConfigError, match="planning_steps"):
-        studies.study_runs(bad_value)
+        ablations.study_runs(bad_value)
     with pytest.raises(ConfigError, match="algo"):
         Variant("x", "ppo")
     with pytest.raises(ConfigError, match="unique"):
         Study("t", "?", (Variant("a"), Variant("a")))
     with pytest.raises(ConfigError, match="no variant"):
-        studies.study_runs("planning_steps", only=["N=3"])
+        ablations.study_runs("planning_steps", only=["N=3"])
     with pytest.raises(ConfigError, match="study must be one of"):
-        studies.get_study("nope")
+        ablations.get_study("nope")
 
 
 def test_pending_fields_skip_or_drop(monkeypatch) -> None:
-    monkeypatch.setattr(studies, "PENDING_FIELDS",
-                        {**studies.PENDING_FIELDS, "future_field": "current"})
+    monkeypatch.setattr(ablations, "PENDING_FIELDS",
+                        {**ablations.PENDING_FIELDS, "future_field": "current"})
     study = Study("t", "?", (Variant("now", "dyna", {"future_field": "current"}),
                              Variant("later", "dyna", {"future_field": "other"})), seeds=(0,))
-    runs = {r.variant: r for r in studies.study_runs(study)}
+    runs = {r.variant: r for r in ablations.study_runs(study)}
     assert runs["now"].cfg is not None and not runs["now"].skipped
     assert runs["later"].cfg is None and "future_field" in runs["later"].skipped
-    assert "SKIP" in studies.describe_runs(study)
+    assert "SKIP" in ablations.describe_runs(study)
     # the real pending field: AgentConfig may or may not have it yet; both work
-    pm = studies.study_runs("planning_model")
+    pm = ablations.study_runs("planning_model")
     kalman = [r for r in pm if r.variant == "kalman"]
     assert all(r.cfg is not None for r in kalman)
 
@@ -107,24 +108,24 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
                                 Variant("N=2", "dyna", {"planning_steps": 2})),
                   base_profile="quick", budget=3000, seeds=(0, 1), x="planning_steps",
                   early_steps=1000)
-    runs = studies.study_runs(study)
+    runs = ablations.study_runs(study)
     for i, r in enumerate(runs):
         bad = 5 + i  # episodes 0 .. bad-1 time out
         rewards = [-3500.0] * bad + [-100.0 - i] * (30 - bad)
         _fake_run(r.cfg, rewards, [True] * bad + [False] * (30 - bad))
-    assert all(r.done for r in studies.study_runs(study))
-    assert "4 of 4 runnable runs finished" in studies.describe_runs(study)
+    assert all(r.done for r in ablations.study_runs(study))
+    assert "4 of 4 runnable runs finished" in ablations.describe_runs(study)
 
     def boom(*a, **k):
         raise AssertionError("a finished run was recomputed")
 
-    monkeypatch.setattr("replication.parallel.run_many", boom)
-    summary = studies.run_study(study)
-    out = studies.study_dir(study)
+    monkeypatch.setattr("replication.training.parallel.run_many", boom)
+    summary = ablations.run_study(study)
+    out = ablations.study_dir(study)
     for f in ("study.json", "runs.csv", "summary.csv", "curves.csv", "fig_fake.png"):
         assert (out / f).exists(), f
     per_run = pd.read_csv(out / "runs.csv")
-    assert list(per_run.columns) == studies.RUN_COLUMNS and len(per_run) == 4
+    assert list(per_run.columns) == ablations.RUN_COLUMNS and len(per_run) == 4
     first = per_run.iloc[0]
     assert first["last_timeout_step"] == 500.0 and first["timeouts"] == 5
     assert first["early_reward"] == pytest.approx((5 * -3500 + 5 * -100) / 10)
@@ -141,26 +142,26 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
 
 
 def test_bootstrap_ci() -> None:
-    assert all(math.isnan(v) for v in studies.bootstrap_ci([]))
-    assert studies.bootstrap_ci([3.0, float("nan")]) == (3.0, 3.0, 3.0)
-    mean, lo, hi = studies.bootstrap_ci([1.0, 2.0, 3.0])
+    assert all(math.isnan(v) for v in ablations.bootstrap_ci([]))
+    assert ablations.bootstrap_ci([3.0, float("nan")]) == (3.0, 3.0, 3.0)
+    mean, lo, hi = ablations.bootstrap_ci([1.0, 2.0, 3.0])
     assert mean == 2.0 and 1.0 <= lo < mean < hi <= 3.0
-    assert studies.bootstrap_ci([1.0, 2.0, 3.0]) == (mean, lo, hi)  # seeded
+    assert ablations.bootstrap_ci([1.0, 2.0, 3.0]) == (mean, lo, hi)  # seeded
 
 
 def test_standing_share() -> None:
     steps = pd.DataFrame({"step": [0, 1, 2, 3, 4], "x_p": [690.0, 699.0, 705.0, 710.0, 720.0],
                           "v_p": [0.0, 0.0, 0.2, 3.0, 0.1]})
-    assert studies.standing_share(steps) == 0.5  # steps 2 and 4 of 1-4; row 0 is no step
-    assert studies.standing_share(steps, x_from=0.0) == 0.75
-    assert math.isnan(studies.standing_share(steps.iloc[:1]))
+    assert ablations.standing_share(steps) == 0.5  # steps 2 and 4 of 1-4; row 0 is no step
+    assert ablations.standing_share(steps, x_from=0.0) == 0.75
+    assert math.isnan(ablations.standing_share(steps.iloc[:1]))
 
 
 def test_cost_estimate_and_cli_dry_run(capsys) -> None:
     from replication.__main__ import main
 
-    cfgs = {r.variant: r.cfg for r in studies.study_runs("planning_steps")}
-    assert studies.estimate_cost_s(cfgs["N=20"]) > studies.estimate_cost_s(cfgs["N=0"])
+    cfgs = {r.variant: r.cfg for r in ablations.study_runs("planning_steps")}
+    assert ablations.estimate_cost_s(cfgs["N=20"]) > ablations.estimate_cost_s(cfgs["N=0"])
     assert main(["study", "planning_steps", "--dry-run", "--seeds", "0", "--steps", "500",
                  "--only", "N=1"]) == 0
     out = capsys.readouterr().out
@@ -177,26 +178,26 @@ def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None
                            short)),
                   base_profile="quick", budget=300, seeds=(0,), checkpoint_every=1000,
                   x="planning_steps")
-    summary = studies.run_study(study)
+    summary = ablations.run_study(study)
     assert summary["seeds_done"].tolist() == [1, 1]
-    runs = studies.study_runs(study)
+    runs = ablations.study_runs(study)
     assert all(r.done for r in runs)
     done = {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs}
-    per_run = pd.read_csv(studies.study_dir(study) / "runs.csv")
+    per_run = pd.read_csv(ablations.study_dir(study) / "runs.csv")
     assert per_run["steps"].tolist() == [300, 300]
     assert (per_run["episodes"] >= 2).all()
-    assert (studies.study_dir(study) / "fig_tiny.png").exists()
+    assert (ablations.study_dir(study) / "fig_tiny.png").exists()
 
     def boom(*a, **k):
         raise AssertionError("a finished run was recomputed")
 
-    monkeypatch.setattr("replication.parallel.run_many", boom)
-    again = studies.run_study(study)
+    monkeypatch.setattr("replication.training.parallel.run_many", boom)
+    again = ablations.run_study(study)
     pd.testing.assert_frame_equal(summary, again)
     assert {r.run_dir: (r.run_dir / "done.json").read_text() for r in runs} == done
 
-    standing = studies.evaluate_study(study, episodes=[0])
+    standing = ablations.evaluate_study(study, episodes=[0])
     assert standing["variant"].tolist() == ["dqn", "N=1"]
-    ev = pd.read_csv(studies.study_dir(study) / "evaluation.csv")
-    assert list(ev.columns) == studies.EVAL_COLUMNS and len(ev) == 2
+    ev = pd.read_csv(ablations.study_dir(study) / "evaluation.csv")
+    assert list(ev.columns) == ablations.EVAL_COLUMNS and len(ev) == 2
     assert ev["standing_share"].between(0, 1).all() and (ev["steps"] <= 100).all()

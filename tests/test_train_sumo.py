@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from replication.config import AgentConfig, EnvConfig, TrainConfig
-from replication.env import PlatoonEnv
-from replication.train import load_metrics, load_policy, run_training
+from replication.sim.env import PlatoonEnv
+from replication.training.train import load_metrics, load_policy, run_training
 
 AGENT = AgentConfig(hidden=(32, 32), buffer_size=5_000, batch_size=32, learning_starts=100,
                     eps_decay_steps=300, target_update=100, planning_steps=2)

@@ -1,4 +1,4 @@
-"""Tests of the model validation (replication/validation.py) and its figures (plots.py)."""
+"""Tests of the model validation (replication/studies/validation.py) and its figures (plots.py)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from replication import plots, validation
 from replication.config import EnvConfig, ModelConfig
-from replication.model import MacroModel
-from replication.rollout import states_from_table
+from replication.core.model import MacroModel
+from replication.pipeline import plots
+from replication.sim.rollout import states_from_table
+from replication.studies import validation
 
 N = 16
 DIM = 2 + 2 * N

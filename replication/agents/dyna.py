@@ -13,7 +13,7 @@ the real TD update and the target copy (Algorithm 1, lines 11-16),
 
 The model is anything with ``transition(s (B, obs_dim), a (B,)) -> (r (B,),
 s' (B, obs_dim), terminated (B,))``, ``update(s' (obs_dim,))``, ``state_dict()`` and
-``load_state_dict()``; the project's is :class:`replication.model.MacroModel`
+``load_state_dict()``; the project's is :class:`replication.core.model.MacroModel`
 (``AgentConfig.planning_model``: ``kalman``; ``untrained`` wraps it in ``FrozenModel``,
 ``persistence`` is ``PersistenceModel``, and ``replay`` has no model: each planning update
 is a TD update on another minibatch of real replayed transitions).

@@ -23,9 +23,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from replication.caches import record_scenario, scenario_ok
 from replication.config import ScenarioConfig, config_hash, to_json
-from replication.io import umask
+from replication.io import repo_root, umask
+from replication.sim.caches import record_scenario, scenario_ok
 
 __all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "EMISSION_CLASS",
            "build_scenario", "edge_offsets", "sumo_binary", "data_dir", "figures_dir",
@@ -59,13 +59,13 @@ def data_dir() -> Path:
     env = os.environ.get("REPLICATION_DATA")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "data"
+    return repo_root() / "data"
 
 
 def figures_dir() -> Path:
     """The project's ``figures/`` folder (``REPLICATION_FIGURES`` overrides it)."""
     env = os.environ.get("REPLICATION_FIGURES")
-    path = Path(env) if env else Path(__file__).resolve().parent.parent / "figures"
+    path = Path(env) if env else repo_root() / "figures"
     path.mkdir(parents=True, exist_ok=True)
     return path
 

@@ -16,7 +16,7 @@ libsumo runs one simulation per process, so :func:`inflow_sweep` runs its points
 after the other in this process (the machine has about one CPU core to spare anyway); a
 900 s run takes well under a second of wall time at 3600 veh/h.
 
-This module does not import libsumo: it goes through :class:`replication.sumo_sim.Simulation`.
+This module does not import libsumo: it goes through :class:`replication.sim.sumo_sim.Simulation`.
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from replication.cells import bin_cells
 from replication.config import ScenarioConfig
-from replication.scenario import build_scenario
-from replication.sumo_sim import Simulation
+from replication.core.cells import bin_cells
+from replication.sim.scenario import build_scenario
+from replication.sim.sumo_sim import Simulation
 
 __all__ = [
     "LINE_OFFSET",

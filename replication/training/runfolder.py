@@ -203,36 +203,6 @@ def record_finished(run_dir: Path, extra: dict[str, str] | None = None) -> None:
 # --------------------------------------------------------------------------------------
 
 
-def _to_safe(obj: Any) -> Any:
-    """numpy arrays -> tagged tensors, numpy scalars -> Python numbers (weights_only-loadable)."""
-    import numpy as np
-    import torch
-
-    if isinstance(obj, dict):
-        return {k: _to_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_to_safe(v) for v in obj]
-    if isinstance(obj, tuple):
-        return tuple(_to_safe(v) for v in obj)
-    if isinstance(obj, np.ndarray):
-        return {"__ndarray__": torch.from_numpy(np.ascontiguousarray(obj).copy())}
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def _from_safe(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        if set(obj) == {"__ndarray__"}:
-            return obj["__ndarray__"].numpy()
-        return {k: _from_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_from_safe(v) for v in obj]
-    if isinstance(obj, tuple):
-        return tuple(_from_safe(v) for v in obj)
-    return obj
-
-
 def _accepted(manifest: dict[str, Any]) -> list[str]:
     """The checkpoint hashes a manifest accepts (a list of hex strings; anything else: none)."""
     value = manifest.get("checkpoint")
@@ -241,12 +211,12 @@ def _accepted(manifest: dict[str, Any]) -> list[str]:
 
 def save_checkpoint(obj: Any, path: Path) -> None:
     """Write ``obj`` to ``path`` atomically, its hash recorded in the folder's manifest first."""
-    import torch
+    from replication.agents.checkpoint import dump
 
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     with open(tmp, "wb") as f:
-        torch.save(_to_safe(obj), f)
+        dump(obj, f)
         f.flush()
         os.fsync(f.fileno())
     digest = sha256_file(tmp)
@@ -266,7 +236,7 @@ def load_checkpoint(path: Path) -> Any:
         ManifestMismatchError: the file is not the one the manifest recorded.
         RunFolderError: it cannot be loaded without unpickling arbitrary objects.
     """
-    import torch
+    from replication.agents.checkpoint import load
 
     path = Path(path)
     fix = (f"delete {path} to restart the run from its first step (or delete the folder "
@@ -279,8 +249,7 @@ def load_checkpoint(path: Path) -> Any:
         raise ManifestMismatchError(f"{path} does not match the hash in {MANIFEST} (the file "
                                     f"is corrupt or was changed); {fix}")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        return load(path)
     except Exception as exc:  # noqa: BLE001 - any failure means the file is unusable
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunFolderError(f"{path} cannot be loaded safely ({first}); {fix}") from None
-    return _from_safe(data)

@@ -4,8 +4,8 @@
 Every controller (the Krauss baseline, the references that need no learning, and each
 trained run's greedy policy) drives the platoon from the same warm-up states, so the traffic
 at the start is the same and every comparison is paired. Each episode is recorded over a
-fixed window from the platoon's entry (:func:`replication.rollout.window_rollout`): the steps
-of the episode are exactly those of :func:`replication.rollout.rollout`, and SUMO runs on
+fixed window from the platoon's entry (:func:`replication.sim.rollout.window_rollout`): the steps
+of the episode are exactly those of :func:`replication.sim.rollout.rollout`, and SUMO runs on
 until the window ends. The recording is saved under
 ``data/evaluation/<env config hash>/<stem>-w<window>-ep<i>.csv`` with the controller's
 identity in its columns (``controller``, ``method``, ``algo``, ``seed``, ``run_dir``); a rerun
@@ -24,14 +24,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.baseline import krauss_config
-from replication.calibration import congestion_stats
 from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, to_json
+from replication.core.reward import REWARD_KEYS, step_fuel
+from replication.core.state import StateLayout
 from replication.io import atomic_to_csv, atomic_write_text
-from replication.reward import REWARD_KEYS, step_fuel
-from replication.rollout import states_from_table, window_rollout
-from replication.scenario import data_dir
-from replication.state import StateLayout
+from replication.sim.rollout import states_from_table, window_rollout
+from replication.sim.scenario import data_dir
+from replication.studies.baseline import krauss_config
+from replication.studies.calibration import congestion_stats
 
 __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
@@ -140,7 +140,7 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
         return lambda obs: cfg.n_actions - 1
     if ctrl.name == "speed_hold":
         return speed_hold_policy(cfg, ev.hold_speed)
-    from replication.train import load_policy
+    from replication.training.train import load_policy
 
     cache = loaded if loaded is not None else {}
     if ctrl.run_dir not in cache:
@@ -160,9 +160,9 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
 
     Returns:
         One CSV path per episode (columns: the identity of :meth:`Controller.identity`,
-        ``episode``, then those of :func:`replication.rollout.window_rollout`).
+        ``episode``, then those of :func:`replication.sim.rollout.window_rollout`).
     """
-    from replication.env import PlatoonEnv
+    from replication.sim.env import PlatoonEnv
 
     for i in episodes:
         if not 0 <= i < cfg.n_warmup_states:
@@ -550,7 +550,7 @@ class Aggregates:
 def episode_steps(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
                   ev: EvalConfig | None = None, root: Path | None = None) -> pd.DataFrame:
     """The paper's episodes of ``ctrl``: state 0 and the episode's steps of its window
-    recordings (recorded now if missing), in the layout of :func:`replication.rollout.rollout`
+    recordings (recorded now if missing), in the layout of :func:`replication.sim.rollout.rollout`
     with the identity columns and ``episode``.
 
     Args:

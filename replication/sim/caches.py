@@ -3,7 +3,7 @@
 - Scenario folders (``data/scenarios/<variant>-<hash>/``) hold ``hashes.json``, the SHA-256
   of every generated file. :func:`scenario_ok` checks a folder before it is used; a folder
   with a missing, changed or unreadable file is rebuilt by
-  :func:`replication.scenario.build_scenario` (its warm-up states are kept: they are checked
+  :func:`replication.sim.scenario.build_scenario` (its warm-up states are kept: they are checked
   on their own). A folder from before ``hashes.json`` is adopted when its files parse and its
   ``scenario.json`` is the requested config.
 - Warm-up states (``warmup/state-seed<k>.xml.gz``) have a ``.sha256`` beside them, written

@@ -53,7 +53,7 @@ def plot_speed_error(errors_df: pd.DataFrame | str | Path, path: str | Path) -> 
     (Kalman below 1.5 m/s, untrained above 2 m/s).
 
     Args:
-        errors_df: the table of :func:`replication.validation.one_step_errors` (columns
+        errors_df: the table of :func:`replication.studies.validation.one_step_errors` (columns
             ``params``, ``step``, ``speed_abs``; optionally ``episode``), or its CSV path.
         path: PNG file to write.
 
@@ -89,10 +89,10 @@ def plot_multistep(df: pd.DataFrame | str | Path, path: str | Path) -> Path:
     """Open-loop prediction error against the horizon, density and speed side by side.
 
     Args:
-        df: the table written by :func:`replication.validation.run_validation`
+        df: the table written by :func:`replication.studies.validation.run_validation`
             (``multistep.csv``: columns ``horizon``, ``n_starts``, ``density_abs``,
             ``speed_abs``, optionally ``params`` and ``episode``) or the output of
-            :func:`replication.validation.multi_step_errors`, or a CSV path. Episodes are
+            :func:`replication.studies.validation.multi_step_errors`, or a CSV path. Episodes are
             combined weighting each by its number of start states.
         path: PNG file to write.
 
@@ -165,7 +165,7 @@ def plot_capacity(sweep: pd.DataFrame | str | Path, path: str | Path) -> Path:
     """Capacity diagram: discharge past the lane drop against the demand.
 
     Args:
-        sweep: table of :func:`replication.calibration.inflow_sweep` (columns ``variant``
+        sweep: table of :func:`replication.studies.calibration.inflow_sweep` (columns ``variant``
             optional, ``inflow``, ``discharge_rate``, ``entered_rate``).
         path: PNG file to write.
     """
@@ -223,7 +223,7 @@ def plot_learning_curves(curves: Mapping[str, pd.DataFrame], path: str | Path,
     """Fig. 4: episode reward against training steps, mean over seeds with a min-max band.
 
     Args:
-        curves: method -> table of :func:`replication.analysis.curves_over_seeds`.
+        curves: method -> table of :func:`replication.studies.analysis.curves_over_seeds`.
         path: PNG file to write.
         timeout_line: rewards below this mean a timeout (Sec. 4.4).
     """
@@ -285,7 +285,7 @@ def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
     fuel rate of all human-driven vehicles over the whole window.
 
     Args:
-        rate: ``fuel_rate.csv`` of :func:`replication.experiments.evaluate_profile`.
+        rate: ``fuel_rate.csv`` of :func:`replication.pipeline.experiments.evaluate_profile`.
         path: PNG file to write.
         methods: the methods drawn.
         min_share: the share of episodes still running below which (a) stops.
@@ -322,7 +322,7 @@ def plot_trajectories(panels: Mapping[str, pd.DataFrame], path: str | Path, x0: 
     """The platoon's trajectory over the density heat map of one window, side by side.
 
     Args:
-        panels: title -> recording of :func:`replication.rollout.window_rollout` (columns
+        panels: title -> recording of :func:`replication.sim.rollout.window_rollout` (columns
             ``step``, ``in_episode``, ``x_p``, ``v_p``, ``rho_1..n``).
         path: PNG file to write.
         x0: position of the first cell's upstream boundary, m.
@@ -364,7 +364,7 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     against Krauss (with its 95 % paired interval) at every demand.
 
     Args:
-        sweep: ``network_sweep.csv`` of :func:`replication.experiments.network_sweep`.
+        sweep: ``network_sweep.csv`` of :func:`replication.pipeline.experiments.network_sweep`.
         path: PNG file to write.
         measure: the reduction column drawn (``<measure>_ci_low/high`` give the bars).
     """
@@ -413,8 +413,8 @@ def plot_speed_error_predictors(errors_df: pd.DataFrame | str | Path, path: str 
     from step 2 on, so that a peak at step 1 does not set the scale.
 
     Args:
-        errors_df: :func:`replication.validation.one_step_errors` rows together with
-            :func:`replication.validation.persistence_errors` rows (columns ``params``,
+        errors_df: :func:`replication.studies.validation.one_step_errors` rows together with
+            :func:`replication.studies.validation.persistence_errors` rows (columns ``params``,
             ``step``, ``speed_abs``; optionally ``episode``), or a CSV path.
         path: PNG file to write.
     """
@@ -450,7 +450,7 @@ def plot_predictor_horizons(predictors: pd.DataFrame | str | Path, path: str | P
     """Open-loop error against the horizon for the model and persistence.
 
     Args:
-        predictors: :func:`replication.validation.pool_predictor_errors` (columns
+        predictors: :func:`replication.studies.validation.pool_predictor_errors` (columns
             ``predictor``, ``horizon``, ``density_abs``, ``speed_abs``), or its CSV path.
         path: PNG file to write.
     """

@@ -6,7 +6,7 @@ this machine; ``backend="ray"`` submits one Ray task per run (``pip install .[ra
 local Ray instance or to the cluster at ``ray_address``. On a cluster the run folders
 must be on a file system shared by all nodes.
 
-Each run is :func:`replication.train.run_training` with ``progress=False``, so finished
+Each run is :func:`replication.training.train.run_training` with ``progress=False``, so finished
 runs are skipped and interrupted runs resume from their checkpoint.
 """
 
@@ -29,7 +29,7 @@ BACKENDS = ("process", "ray")
 def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
              model_fn: Callable | None) -> str:
     """Worker: one training run (top-level, so that it pickles under spawn and Ray)."""
-    from replication.train import run_training
+    from replication.training.train import run_training
 
     return str(run_training(cfg, Path(run_dir) if run_dir is not None else None,
                             env_fn=env_fn, model_fn=model_fn, progress=False))
@@ -48,8 +48,8 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
         backend: ``"process"`` or ``"ray"``.
         ray_address: address of a running Ray cluster (``backend="ray"``); None starts a
             local instance.
-        run_dirs: a folder per config; default :func:`replication.train.default_run_dir`.
-        env_fn, model_fn: as for :func:`~replication.train.run_training`; must be
+        run_dirs: a folder per config; default :func:`replication.training.train.default_run_dir`.
+        env_fn, model_fn: as for :func:`~replication.training.train.run_training`; must be
             picklable (top-level functions of an importable module).
 
     Returns:
@@ -60,7 +60,7 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
         ImportError: ``backend="ray"`` without Ray installed.
         RuntimeError: some runs failed (after all the others finished).
     """
-    from replication.train import default_run_dir
+    from replication.training.train import default_run_dir
 
     cfgs = list(cfgs)
     if backend not in BACKENDS:

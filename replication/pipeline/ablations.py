@@ -5,11 +5,11 @@ of real steps, seeds, and a list of :class:`Variant` s, each an algorithm with e
 and agent field overrides. Its runs are ordinary training runs: :func:`study_configs`
 builds their :class:`~replication.config.TrainConfig` through the profiles machinery
 (:func:`replication.profiles.get_profile` with the overrides,
-:func:`replication.experiments.train_configs`), so every run lives in
-``data/runs/<algo>-seed<s>-<config hash>/`` (:func:`replication.train.default_run_dir`): a
+:func:`replication.pipeline.experiments.train_configs`), so every run lives in
+``data/runs/<algo>-seed<s>-<config hash>/`` (:func:`replication.training.train.default_run_dir`): a
 run shared by two studies (e.g. Dyna-Q with N = 5 under the default reward) is trained once,
 and a finished run (``done.json``) is never recomputed. :func:`run_study` trains what is
-missing through :func:`replication.parallel.run_many` (resumable: interrupted runs continue
+missing through :func:`replication.training.parallel.run_many` (resumable: interrupted runs continue
 from their checkpoint) and :func:`summarise_study` writes the study's tables and figure to
 ``data/results/studies/<study>/`` (atomic writes).
 
@@ -40,7 +40,7 @@ import pandas as pd
 
 from replication.config import AgentConfig, ConfigError, TrainConfig, config_hash
 from replication.io import atomic_to_csv, atomic_write_json
-from replication.scenario import data_dir
+from replication.sim.scenario import data_dir
 
 __all__ = [
     "Variant",
@@ -179,8 +179,9 @@ class StudyRun:
 
     @property
     def run_dir(self) -> Path | None:
-        """The run folder (:func:`replication.train.default_run_dir`), None when skipped."""
-        from replication.train import default_run_dir
+        """The run folder (:func:`replication.training.train.default_run_dir`), None when
+        skipped."""
+        from replication.training.train import default_run_dir
 
         return default_run_dir(self.cfg) if self.cfg is not None else None
 
@@ -316,7 +317,7 @@ def _resolve_agent(study: Study, variant: Variant) -> tuple[dict[str, Any], str]
 
 
 def _variant_configs(study: Study, variant: Variant) -> tuple[list[TrainConfig], str]:
-    from replication.experiments import train_configs
+    from replication.pipeline.experiments import train_configs
     from replication.profiles import get_profile
 
     agent, skipped = _resolve_agent(study, variant)
@@ -445,13 +446,13 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
         workers: parallel training processes (one SUMO each).
         only: variant names to run (default: all).
         seeds, steps: other seeds or another budget than the study's.
-        backend, ray_address: as for :func:`replication.parallel.run_many`.
+        backend, ray_address: as for :func:`replication.training.parallel.run_many`.
         summarise: write the summary (:func:`summarise_study`) afterwards.
 
     Returns:
         The per-variant summary, or None with ``summarise=False``.
     """
-    from replication.parallel import run_many
+    from replication.training.parallel import run_many
 
     study = get_study(name, seeds, steps)
     runs = study_runs(study, only)
@@ -504,7 +505,7 @@ SUMMARY_METRICS = ("timeout_free_step", "last_timeout_step", "early_reward",
 def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any]:
     """The summary metrics of one finished run (from its ``metrics.csv`` and ``done.json``).
 
-    - ``timeout_free_step``: :func:`replication.analysis.timeout_free_step` (the step from
+    - ``timeout_free_step``: :func:`replication.studies.analysis.timeout_free_step` (the step from
       which the 10-episode rolling mean reward stays above -3000, the report's F4
       definition); nan for a run whose timeout penalty is not the default 3000 (the reward
       line then does not mark timeouts) or that never gets there;
@@ -515,8 +516,8 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
       tenth of the episodes (reward, timeout share, fuel, length in steps);
     - ``wall_time_s``: the run's training wall time (``done.json``).
     """
-    from replication.analysis import timeout_free_step
-    from replication.train import load_metrics
+    from replication.studies.analysis import timeout_free_step
+    from replication.training.train import load_metrics
 
     run_dir = Path(run_dir)
     m = load_metrics(run_dir)
@@ -557,15 +558,15 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
       percentile bootstrap of the mean over seeds, finite values only) and ``M_n`` (seeds
       with a finite value);
     - ``curves.csv``: per variant, the learning curve's mean, std, min and max over seeds
-      on 200 grid points (:func:`replication.analysis.curves_over_seeds`);
-    - ``fig_<study>.png``: :func:`replication.plots.plot_study` (reward against real steps
+      on 200 grid points (:func:`replication.studies.analysis.curves_over_seeds`);
+    - ``fig_<study>.png``: :func:`replication.pipeline.plots.plot_study` (reward against real steps
       per variant; steps to timeout-free against the x field or the variant).
 
     Returns:
         The summary table.
     """
-    from replication.analysis import curves_over_seeds
-    from replication.train import load_metrics
+    from replication.studies.analysis import curves_over_seeds
+    from replication.training.train import load_metrics
 
     study = get_study(name)
     runs = study_runs(study, only)
@@ -625,7 +626,7 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
                  pd.DataFrame(columns=["variant", "step", "mean", "std", "min", "max", "n"]))
     atomic_to_csv(curves_df, out / "curves.csv")
     if len(per_run):
-        from replication.plots import plot_study
+        from replication.pipeline.plots import plot_study
 
         plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
                    title=f"study {study.name}: {study.budget} real steps, seeds "
@@ -648,7 +649,7 @@ def standing_share(steps: pd.DataFrame, x_from: float = STANDING_FROM_M,
     """Share of an episode's steps in which the platoon stands past ``x_from``.
 
     Args:
-        steps: one episode's per-step table (:func:`replication.rollout.rollout`: columns
+        steps: one episode's per-step table (:func:`replication.sim.rollout.rollout`: columns
             ``step``, ``x_p`` and ``v_p``; row 0, the initial state, is not a step).
         x_from: position of the platoon's front from which standing counts, m.
         v_below: speed below which the platoon stands, m/s.
@@ -671,8 +672,8 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     """Drive every finished run's greedy policy on the held-out evaluation episodes.
 
     Each policy drives the environment it was trained in with the held-out warm-up states
-    (:data:`replication.experiments.EVAL_SEED_OFFSET`), on the base profile's evaluation
-    episodes; the recordings are those of :func:`replication.evaluation.episode_steps`
+    (:data:`replication.pipeline.experiments.EVAL_SEED_OFFSET`), on the base profile's evaluation
+    episodes; the recordings are those of :func:`replication.studies.evaluation.episode_steps`
     (cached under ``data/evaluation/``, so a rerun simulates nothing). Writes into
     ``out_dir`` (default :func:`study_dir`):
 
@@ -686,9 +687,9 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     Returns:
         The per-variant table.
     """
-    from replication.evaluation import episode_steps, trained_controllers
-    from replication.experiments import EVAL_SEED_OFFSET
+    from replication.pipeline.experiments import EVAL_SEED_OFFSET
     from replication.profiles import get_profile
+    from replication.studies.evaluation import episode_steps, trained_controllers
 
     study = get_study(name)
     eps = list(episodes) if episodes is not None else list(

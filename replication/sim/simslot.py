@@ -2,9 +2,9 @@
 
 libsumo holds a single simulation per process: starting a second one silently replaces the
 first, and whoever still holds the first then steps the second's SUMO. So
-:meth:`replication.sumo_sim.Simulation.start` calls :func:`check_free`, which raises
+:meth:`replication.sim.sumo_sim.Simulation.start` calls :func:`check_free`, which raises
 :class:`SimulationInUseError` while another simulation of this process is running and its
-owner is still open: a :class:`~replication.env.PlatoonEnv` that was reset and not closed
+owner is still open: a :class:`~replication.sim.env.PlatoonEnv` that was reset and not closed
 (bound with :func:`bind`), or a bare ``Simulation`` that was started and not closed.
 
 Closed (or garbage-collected) environments do not count, so code that makes environments
@@ -22,7 +22,8 @@ __all__ = ["SimulationInUseError", "bind", "check_free", "HOW_TO_RUN_SEVERAL"]
 HOW_TO_RUN_SEVERAL = (
     "run each environment in its own process, e.g. gymnasium.make_vec("
     "'replication/Platoon-v0', num_envs=N, vectorization_mode='async') "
-    "(gymnasium.vector.AsyncVectorEnv), and training runs with replication.parallel.run_many")
+    "(gymnasium.vector.AsyncVectorEnv), and training runs with "
+    "replication.training.parallel.run_many")
 
 
 class SimulationInUseError(RuntimeError):

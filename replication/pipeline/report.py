@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.artifacts import Artifacts
+from replication.io import repo_root
+from replication.pipeline.artifacts import Artifacts
 from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
@@ -52,7 +53,7 @@ RANDOM_HARD = 0.5
 @cache
 def paper_numbers() -> dict[str, dict[str, Any]]:
     """The paper's numbers by id (``data/paper/numbers.json``, part of the repository)."""
-    path = Path(__file__).resolve().parent.parent / "data" / "paper" / "numbers.json"
+    path = repo_root() / "data" / "paper" / "numbers.json"
     return {n["id"]: n for n in json.loads(path.read_text())["numbers"]}
 
 

@@ -15,8 +15,8 @@ import pandas as pd
 
 from replication.config import EnvConfig, config_hash, to_json
 from replication.io import atomic_write_text
-from replication.rollout import record_episodes
-from replication.scenario import data_dir
+from replication.sim.rollout import record_episodes
+from replication.sim.scenario import data_dir
 
 __all__ = ["krauss_config", "controller_config", "run_krauss_baseline", "load_baseline"]
 

@@ -1,7 +1,7 @@
 """Validation of the macroscopic model against SUMO (Sec. 4.3: Table 1 and Fig. 3).
 
 One evaluation episode is simulated in SUMO and recorded step by step
-(:func:`record_episode`). The macroscopic model of :mod:`replication.model` is then fed
+(:func:`record_episode`). The macroscopic model of :mod:`replication.core.model` is then fed
 the TRUE state ``s_k`` of every step and its one-step prediction ``s_hat_{k+1}`` is
 compared with SUMO's ``s_{k+1}`` (:func:`one_step_errors`), for two parameter sets:
 
@@ -39,7 +39,7 @@ it to Table 1 and Fig. 3 and compares the model with it at horizons h = 1, 5, 10
 (:func:`predictor_errors`), on recorded episodes only (no simulation).
 
 :func:`run_validation` caches everything under ``data/validation/<variant>-<hash>/``.
-This module imports SUMO only through :mod:`replication.env` and never imports torch.
+This module imports SUMO only through :mod:`replication.sim.env` and never imports torch.
 """
 
 from __future__ import annotations
@@ -54,7 +54,6 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from replication.baseline import controller_config
 from replication.config import (
     EnvConfig,
     ModelConfig,
@@ -64,12 +63,13 @@ from replication.config import (
     to_dict,
     to_json,
 )
-from replication.env import PlatoonEnv
+from replication.core.model import MacroModel
+from replication.core.state import StateLayout
 from replication.io import atomic_to_csv, atomic_write_text
-from replication.model import MacroModel
-from replication.rollout import record_episodes, rollout, states_from_table
-from replication.scenario import data_dir
-from replication.state import StateLayout
+from replication.sim.env import PlatoonEnv
+from replication.sim.rollout import record_episodes, rollout, states_from_table
+from replication.sim.scenario import data_dir
+from replication.studies.baseline import controller_config
 
 __all__ = [
     "PARAM_SETS",
@@ -122,13 +122,13 @@ def record_episode(env_cfg: EnvConfig, policy: Policy | None = None,
 
     Args:
         env_cfg: the environment. Without a policy its ``platoon_control`` is set to
-            ``krauss`` (:func:`replication.baseline.krauss_config`); with one, to ``agent``.
+            ``krauss`` (:func:`replication.studies.baseline.krauss_config`); with one, to ``agent``.
         policy: observation (2 + 2n,) -> action index; ``None`` lets SUMO's Krauss model
             drive the platoon.
         warmup_index: warm-up state the episode starts from (also the reset seed).
 
     Returns:
-        The table of :func:`replication.rollout.rollout` with a leading ``episode`` column:
+        The table of :func:`replication.sim.rollout.rollout` with a leading ``episode`` column:
         T + 1 rows (row 0 the initial state), the state columns, ``accel`` (realised
         acceleration under Krauss, commanded under a policy; NaN in row 0), reward terms.
     """
@@ -222,7 +222,8 @@ def one_step_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
     parameter sets coincide at k = 0 when ``initial_params`` is None.
 
     Args:
-        states: SUMO states, shape (T + 1, 2 + 2n) (:func:`replication.rollout.states_from_table`).
+        states: SUMO states, shape (T + 1, 2 + 2n)
+            (:func:`replication.sim.rollout.states_from_table`).
         accels: platoon acceleration of each step, shape (T,) (:func:`accels_from_table`).
         env_cfg: the environment (geometry, boundary inflow, empty-cell speed).
         model_cfg: the model (initial parameters, Kalman settings); default ``ModelConfig()``.
@@ -375,7 +376,7 @@ def persistence_predict(s: ArrayLike, accel: ArrayLike, env_cfg: EnvConfig
 
     The cell densities and speeds are predicted unchanged, ``rho(k+1) = rho(k)`` and
     ``v(k+1) = v(k)``; the platoon moves by its own kinematics
-    (:func:`replication.model.platoon_step` with the commanded acceleration, limited to
+    (:func:`replication.core.model.platoon_step` with the commanded acceleration, limited to
     [0, speed limit] and not by the traffic ahead), so that the platoon's two numbers are
     predicted as well as without any traffic model.
 
@@ -387,7 +388,7 @@ def persistence_predict(s: ArrayLike, accel: ArrayLike, env_cfg: EnvConfig
     Returns:
         The predicted states, shape (..., 2 + 2n).
     """
-    from replication.model import platoon_step
+    from replication.core.model import platoon_step
 
     s = np.asarray(s, dtype=np.float64)
     sc = env_cfg.scenario
@@ -435,7 +436,7 @@ def _predict_cells(model: MacroModel, s: NDArray[np.float64], accel: NDArray[np.
                    V_cell: NDArray[np.float64], R_cell: NDArray[np.float64]
                    ) -> NDArray[np.float64]:
     """:meth:`MacroModel.predict` of a batch with per-state cell parameters (B, n)."""
-    from replication.model import predict_step
+    from replication.core.model import predict_step
 
     sc = model.env_cfg.scenario
     return predict_step(s, accel, V_cell, R_cell, dt=sc.dt, dx=sc.dx, x0=sc.preheat_length,
@@ -584,7 +585,7 @@ def compare_predictors(tables: Mapping[int, pd.DataFrame], env_cfg: EnvConfig,
 
     Args:
         tables: episode index -> rollout table (:func:`record_episode`, or the per-step
-            tables of :mod:`replication.evaluation`, one episode each).
+            tables of :mod:`replication.studies.evaluation`, one episode each).
         env_cfg: the environment recorded (the predictions do not depend on who drove).
         model_cfg, initial_params: as for :func:`one_step_errors`.
         horizons: the horizons of the multi-step comparison.
@@ -650,15 +651,15 @@ def policy_predictor_comparison(env_cfg: EnvConfig, runs: Mapping[str, Path],
                                 ) -> dict[str, pd.DataFrame]:
     """:func:`compare_predictors` on the trained policies' evaluation episodes.
 
-    The episodes are those of :func:`replication.evaluation.episode_steps` (the same
+    The episodes are those of :func:`replication.studies.evaluation.episode_steps` (the same
     recordings, cached under ``data/evaluation/``, that ``04_evaluation`` and
-    :func:`replication.experiments.policy_model_errors` use: Table 1 as the paper measures
+    :func:`replication.pipeline.experiments.policy_model_errors` use: Table 1 as the paper measures
     it); for each run of algorithm ``algo`` (its ``config.json``) the ``kalman`` parameters
     start from those its model ended training with (``model_params.npz``), as there.
 
     Args:
         env_cfg: the evaluation environment
-            (:func:`replication.experiments.evaluation_env_config`).
+            (:func:`replication.pipeline.experiments.evaluation_env_config`).
         runs: run name -> finished run folder.
         episodes: warm-up state indices.
         algo: which runs (``dyna`` or ``dqn``).
@@ -669,7 +670,7 @@ def policy_predictor_comparison(env_cfg: EnvConfig, runs: Mapping[str, Path],
         and ``predictors`` pooled over all runs' episodes, ``fig3`` over the steps of all
         runs' episodes).
     """
-    from replication.evaluation import episode_steps, trained_controllers
+    from replication.studies.evaluation import episode_steps, trained_controllers
 
     frames: dict[str, list[pd.DataFrame]] = {"errors": [], "multistep": [], "model": []}
     for ctrl in trained_controllers(dict(runs)):
@@ -897,7 +898,7 @@ def run_validation(env_cfg: EnvConfig, model_cfg: ModelConfig | None = None,
 def load_run(run_dir: str | Path) -> tuple[EnvConfig, ModelConfig, Policy, str]:
     """The environment, model config, greedy policy and id of a finished training run.
 
-    The policy is loaded by :func:`replication.train.load_policy` (which needs torch; it
+    The policy is loaded by :func:`replication.training.train.load_policy` (which needs torch; it
     is imported only here, on demand). The id is the run folder's name, which contains
     the hash of the run's config, so it keys :func:`run_validation`'s cache.
 
@@ -907,7 +908,7 @@ def load_run(run_dir: str | Path) -> tuple[EnvConfig, ModelConfig, Policy, str]:
     Returns:
         ``(env_cfg, model_cfg, policy, policy_id)``.
     """
-    from replication.train import load_policy
+    from replication.training.train import load_policy
 
     run_dir = Path(run_dir)
     cfg = from_dict(TrainConfig, json.loads((run_dir / "config.json").read_text()))

@@ -16,14 +16,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from replication.caches import warmup_ok, write_warmup_hash
-from replication.cells import bin_cells
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
+from replication.core.cells import bin_cells
+from replication.core.reward import reward_one
 from replication.io import atomic_path
-from replication.reward import reward_one
-from replication.scenario import ScenarioFiles, build_scenario
-from replication.simslot import bind
-from replication.sumo_sim import Simulation, SumoError
+from replication.sim.caches import warmup_ok, write_warmup_hash
+from replication.sim.scenario import ScenarioFiles, build_scenario
+from replication.sim.simslot import bind
+from replication.sim.sumo_sim import Simulation, SumoError
 
 __all__ = ["PlatoonEnv", "make_env", "obs_bounds"]
 
@@ -77,7 +77,7 @@ class PlatoonEnv(gym.Env):
     safe gap. With ``platoon_control="krauss"`` the action is ignored and SUMO's Krauss
     model drives the platoon (the baseline).
 
-    **Reward** ``r = r_fc + r_bonus + r_ot + r_acc`` (:func:`replication.reward.reward`):
+    **Reward** ``r = r_fc + r_bonus + r_ot + r_acc`` (:func:`replication.core.reward.reward`):
     ``r_fc = -fuel_weight * fuel`` with the fuel of the step from the polynomial k(v);
     ``r_bonus = bonus_cell`` per cell boundary crossed, ``+ bonus_end`` on reaching the end;
     ``r_ot = -(timeout_base + timeout_per_m * metres left)`` when truncated;
@@ -141,12 +141,12 @@ class PlatoonEnv(gym.Env):
         """
         sc = self.config.scenario
         path = self.files.folder / "warmup" / f"state-seed{sc.seed + index}.xml.gz"
-        if not warmup_ok(path):  # missing, or damaged and deleted (replication.caches)
+        if not warmup_ok(path):  # missing, or damaged and deleted (replication.sim.caches)
             arg = json.dumps({"scenario": to_dict(sc), "time_limit": self.config.time_limit,
                               "folder": str(self.files.folder.parent), "seed": sc.seed + index,
                               "path": str(path)})
             proc = subprocess.run(
-                [sys.executable, "-c", "import sys; from replication.env import _warmup_main; "
+                [sys.executable, "-c", "import sys; from replication.sim.env import _warmup_main; "
                  "_warmup_main(sys.argv[1])", arg], capture_output=True, text=True, check=False)
             if proc.returncode != 0 or not path.exists():
                 lines = proc.stderr.strip().splitlines()
@@ -176,7 +176,7 @@ class PlatoonEnv(gym.Env):
         path = self.warmup_state(index)
         if self._sim is None:
             self._sim = Simulation(self.files, self.config.scenario)
-            bind(self._sim, self)  # one open PlatoonEnv per process (replication.simslot)
+            bind(self._sim, self)  # one open PlatoonEnv per process (replication.sim.simslot)
         sim = self._sim
         try:
             sim.load_state(path)  # starts SUMO, or reloads the running one, from the state
@@ -285,7 +285,7 @@ class PlatoonEnv(gym.Env):
 
     def network_measures(self) -> dict[str, float]:
         """What the whole road experienced in the last step
-        (:class:`replication.sumo_sim.NetworkMeasures` as a dict)."""
+        (:class:`replication.sim.sumo_sim.NetworkMeasures` as a dict)."""
         return dict(vars(self._live_sim().network_measures()))
 
 

@@ -10,16 +10,16 @@ import numpy as np
 import pandas as pd
 
 from replication.config import EnvConfig
-from replication.env import PlatoonEnv
+from replication.core.reward import REWARD_KEYS
+from replication.core.state import StateLayout
 from replication.io import atomic_to_csv
-from replication.reward import REWARD_KEYS
-from replication.state import StateLayout
+from replication.sim.env import PlatoonEnv
 
 __all__ = ["rollout", "record_episodes", "state_columns", "states_from_table", "window_rollout",
            "NETWORK_KEYS"]
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
-"""Columns of :func:`window_rollout` from :class:`replication.sumo_sim.NetworkMeasures`."""
+"""Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
 
 Policy = Callable[[np.ndarray], int]
 

@@ -14,7 +14,7 @@ Units: with ``rho`` in veh/cell and ``V`` in m/s, a flow ``f = V rho (1 - rho/R)
 veh*m/s per cell, and ``dt/dx * F`` is vehicles per step. A flow of ``q`` veh/s is
 ``q * dx`` in these units.
 
-State layout (see :mod:`replication.reward`): ``s = [x_p, v_p, rho_1..rho_n, vbar_1..vbar_n]``
+State layout (see :mod:`replication.core.reward`): ``s = [x_p, v_p, rho_1..rho_n, vbar_1..vbar_n]``
 with ``x_p`` the platoon front in m from the start of the road and the cells running
 from ``x0 = scenario.preheat_length`` to ``road_length``.
 """
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from replication.config import ConfigError, EnvConfig, ModelConfig
-from replication.reward import cell_index, reward, split_state
+from replication.core.reward import cell_index, reward, split_state
 
 __all__ = [
     "speed",
@@ -534,7 +534,7 @@ class MacroModel:
 
         Returns:
             ``(reward (B,), s_next (B, 2 + 2n), terminated (B,))`` (unbatched for one state);
-            the reward is :func:`replication.reward.reward` with ``truncated=False``.
+            the reward is :func:`replication.core.reward.reward` with ``truncated=False``.
         """
         action = np.asarray(action)
         if not np.issubdtype(action.dtype, np.integer):
@@ -633,7 +633,7 @@ class PersistenceModel:
     ``vbar(k+1) = vbar(k)``; the platoon moves by its own kinematics with no traffic ahead,
     v' = clip(v + a dt, 0, speed limit) and x' = x + (v + v') / 2 dt, which is
     x + v dt + a dt^2 / 2 whenever the speed is not clipped (as :func:`platoon_step`, M1);
-    terminal once x' reaches the road end. The reward is :func:`replication.reward.reward`
+    terminal once x' reaches the road end. The reward is :func:`replication.core.reward.reward`
     with ``truncated=False``, as in :meth:`MacroModel.transition`. With
     ``EnvConfig.count_platoon`` the platoon's count stays in the cell it was in. It has no
     parameters: :meth:`update` does nothing and the state is empty.

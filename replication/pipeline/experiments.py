@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from replication.artifacts import Artifacts
 from replication.config import (
     AgentConfig,
     EnvConfig,
@@ -22,8 +21,9 @@ from replication.config import (
     to_json,
 )
 from replication.io import atomic_to_csv, atomic_write_json, atomic_write_text
+from replication.pipeline.artifacts import Artifacts
 from replication.profiles import Profile, get_profile
-from replication.scenario import data_dir
+from replication.sim.scenario import data_dir
 
 EVAL_SEED_OFFSET = 1000
 """Evaluation episodes start from warm-up states simulated with SUMO seeds
@@ -65,9 +65,9 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     """Discharge past the lane drop against demand for each variant (cached CSV).
 
     Returns:
-        :func:`replication.calibration.inflow_sweep` rows with a ``variant`` column.
+        :func:`replication.studies.calibration.inflow_sweep` rows with a ``variant`` column.
     """
-    from replication.calibration import inflow_sweep
+    from replication.studies.calibration import inflow_sweep
 
     p = get_profile(profile)
     frames = []
@@ -111,7 +111,7 @@ def train_all(profile: Profile | str, n_workers: int = 1, backend: str = "proces
         backend: ``process`` or ``ray``.
         ray_address: address of a Ray cluster (``None``: a local instance).
     """
-    from replication.parallel import run_many
+    from replication.training.parallel import run_many
 
     cfgs = train_configs(profile)
     dirs = run_many(cfgs, n_workers=n_workers, backend=backend, ray_address=ray_address)
@@ -124,7 +124,7 @@ def train_all(profile: Profile | str, n_workers: int = 1, backend: str = "proces
 
 def trained_runs(profile: Profile | str) -> dict[str, Path]:
     """Run name -> folder of the profile's finished runs (raises if any is missing)."""
-    from replication.train import default_run_dir
+    from replication.training.train import default_run_dir
 
     out = {}
     for cfg in train_configs(profile):
@@ -145,7 +145,7 @@ def figures_dir(profile: Profile | str) -> Path:
     """Where a profile's figures go: ``figures/`` for the ``paper`` profile (the committed
     figures the report links), ``figures/<profile key>/`` for every other profile and study,
     so that a smaller or changed run never overwrites them."""
-    from replication.scenario import figures_dir as root
+    from replication.sim.scenario import figures_dir as root
 
     p = get_profile(profile)
     path = root() if p.key == "paper" else root() / p.key
@@ -154,8 +154,9 @@ def figures_dir(profile: Profile | str) -> Path:
 
 
 def artifacts(profile: Profile | str) -> Artifacts:
-    """The profile's result tables and figures by name (:class:`replication.artifacts.Artifacts`);
-    its results folder exists and holds ``profile.json``."""
+    """The profile's result tables and figures by name
+    (:class:`replication.pipeline.artifacts.Artifacts`); its results folder exists and holds
+    ``profile.json``."""
     p = get_profile(profile)
     results_dir(p)
     return Artifacts.of(p.key)
@@ -190,8 +191,8 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
     """
     import json
 
-    from replication.analysis import curves_over_seeds, timeout_free_step
-    from replication.train import load_metrics
+    from replication.studies.analysis import curves_over_seeds, timeout_free_step
+    from replication.training.train import load_metrics
 
     p = get_profile(profile)
     rows, by_algo = [], {}
@@ -221,7 +222,7 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
 
 def evaluation_controllers(profile: Profile | str, runs: dict[str, Path]) -> list:
     """The references of the profile's evaluation (Krauss first) and every trained run."""
-    from replication.evaluation import reference_controllers, trained_controllers
+    from replication.studies.evaluation import reference_controllers, trained_controllers
 
     p = get_profile(profile)
     return reference_controllers(p.evaluation) + trained_controllers(runs)
@@ -256,7 +257,7 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
     Returns:
         (per-episode metrics with the paired baseline columns, summary).
     """
-    from replication.evaluation import Aggregates, evaluate, fuel_reduction, summarise
+    from replication.studies.evaluation import Aggregates, evaluate, fuel_reduction, summarise
 
     p = get_profile(profile)
     ev = p.evaluation
@@ -291,7 +292,7 @@ def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame
     reductions against Krauss in %, discharge as a difference in vehicles, each with its
     paired interval).
     """
-    from replication.evaluation import evaluate, fuel_reduction, summarise
+    from replication.studies.evaluation import evaluate, fuel_reduction, summarise
 
     p = get_profile(profile)
     ev = p.evaluation
@@ -322,7 +323,7 @@ def recording(profile: Profile | str, controller: str, episode: int,
               runs: dict[str, Path] | None = None) -> pd.DataFrame:
     """The recorded window of one controller on one held-out state (for the trajectory
     figure); recorded now if missing."""
-    from replication.evaluation import record_controller
+    from replication.studies.evaluation import record_controller
 
     p = get_profile(profile)
     ctrl = next(c for c in evaluation_controllers(p, runs or {}) if c.name == controller)
@@ -341,9 +342,9 @@ def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str
     """
     import numpy as np
 
-    from replication.evaluation import record_controller, trained_controllers
-    from replication.rollout import states_from_table
-    from replication.validation import accels_from_table, one_step_errors, table1
+    from replication.sim.rollout import states_from_table
+    from replication.studies.evaluation import record_controller, trained_controllers
+    from replication.studies.validation import accels_from_table, one_step_errors, table1
 
     p = get_profile(profile)
     cfg = _eval_states_config(eval_env_config(p), p.eval_states)
@@ -401,7 +402,7 @@ def trajectory_panels(profile: Profile | str, runs: dict[str, Path], episode: in
 
 def write_predictor_tables(profile: Profile | str, tables: dict[str, pd.DataFrame], src: str
                            ) -> None:
-    """Write the tables of :func:`replication.validation.compare_predictors` (or of its
+    """Write the tables of :func:`replication.studies.validation.compare_predictors` (or of its
     policy variant) as the artifacts ``table1_persistence``, ``errors_persistence``,
     ``fig3_summary``, ``predictors`` and ``predictors_multistep`` of ``src`` (``krauss`` or
     ``policy``)."""

@@ -13,7 +13,7 @@ A run folder holds
   (about 80 MB with a full replay memory) is deleted;
 - ``manifest.json``: hashes of the checkpoint and of the finished run's files, checked on
   resume and reuse, and ``.lock``, held by the one process that writes the folder
-  (:mod:`replication.runfolder`).
+  (:mod:`replication.training.runfolder`).
 
 Training stops with :class:`TrainingDiverged` when a loss or a network or model parameter
 is not finite (checked at every episode end, before any checkpoint or completion marker is
@@ -43,7 +43,7 @@ import pandas as pd
 
 from replication.config import TrainConfig, config_hash, to_dict, to_json
 from replication.io import atomic_path, atomic_write_text
-from replication.runfolder import (
+from replication.training.runfolder import (
     RunFolderError,
     check_finished,
     check_unfinished,
@@ -116,7 +116,7 @@ def _check_finite(agent: Any, loss: float, step: int, episode: int, run_dir: Pat
 
 def default_run_dir(cfg: TrainConfig) -> Path:
     """``data/runs/{algo}-seed{seed}-{config_hash(cfg)}`` (``data/`` from :func:`data_dir`)."""
-    from replication.scenario import data_dir
+    from replication.sim.scenario import data_dir
 
     return data_dir() / "runs" / f"{cfg.algo}-seed{cfg.seed}-{config_hash(cfg)}"
 
@@ -184,7 +184,7 @@ def _make_agent(cfg: TrainConfig, env: Any, model_fn: Callable | None):
             cfg.seed)
     if cfg.algo == "dqn":
         return DQNAgent(*args)
-    from replication.model import FrozenModel, MacroModel, PersistenceModel
+    from replication.core.model import FrozenModel, MacroModel, PersistenceModel
 
     kind = cfg.agent.planning_model  # docs/assumptions.md A21
     model = None  # "replay": planning updates on real replayed transitions, no model
@@ -207,9 +207,9 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
         cfg: the run's configuration.
         run_dir: its folder; default :func:`default_run_dir`.
         env_fn: ``env_fn(cfg.env) -> gymnasium.Env``; default
-            ``replication.env.PlatoonEnv(cfg.env)``.
+            ``replication.sim.env.PlatoonEnv(cfg.env)``.
         model_fn: ``model_fn(cfg.env, cfg.model) -> model`` for ``dyna``; default
-            ``replication.model.MacroModel(cfg.env, cfg.model)``. Used by
+            ``replication.core.model.MacroModel(cfg.env, cfg.model)``. Used by
             ``cfg.agent.planning_model`` ``kalman`` and ``untrained`` (wrapped in
             ``FrozenModel``); ``persistence`` and ``replay`` do not use it.
         progress: show a tqdm progress bar.
@@ -260,7 +260,7 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
     check_unfinished(run_dir)
 
     if env_fn is None:
-        from replication.env import PlatoonEnv
+        from replication.sim.env import PlatoonEnv
 
         def env_fn(env_cfg):
             return PlatoonEnv(env_cfg)

@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 
 from replication.config import ConfigError
-from replication.io import atomic_write_json
+from replication.io import atomic_write_json, repo_root
 from replication.profiles import get_profile
-from replication.scenario import data_dir
+from replication.sim.scenario import data_dir
 
 __all__ = ["notebooks_dir", "list_notebooks", "reproduce", "resolve_data_paths",
            "NotebookFailed"]
@@ -22,7 +22,7 @@ class NotebookFailed(RuntimeError):
 
 def notebooks_dir() -> Path:
     """The repository's ``notebooks/`` folder."""
-    return Path(__file__).resolve().parent.parent / "notebooks"
+    return repo_root() / "notebooks"
 
 
 def resolve_data_paths() -> None:

@@ -124,7 +124,7 @@ class Artifacts:
     def of(cls, key: str, results: Path | None = None) -> Artifacts:
         """The artifacts of the profile with key ``key`` (``paper``, ``short-4a57b15a``);
         ``results`` overrides the tables' folder (a copy elsewhere, a test's folder)."""
-        from replication.scenario import data_dir, figures_dir
+        from replication.sim.scenario import data_dir, figures_dir
 
         link = "figures" if key == "paper" else f"figures/{key}"
         figs = figures_dir() if key == "paper" else figures_dir() / key

@@ -2,7 +2,7 @@
 
 libsumo runs one simulation per process (a second ``start`` would silently replace the
 first), so a :class:`Simulation` owns the process's libsumo, and starting one while another
-is open raises :class:`replication.simslot.SimulationInUseError`; parallel runs use processes.
+is open raises :class:`replication.sim.simslot.SimulationInUseError`; parallel runs use processes.
 
 SUMO errors surface as :class:`SumoError` carrying SUMO's own message; after one the
 simulation is closed and can be started again.
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from replication.caches import sumo_error_text, sumo_messages
 from replication.config import ScenarioConfig
-from replication.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
-from replication.simslot import check_free
+from replication.sim.caches import sumo_error_text, sumo_messages
+from replication.sim.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
+from replication.sim.simslot import check_free
 
 __all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "SPEED_MODE_SAFE"]
 
@@ -87,7 +87,7 @@ class Simulation:
     """One SUMO simulation of a generated scenario, driven through libsumo.
 
     Args:
-        files: the scenario files from :func:`replication.scenario.build_scenario`.
+        files: the scenario files from :func:`replication.sim.scenario.build_scenario`.
         cfg: the scenario config (geometry for road positions).
     """
 
@@ -119,7 +119,7 @@ class Simulation:
             args += ["--seed", str(int(seed))]
         if state is not None:
             args += ["--load-state", str(state)]
-        check_free(self, _ACTIVE)  # one open owner per process (replication.simslot)
+        check_free(self, _ACTIVE)  # one open owner per process (replication.sim.simslot)
         reuse = bool(_ACTIVE) and _ACTIVE[-1].running
         for other in list(_ACTIVE):
             if other is not self:
