@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from replication.config import ConfigError, EnvConfig, ModelConfig
 from replication.core.reward import cell_index, reward, split_state
+from replication.core.state import StateLayout
 
 __all__ = [
     "speed",
@@ -359,8 +360,7 @@ def predict_step(s: ArrayLike, accel: ArrayLike, V: ArrayLike, R: ArrayLike, *, 
     if empty_speed is not None:
         vbar_next = np.where(rho_next <= 0.0, empty_speed, vbar_next)
 
-    s_next = np.concatenate([x_next[..., None], v_next[..., None], rho_next, vbar_next],
-                            axis=-1)
+    s_next = StateLayout(n).pack(x_next, v_next, rho_next, vbar_next)
     return s_next, terminated
 
 
@@ -647,15 +647,16 @@ class PersistenceModel:
         """Next states (cells unchanged, platoon moved) and terminal flags; the shapes of
         :meth:`MacroModel.predict`."""
         s = np.asarray(s, dtype=np.float64)
-        if s.shape[-1] != 2 + 2 * self.n_cells or s.ndim not in (1, 2):
-            raise ValueError(f"states must have shape (B, {2 + 2 * self.n_cells}), got {s.shape}")
+        lay = StateLayout(self.n_cells)
+        if s.shape[-1] != lay.dim or s.ndim not in (1, 2):
+            raise ValueError(f"states must have shape (B, {lay.dim}), got {s.shape}")
         sc = self.env_cfg.scenario
-        x, v = s[..., 0], s[..., 1]
+        x, v = s[..., lay.X_P], s[..., lay.V_P]
         a = np.broadcast_to(np.asarray(accel, dtype=np.float64), x.shape)
         x_next, v_next = platoon_step(x, v, a, np.full(x.shape, np.inf), sc.dt, sc.speed_limit)
         s_next = s.copy()
-        s_next[..., 0] = x_next
-        s_next[..., 1] = v_next
+        s_next[..., lay.X_P] = x_next
+        s_next[..., lay.V_P] = v_next
         return s_next, x_next >= sc.road_length
 
     def transition(self, s: ArrayLike, action: ArrayLike

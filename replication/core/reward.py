@@ -13,12 +13,14 @@ speed in m/s, ``rho_i`` vehicles in cell ``i`` and ``vbar_i`` their mean speed i
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from replication.config import EnvConfig, RewardConfig
+from replication.core.state import StateLayout
 
 __all__ = ["FUEL_COEFFS", "fuel_rate", "step_fuel", "split_state", "cell_index", "reward",
            "reward_one", "REWARD_KEYS"]
@@ -47,6 +49,12 @@ def fuel_rate(v: ArrayLike) -> NDArray[np.float64]:
     return k
 
 
+@functools.cache
+def _layout(dim: int) -> StateLayout:
+    """The layout of states of ``dim`` numbers (cached: the environment asks every step)."""
+    return StateLayout((dim - 2) // 2)
+
+
 def split_state(s: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Split states into (x_p, v_p, rho, vbar).
 
@@ -56,9 +64,7 @@ def split_state(s: ArrayLike) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     Returns:
         x_p (...,), v_p (...,), rho (..., n), vbar (..., n).
     """
-    s = np.asarray(s, dtype=np.float64)
-    n = (s.shape[-1] - 2) // 2
-    return s[..., 0], s[..., 1], s[..., 2:2 + n], s[..., 2 + n:2 + 2 * n]
+    return StateLayout.of(s).split(s)
 
 
 def step_fuel(s_next: ArrayLike, mode: str, dt: float) -> NDArray[np.float64]:
@@ -163,8 +169,8 @@ def reward_one(s: NDArray, a: float, s_next: NDArray, terminated: bool, truncate
     """
     rc = cfg.reward
     sc = cfg.scenario
-    n = (s_next.shape[-1] - 2) // 2
-    x, x_next, v_p = float(s[0]), float(s_next[0]), float(s_next[1])
+    lay = _layout(s_next.shape[-1])
+    x, x_next, v_p = float(s[lay.X_P]), float(s_next[lay.X_P]), float(s_next[lay.V_P])
     if not (math.isfinite(x) and math.isfinite(x_next)):  # math.floor needs finite numbers
         return {k: float(v) for k, v in reward(s, a, s_next, terminated, truncated,
                                                 cfg).items()}
@@ -173,7 +179,7 @@ def reward_one(s: NDArray, a: float, s_next: NDArray, terminated: bool, truncate
         v = v_p
     elif mode == "network_mean":
         sn = s_next.astype(np.float64)
-        rho, vbar = sn[2:2 + n], sn[2 + n:2 + 2 * n]
+        rho, vbar = sn[lay.rho], sn[lay.vbar]
         n_veh = float(rho.sum())
         v = float((rho * vbar).sum()) / max(n_veh, 1e-12) if n_veh > 0 else float(vbar.max())
     else:

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from replication.config import ConfigError, EnvConfig, ScenarioConfig, from_dict, to_dict
 from replication.core.cells import bin_cells
 from replication.core.reward import reward_one
+from replication.core.state import StateLayout
 from replication.io import atomic_path
 from replication.sim.caches import warmup_ok, write_warmup_hash
 from replication.sim.scenario import ScenarioFiles, build_scenario
@@ -35,12 +36,12 @@ def obs_bounds(cfg: EnvConfig) -> tuple[NDArray[np.float32], NDArray[np.float32]
     speeds by the speed limit; observations are clipped into these bounds.
     """
     sc = cfg.scenario
-    n = sc.n_cells
+    lay = StateLayout(sc.n_cells)
     lanes = np.asarray(sc.cell_lanes, dtype=np.float32)
     rho_max = 2.0 * lanes * sc.dx / sc.hdv_length
-    low = np.zeros(2 + 2 * n, dtype=np.float32)
-    high = np.concatenate([[sc.road_length, sc.speed_limit], rho_max,
-                           np.full(n, sc.speed_limit)]).astype(np.float32)
+    low = np.zeros(lay.dim, dtype=np.float32)
+    high = lay.pack(sc.road_length, sc.speed_limit, rho_max, np.full(sc.n_cells, sc.speed_limit),
+                    dtype=np.float32)
     return low, high
 
 
@@ -120,6 +121,7 @@ class PlatoonEnv(gym.Env):
         self._steps = 0
         self._needs_reset = True
         self._n = sc.n_cells
+        self._layout = StateLayout(sc.n_cells)
         self._n_actions = config.n_actions
         self._empty_speed = sc.speed_limit if config.empty_cell_speed == "speed_limit" else 0.0
 
@@ -241,11 +243,11 @@ class PlatoonEnv(gym.Env):
             x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
         else:
             x_p, v_p = snap.platoon_pos, snap.platoon_speed
-        n = self._n
-        obs = np.empty(2 + 2 * n, dtype=np.float32)  # = concatenate(...).astype(float32)
-        obs[0], obs[1] = x_p, v_p
-        obs[2:2 + n] = rho
-        obs[2 + n:] = vbar
+        lay = self._layout
+        obs = np.empty(lay.dim, dtype=np.float32)  # = lay.pack(...).astype(float32)
+        obs[lay.X_P], obs[lay.V_P] = x_p, v_p
+        obs[lay.rho] = rho
+        obs[lay.vbar] = vbar
         # = np.clip(obs, low, high), without np.clip's Python-level overhead
         np.maximum(obs, self.observation_space.low, out=obs)
         return np.minimum(obs, self.observation_space.high, out=obs)
