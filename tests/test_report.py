@@ -181,3 +181,26 @@ def test_every_paper_number_has_an_id_and_a_value() -> None:
     assert nums["R-fuel"]["values"]["reduction_pct"] == pytest.approx(
         100 * (1 - nums["R-fuel"]["values"]["dyna"] / nums["R-fuel"]["values"]["krauss"]),
         abs=0.01)
+
+
+def test_f4_is_decided_by_the_studies(tmp_path) -> None:
+    def summary(rows):
+        out = []
+        for variant, mean, lo, hi in rows:
+            out.append({"variant": variant, "seeds_done": 3, "last_timeout_step_mean": mean,
+                        "last_timeout_step_ci_low": lo, "last_timeout_step_ci_high": hi})
+        return pd.DataFrame(out)
+
+    studies = tmp_path / "studies"
+    for name, rows in (("planning_steps", [("N=5", 3000, 2500, 3500), ("N=0", 9000, 8000,
+                                                                         10000)]),
+                       ("replay_control", [("replay N=5", 3100, 2600, 3600)])):
+        (studies / name).mkdir(parents=True)
+        summary(rows).to_csv(studies / name / "summary.csv", index=False)
+    results = tmp_path / "paper"
+    results.mkdir()
+    ctx = _ctx(results, "paper")
+    row = report.row_f4_studies(ctx)
+    assert row.verdict == "these make learning faster: planning"
+    assert "as fast" in row.ours and "9.0k [8.0, 10.0]" in row.ours
+    assert "by 9.0k real steps" in row.why

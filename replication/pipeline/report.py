@@ -451,6 +451,110 @@ def row_f4(ctx: Context) -> Row:
                figure=ctx.figure("learning_curves"))
 
 
+def _study(ctx: Context, name: str) -> pd.DataFrame | None:
+    """A training study's ``summary.csv`` (``data/results/studies/<name>/``), if it ran."""
+    path = ctx.art.results.parent / "studies" / name / "summary.csv"
+    if not path.exists():
+        return None
+    df = pd.read_csv(path)
+    return df[df["seeds_done"] > 0].set_index("variant")
+
+
+STUDY_METRIC = "last_timeout_step"
+"""How fast a variant learns in the studies: the real step at which its last timed-out
+episode ended (mean over seeds), which does not depend on the size of the timeout penalty."""
+
+
+def _speed(r: pd.Series) -> str:
+    return (f"{r[f'{STUDY_METRIC}_mean'] / 1000:.1f}k [{r[f'{STUDY_METRIC}_ci_low'] / 1000:.1f}, "
+            f"{r[f'{STUDY_METRIC}_ci_high'] / 1000:.1f}] ({int(r['seeds_done'])} seeds)")
+
+
+def _compare(a: pd.Series, b: pd.Series) -> str:
+    """``faster``, ``slower`` or ``as fast`` (intervals overlap) for a against b."""
+    if a[f"{STUDY_METRIC}_ci_high"] < b[f"{STUDY_METRIC}_ci_low"]:
+        return "faster"
+    if a[f"{STUDY_METRIC}_ci_low"] > b[f"{STUDY_METRIC}_ci_high"]:
+        return "slower"
+    return "as fast"
+
+
+def _pair(df: pd.DataFrame | None, a: str, b: str) -> tuple[pd.Series, pd.Series] | None:
+    if df is None or a not in df.index or b not in df.index:
+        return None
+    return df.loc[a], df.loc[b]
+
+
+def row_f4_studies(ctx: Context) -> Row | None:
+    """F4 explained: which ingredient makes an agent stop timing out sooner (issue 13)."""
+    found = {n: _study(ctx, n) for n in ("planning_steps", "replay_control", "planning_model",
+                                          "reward_density")}
+    facts, holds = [], []
+    pairs = [("planning", found["planning_steps"], "N=5", "N=0",
+              "Dyna-Q N = 5 against N = 0 (planning against none)"),
+             ("the model beyond more updates", _merge(found["planning_steps"],
+                                                      found["replay_control"]),
+              "N=5", "replay N=5", "Dyna-Q N = 5 with the model against 5 extra updates on "
+                                   "replayed real transitions"),
+             ("the Kalman-updated model", found["planning_model"], "kalman", "untrained",
+              "Kalman-updated model against the untrained one"),
+             ("a model at all", found["planning_model"], "kalman", "persistence",
+              "Kalman-updated model against persistence"),
+             ("Dyna-Q under the default reward", found["reward_density"], "dyna default",
+              "dqn default", "Dyna-Q against DQN, default reward"),
+             ("Dyna-Q under a sparse reward", found["reward_density"], "dyna no_cell_bonus",
+              "dqn no_cell_bonus", "Dyna-Q against DQN without the per-cell bonus")]
+    for claim, df, a, b, label in pairs:
+        ab = _pair(df, a, b)
+        if ab is None:
+            continue
+        verdict = _compare(*ab)
+        facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
+        if verdict == "faster":
+            holds.append(claim)
+    rd = found["reward_density"]
+    if rd is not None and "dqn default" in rd.index:
+        for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
+                  "dqn no_cell_bonus_short_limit"):
+            if v in rd.index:
+                facts.append(f"DQN {v[4:]} against DQN default: {_speed(rd.loc[v])}, "
+                             f"{_compare(rd.loc[v], rd.loc['dqn default'])}")
+    if not facts:
+        return None
+    budget = ""
+    spec = ctx.art.results.parent / "studies" / "planning_steps" / "study.json"
+    if spec.exists():
+        budget = f" (studies of {json.loads(spec.read_text())['budget'] / 1000:.0f}k real steps)"
+    verdict = ("these make learning faster: " + ", ".join(holds) if holds else
+               "no ingredient measured here makes learning faster")
+    return Row(id="F4 explained", paper=_paper("F4"),
+               ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
+                    + budget + ": " + "; ".join(facts),
+               verdict=verdict,
+               rule="an ingredient holds if the variant with it ends its last timeout earlier "
+                    "than the one without, the 95 % intervals over seeds not overlapping",
+               rests_on="A4, A5, A21, docs/studies.md", figure="", why=_f4_why(found, holds))
+
+
+def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str]) -> str:
+    """The latest last timeout of any variant, measured: how hard reaching the end is."""
+    means = [float(m) for df in found.values() if df is not None
+             for m in df[f"{STUDY_METRIC}_mean"] if np.isfinite(m)]
+    if not means:
+        return ""
+    txt = (f"every variant measured has its last timeout by {max(means) / 1000:.1f}k real "
+           f"steps (mean over seeds)")
+    return txt + ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not "
+                  "appear under any of these choices" if not holds else "")
+
+
+def _merge(a: pd.DataFrame | None, b: pd.DataFrame | None) -> pd.DataFrame | None:
+    """Two studies' summaries side by side (variant names differ between them)."""
+    if a is None or b is None:
+        return None
+    return pd.concat([a, b[~b.index.isin(a.index)]])
+
+
 def _headline(ctx: Context) -> tuple[dict | None, dict | None, dict | None]:
     return tuple(ctx.method("evaluation_summary", m) for m in ("krauss", "dyna", "dqn"))
 
@@ -932,6 +1036,7 @@ def row_behaviour(ctx: Context) -> Row | None:
 
 ROWS: list[Callable[[Context], Row | None]] = [
     row_t1_density, row_t1_speed, row_t1_persistence, row_f3, row_f3_first_step, row_f4,
+    row_f4_studies,
     row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
