@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -13,8 +14,17 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
     import pandas as pd
 
-__all__ = ["repo_root", "umask", "atomic_path", "atomic_write_text", "atomic_write_json",
-           "atomic_to_csv"]
+__all__ = ["sha256_file", "repo_root", "umask", "atomic_path", "atomic_write_text",
+           "atomic_write_json", "atomic_to_csv"]
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def repo_root() -> Path:

@@ -548,6 +548,29 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str]) -> str:
                   "appear under any of these choices" if not holds else "")
 
 
+def row_standing_studies(ctx: Context) -> Row | None:
+    """B-standing in the studies: the share of steps each trained policy of the ablation
+    studies stands past the lane drop, by variant (issue 13 item 6)."""
+    folder = ctx.art.results.parent / "studies"
+    tables = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
+    parts = []
+    for path in tables:
+        st = pd.read_csv(path)
+        for _, r in st.iterrows():
+            parts.append(f"{path.parent.name} {r['variant']}: "
+                         f"{100 * r['standing_share_mean']:.1f} % "
+                         f"[{100 * r['standing_share_ci_low']:.1f}, "
+                         f"{100 * r['standing_share_ci_high']:.1f}]")
+    if not parts:
+        return None
+    return Row(id="B-standing in the studies", paper="(not in the paper)",
+               ours="share of the evaluation steps with the platoon below 0.5 m/s past the lane "
+                    "drop, held-out states, mean [95 % CI over seeds]: " + "; ".join(parts),
+               verdict="see the variants", rule="per variant of every evaluated study "
+                                                 "(`python -m replication study NAME --evaluate`)",
+               rests_on="A19, docs/studies.md")
+
+
 def _merge(a: pd.DataFrame | None, b: pd.DataFrame | None) -> pd.DataFrame | None:
     """Two studies' summaries side by side (variant names differ between them)."""
     if a is None or b is None:
@@ -830,6 +853,11 @@ def _standing(ctx: Context) -> str:
     return ", ".join(parts)
 
 
+def _per_method(ctx: Context, key: str) -> list[str]:
+    """``Dyna-Q 4.7 % more [...]`` for every method with a finite ``key``, in order."""
+    return [f"{_LABELS[m]} {_change(r, key)}" for m, r in _methods(ctx) if _finite(r, key)]
+
+
 def row_n_tts(ctx: Context) -> Row | None:
     """N-TTS: the road's total time spent over the window, every controller against Krauss."""
     dy = ctx.method("evaluation_summary", "dyna")
@@ -838,8 +866,7 @@ def row_n_tts(ctx: Context) -> Row | None:
     kr = ctx.method("evaluation_summary", "krauss")
     verdict, _ = _sign_verdict(dy, "tts_vehh_reduction_pct",
                                "the road spends more time under Dyna-Q than under Krauss")
-    parts = [f"{_LABELS[m]} {_change(r, 'tts_vehh_reduction_pct')}" for m, r in _methods(ctx)
-             if _finite(r, "tts_vehh_reduction_pct")]
+    parts = _per_method(ctx, "tts_vehh_reduction_pct")
     nop = ctx.method("evaluation_summary", "no_platoon")
     why = []
     if _finite(nop, "tts_vehh_reduction_pct"):
@@ -869,10 +896,8 @@ def row_n_fuel(ctx: Context) -> Row | None:
     kr = ctx.method("evaluation_summary", "krauss")
     verdict, _ = _sign_verdict(dy, "fuel_all_L_reduction_pct",
                                "the road burns more fuel under Dyna-Q than under Krauss")
-    parts = [f"{_LABELS[m]} {_change(r, 'fuel_all_L_reduction_pct')}" for m, r in _methods(ctx)
-             if _finite(r, "fuel_all_L_reduction_pct")]
-    kv = [f"{_LABELS[m]} {_change(r, 'kv_window_L_reduction_pct')}" for m, r in _methods(ctx)
-          if _finite(r, "kv_window_L_reduction_pct")]
+    parts = _per_method(ctx, "fuel_all_L_reduction_pct")
+    kv = _per_method(ctx, "kv_window_L_reduction_pct")
     return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)",
                ours=f"fuel of all vehicles from SUMO's emission model {_window_text(ctx)}: "
                     f"Krauss {kr['fuel_all_L_mean']:.1f} L; " + "; ".join(parts)
@@ -969,7 +994,7 @@ def row_r_fuel_references(ctx: Context) -> Row | None:
     if not _finite(dy, "fuel_reduction_of_means_pct"):
         return None
     key = "fuel_reduction_of_means_pct"
-    parts = [f"{_LABELS[m]} {_change(r, key)}" for m, r in _methods(ctx) if _finite(r, key)]
+    parts = _per_method(ctx, key)
     refs = [(m, r) for m, r in _methods(ctx) if m in ("max_accel", "speed_hold", "random")
             and _finite(r, key)]
     beaten = [_LABELS[m] for m, r in refs if r[key] >= dy[key]]
@@ -1040,7 +1065,7 @@ ROWS: list[Callable[[Context], Row | None]] = [
     row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
-    row_n_sweep, row_behaviour,
+    row_n_sweep, row_behaviour, row_standing_studies,
 ]
 """The report's rows in order; each returns None where it does not apply to the profile."""
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import gzip
-import hashlib
 import json
 import os
 import sys
@@ -28,7 +27,7 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from replication.io import atomic_write_text
+from replication.io import atomic_write_text, sha256_file
 
 __all__ = ["SCENARIO_FILES", "scenario_ok", "record_scenario", "warmup_sidecar",
            "write_warmup_hash", "warmup_ok", "sumo_messages", "sumo_error_text"]
@@ -40,12 +39,7 @@ SCENARIO_FILES = ("road.nod.xml", "road.edg.xml", "road.rou.xml", "road.net.xml"
 _HASHES = "hashes.json"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+_sha256 = sha256_file
 
 
 def record_scenario(folder: Path) -> None:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import hashlib
 import json
 import os
 import socket
@@ -30,7 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from replication.io import atomic_write_text
+from replication.io import atomic_write_text, sha256_file
 
 __all__ = ["RunFolderError", "RunLockedError", "ManifestMismatchError", "MANIFEST",
            "FINISHED_FILES", "run_lock", "sha256_file", "read_manifest", "check_finished",
@@ -99,13 +98,6 @@ def run_lock(run_dir: Path) -> Iterator[None]:
 # --------------------------------------------------------------------------------------
 
 
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def read_manifest(run_dir: Path) -> dict[str, Any] | None:
