@@ -565,16 +565,30 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     Returns:
         The summary table.
     """
-    from replication.studies.analysis import curves_over_seeds
-    from replication.training.train import load_metrics
-
     study = get_study(name)
     runs = study_runs(study, only)
     out = Path(out_dir) if out_dir is not None else study_dir(study)
     out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "study.json", _study_spec(study, runs))
+    per_run = _per_run(study, runs)
+    atomic_to_csv(per_run, out / "runs.csv")
+    summary, curves_df = _per_variant(study, runs, per_run)
+    atomic_to_csv(summary, out / "summary.csv")
+    atomic_to_csv(curves_df, out / "curves.csv")
+    if len(per_run):
+        from replication.pipeline.plots import plot_study
+
+        plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
+                   title=f"study {study.name}: {study.budget} real steps, seeds "
+                         f"{', '.join(map(str, study.seeds))}")
+    return summary
+
+
+def _study_spec(study: Study, runs: list) -> dict[str, Any]:
+    """``study.json``: the definition, every run, and the commit and date of the summary."""
     from replication.provenance import code_commit, now
 
-    atomic_write_json(out / "study.json", {
+    return {
         "provenance": {"commit": code_commit(), "date": now()},
         "name": study.name, "question": study.question, "base_profile": study.base_profile,
         "budget": study.budget, "seeds": list(study.seeds),
@@ -584,8 +598,12 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
         "runs": [{"variant": r.variant, "seed": r.seed,
                   "run_dir": str(r.run_dir.relative_to(data_dir())) if r.cfg else None,
                   "config_hash": config_hash(r.cfg) if r.cfg else None,
-                  "done": r.done, "skipped": r.skipped or None} for r in runs]})
-    rows, curves = [], []
+                  "done": r.done, "skipped": r.skipped or None} for r in runs]}
+
+
+def _per_run(study: Study, runs: list) -> pd.DataFrame:
+    """``runs.csv``: the metrics of every finished run (:func:`run_metrics`)."""
+    rows = []
     for r in runs:
         if not r.done:
             continue
@@ -593,9 +611,16 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
         rows.append({"variant": r.variant, "algo": v.algo, "seed": r.seed,
                      "planning_steps": r.cfg.agent.planning_steps if v.algo == "dyna" else 0,
                      **run_metrics(r.run_dir, study.early_steps)})
-    per_run = pd.DataFrame(rows, columns=RUN_COLUMNS)
-    atomic_to_csv(per_run, out / "runs.csv")
-    summary_rows = []
+    return pd.DataFrame(rows, columns=RUN_COLUMNS)
+
+
+def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
+                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``summary.csv`` (bootstrap over seeds of every metric) and ``curves.csv``."""
+    from replication.studies.analysis import curves_over_seeds
+    from replication.training.train import load_metrics
+
+    summary_rows, curves = [], []
     for v in study.variants:
         vr = [r for r in runs if r.variant == v.name]
         if not vr:
@@ -620,18 +645,9 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
                 warnings.simplefilter("ignore", RuntimeWarning)
                 c = curves_over_seeds(metrics, study.budget)
             curves.append(c.assign(variant=v.name)[["variant", *c.columns]])
-    summary = pd.DataFrame(summary_rows)
-    atomic_to_csv(summary, out / "summary.csv")
     curves_df = (pd.concat(curves, ignore_index=True) if curves else
                  pd.DataFrame(columns=["variant", "step", "mean", "std", "min", "max", "n"]))
-    atomic_to_csv(curves_df, out / "curves.csv")
-    if len(per_run):
-        from replication.pipeline.plots import plot_study
-
-        plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
-                   title=f"study {study.name}: {study.budget} real steps, seeds "
-                         f"{', '.join(map(str, study.seeds))}")
-    return summary
+    return pd.DataFrame(summary_rows), curves_df
 
 
 # --------------------------------------------------------------------------------------
@@ -664,6 +680,18 @@ def standing_share(steps: pd.DataFrame, x_from: float = STANDING_FROM_M,
 EVAL_COLUMNS = ["variant", "algo", "seed", "run", "episode", "steps", "arrived", "timed_out",
                 "reward", "fuel", "standing_share", "standing_steps"]
 """Columns of a study's ``evaluation.csv`` (:func:`evaluate_study`)."""
+
+
+def _episode_standing(df: pd.DataFrame) -> dict[str, Any]:
+    """Steps, outcome, reward, fuel and the standing share past 700 m of one episode."""
+    body = df[df["step"] > 0]
+    share = standing_share(df)
+    arrived = bool(body["terminated"].astype(bool).any())
+    return {"steps": len(body), "arrived": arrived,
+            "timed_out": bool(body["truncated"].astype(bool).any() and not arrived),
+            "reward": float(body["reward"].sum()), "fuel": float(body["fuel"].sum()),
+            "standing_share": share,
+            "standing_steps": int(round(share * len(body))) if np.isfinite(share) else 0}
 
 
 def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
@@ -704,19 +732,9 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
         ctrl = trained_controllers({r.run_dir.name: r.run_dir})[0]
         steps = episode_steps(env, ctrl, eps)
         for ep, df in steps.groupby("episode"):
-            df = df.sort_values("step")
-            body = df[df["step"] > 0]
-            share = standing_share(df)
             rows.append({"variant": r.variant, "algo": r.cfg.algo, "seed": r.seed,
-                         "run": r.run_dir.name, "episode": int(ep), "steps": len(body),
-                         "arrived": bool(body["terminated"].astype(bool).any()),
-                         "timed_out": bool(body["truncated"].astype(bool).any()
-                                           and not body["terminated"].astype(bool).any()),
-                         "reward": float(body["reward"].sum()),
-                         "fuel": float(body["fuel"].sum()),
-                         "standing_share": share,
-                         "standing_steps": int(round(share * len(body)))
-                         if np.isfinite(share) else 0})
+                         "run": r.run_dir.name, "episode": int(ep),
+                         **_episode_standing(df.sort_values("step"))})
     per_ep = pd.DataFrame(rows, columns=EVAL_COLUMNS)
     out = Path(out_dir) if out_dir is not None else study_dir(study)
     out.mkdir(parents=True, exist_ok=True)
