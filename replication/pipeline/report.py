@@ -202,10 +202,8 @@ _WHY: dict[str, dict[str, str]] = {
                        "until about 20k steps",
         "differ_hard": "a random policy times out, so reaching the end must be learned, yet "
                        "both agents learn it within the first few thousand updates (learning "
-                       "starts at 1k): our reward is dense (a bonus at every cell boundary and "
-                       "a fuel cost every step, A4), which probably makes driving on easy to "
-                       "value for DQN too; the paper's constants, network and C, N are "
-                       "unknown (A5)",
+                       "starts at 1k); which of the paper's ingredients would make the "
+                       "difference is measured by the ablation studies (row F4 explained)",
         "agree": "the model's virtual experience speeds up learning"},
     "R-reward": {
         "agree": "same order as the paper; magnitudes differ with the reward constants (A4)",
