@@ -483,6 +483,18 @@ def plot_predictor_horizons(predictors: pd.DataFrame | str | Path, path: str | P
 __all__ += ["plot_study"]
 
 
+def _study_curves(ax, c: pd.DataFrame) -> None:
+    """Reward against real steps, one curve (mean, min-max band over seeds) per variant."""
+    for name, sub in c.groupby("variant", sort=False):
+        line = ax.plot(sub["step"], sub["mean"], lw=1.2, label=str(name))[0]
+        ax.fill_between(sub["step"], sub["min"], sub["max"], color=line.get_color(), alpha=0.12)
+    ax.axhline(-3000.0, color="k", ls="--", lw=0.8, label="timeout (-3000)")
+    ax.set_xlabel("real steps")
+    ax.set_ylabel("episode reward (rolling mean of 10)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+
+
 def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | Path,
                path: str | Path, x: str = "", title: str = "") -> Path:
     """A study's learning curves and its steps to timeout-free, in the style of Sutton and
@@ -509,15 +521,7 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
     s = s[s.get("seeds_done", pd.Series(1, index=s.index)) > 0] if len(s) else s
     fig = _new_figure(11.0, 4.0)
     ax_l, ax_r = fig.subplots(1, 2)
-    for name, sub in c.groupby("variant", sort=False):
-        line = ax_l.plot(sub["step"], sub["mean"], lw=1.2, label=str(name))[0]
-        ax_l.fill_between(sub["step"], sub["min"], sub["max"], color=line.get_color(),
-                          alpha=0.12)
-    ax_l.axhline(-3000.0, color="k", ls="--", lw=0.8, label="timeout (-3000)")
-    ax_l.set_xlabel("real steps")
-    ax_l.set_ylabel("episode reward (rolling mean of 10)")
-    ax_l.grid(alpha=0.3)
-    ax_l.legend(fontsize=7, ncol=2)
+    _study_curves(ax_l, c)
     pos = s[x].to_numpy(dtype=float) if x and x in s.columns else np.arange(len(s), dtype=float)
     for key, label, off, marker in (("last_timeout_step", "end of the last timed-out episode",
                                      -0.08, "o"),
