@@ -353,7 +353,7 @@ def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str
     for ctrl in trained_controllers(runs):
         if ctrl.algo != algo:
             continue
-        params_path = Path(ctrl.run_dir) / "model_params.npz"
+        params_path = ctrl.run_path / "model_params.npz"
         params = dict(np.load(params_path)) if params_path.exists() else None
         for ep, path in zip(episodes, record_controller(cfg, ctrl, episodes, p.evaluation),
                             strict=True):

@@ -66,7 +66,8 @@ class Controller:
             never share recordings.
         algo: ``dqn`` or ``dyna`` for a trained policy, else empty.
         seed: the training seed of a trained policy, else -1.
-        run_dir: the trained run's folder, else empty.
+        run_dir: the trained run's folder relative to the data folder (``runs/dqn-seed0-<hash>``:
+            the same in every clone), else empty; :attr:`run_path` is where it is.
     """
 
     name: str
@@ -76,6 +77,12 @@ class Controller:
     algo: str = ""
     seed: int = -1
     run_dir: str = ""
+
+    @property
+    def run_path(self) -> Path:
+        """The trained run's folder on this machine."""
+        path = Path(self.run_dir)
+        return path if path.is_absolute() else data_dir() / path
 
     def identity(self) -> dict[str, Any]:
         """The identity columns written into every recording."""
@@ -93,11 +100,14 @@ def reference_controllers(ev: EvalConfig) -> list[Controller]:
 def trained_controllers(runs: dict[str, Path]) -> list[Controller]:
     """One controller per finished run; algorithm and seed come from its ``config.json``."""
     out = []
+    root = data_dir().resolve()
     for name, run_dir in runs.items():
         spec = json.loads((Path(run_dir) / "config.json").read_text())
+        full = Path(run_dir).resolve()
+        rel = full.relative_to(root) if full.is_relative_to(root) else full
         out.append(Controller(name=name, method=spec["algo"], kind="policy",
                               stem=Path(run_dir).name, algo=spec["algo"],
-                              seed=int(spec["seed"]), run_dir=str(run_dir)))
+                              seed=int(spec["seed"]), run_dir=str(rel)))
     return out
 
 
@@ -144,7 +154,7 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
 
     cache = loaded if loaded is not None else {}
     if ctrl.run_dir not in cache:
-        cache[ctrl.run_dir] = load_policy(ctrl.run_dir)
+        cache[ctrl.run_dir] = load_policy(ctrl.run_path)
     return cache[ctrl.run_dir]
 
 
@@ -300,7 +310,10 @@ def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequen
     for ctrl in controllers:
         for path in record_controller(cfg, ctrl, episodes, ev, root):
             df = pd.read_csv(path, keep_default_na=False, na_values=[""])
-            rows.append({**episode_metrics(df, cfg, ev), "inflow": cfg.scenario.inflow})
+            # the identity of the controller evaluated now (a recording made in another clone
+            # or before a move may carry another path)
+            rows.append({**episode_metrics(df, cfg, ev), **ctrl.identity(),
+                         "inflow": cfg.scenario.inflow})
             if on_episode is not None:
                 on_episode(ctrl, df)
     return pd.DataFrame(rows)

@@ -676,7 +676,7 @@ def policy_predictor_comparison(env_cfg: EnvConfig, runs: Mapping[str, Path],
     for ctrl in trained_controllers(dict(runs)):
         if ctrl.algo != algo:
             continue
-        name, run_dir = ctrl.name, Path(ctrl.run_dir)
+        name, run_dir = ctrl.name, ctrl.run_path
         steps = episode_steps(env_cfg, ctrl, episodes)
         params_path = run_dir / "model_params.npz"
         params = dict(np.load(params_path)) if params_path.exists() else None
