@@ -499,9 +499,12 @@ def row_f4_studies(ctx: Context) -> Row | None:
              ("a model at all", found["planning_model"], "kalman", "persistence",
               "Kalman-updated model against persistence"),
              ("Dyna-Q under the default reward", found["reward_density"], "dyna default",
-              "dqn default", "Dyna-Q against DQN, default reward"),
-             ("Dyna-Q under a sparse reward", found["reward_density"], "dyna no_cell_bonus",
-              "dqn no_cell_bonus", "Dyna-Q against DQN without the per-cell bonus")]
+              "dqn default", "Dyna-Q against DQN, default reward")]
+    for v, label in (("no_cell_bonus", "without the per-cell bonus"),
+                     ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
+                     ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
+        pairs.append((f"Dyna-Q {label}", found["reward_density"], f"dyna {v}", f"dqn {v}",
+                      f"Dyna-Q against DQN {label}"))
     for claim, df, a, b, label in pairs:
         ab = _pair(df, a, b)
         if ab is None:
@@ -519,10 +522,11 @@ def row_f4_studies(ctx: Context) -> Row | None:
                              f"{_compare(rd.loc[v], rd.loc['dqn default'])}")
     if not facts:
         return None
-    budget = ""
-    spec = ctx.art.results.parent / "studies" / "planning_steps" / "study.json"
-    if spec.exists():
-        budget = f" (studies of {json.loads(spec.read_text())['budget'] / 1000:.0f}k real steps)"
+    budget, steps = "", float("inf")
+    specs = sorted((ctx.art.results.parent / "studies").glob("*/study.json"))
+    if specs:
+        steps = float(json.loads(specs[0].read_text())["budget"])
+        budget = f" (studies of {steps / 1000:.0f}k real steps)"
     verdict = ("these make learning faster: " + ", ".join(holds) if holds else
                "no ingredient measured here makes learning faster")
     return Row(id="F4 explained", paper=_paper("F4"),
@@ -531,19 +535,29 @@ def row_f4_studies(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="an ingredient holds if the variant with it ends its last timeout earlier "
                     "than the one without, the 95 % intervals over seeds not overlapping",
-               rests_on="A4, A5, A21, docs/studies.md", figure="", why=_f4_why(found, holds))
+               rests_on="A4, A5, A21, docs/studies.md", figure="",
+               why=_f4_why(found, holds, steps))
 
 
-def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str]) -> str:
-    """The latest last timeout of any variant, measured: how hard reaching the end is."""
-    means = [float(m) for df in found.values() if df is not None
-             for m in df[f"{STUDY_METRIC}_mean"] if np.isfinite(m)]
-    if not means:
+def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str], budget: float) -> str:
+    """Which variants learn to reach the end within the budget, and how soon, measured."""
+    rows = [(f"{name} {v}", r) for name, df in found.items() if df is not None
+            for v, r in df.iterrows() if np.isfinite(r[f"{STUDY_METRIC}_mean"])]
+    if not rows:
         return ""
-    txt = (f"every variant measured has its last timeout by {max(means) / 1000:.1f}k real "
-           f"steps (mean over seeds)")
-    return txt + ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not "
-                  "appear under any of these choices" if not holds else "")
+    never = [n for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= 0.9 * budget]
+    learn = [r[f"{STUDY_METRIC}_mean"] for n, r in rows if n not in never]
+    parts = []
+    if learn:
+        parts.append(f"every other variant has its last timeout by {max(learn) / 1000:.1f}k "
+                     f"real steps (mean over seeds)")
+    if never:
+        parts.append("still timing out at the end of the budget: " + ", ".join(never))
+    txt = "; ".join(parts)
+    if not holds:
+        txt += ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not appear "
+                "under any of these choices")
+    return txt
 
 
 def row_standing_studies(ctx: Context) -> Row | None:
