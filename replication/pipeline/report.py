@@ -535,7 +535,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="an ingredient holds if the variant with it ends its last timeout earlier "
                     "than the one without, the 95 % intervals over seeds not overlapping",
-               rests_on="A4, A5, A21, docs/studies.md", figure="",
+               rests_on="A4, A5, A21, A24, docs/studies.md", figure="",
                why=_f4_why(found, holds, steps))
 
 
