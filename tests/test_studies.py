@@ -139,6 +139,9 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
     info = json.loads((out / "study.json").read_text())
     assert [r["done"] for r in info["runs"]] == [True] * 4
     assert all(r["run_dir"].startswith("runs/") for r in info["runs"])
+    # training one variant still summarises the whole study
+    only = ablations.run_study(study, only=["N=2"])
+    assert only["variant"].tolist() == ["N=0", "N=2"]
 
 
 def test_bootstrap_ci() -> None:

@@ -467,7 +467,8 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
     if todo:
         print(f"[study {study.name}] training {len(todo)} run(s) with {workers} worker(s)")
         run_many(todo, n_workers=workers, backend=backend, ray_address=ray_address)
-    return summarise_study(study, only) if summarise else None
+    # the summary covers every finished run of the study, not only the variants trained now
+    return summarise_study(study) if summarise else None
 
 
 def bootstrap_ci(values: Sequence[float], level: float = 0.95, n_boot: int = 10_000,
@@ -738,6 +739,11 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     per_ep = pd.DataFrame(rows, columns=EVAL_COLUMNS)
     out = Path(out_dir) if out_dir is not None else study_dir(study)
     out.mkdir(parents=True, exist_ok=True)
+    earlier = out / "evaluation.csv"
+    if only is not None and earlier.exists():  # keep the other variants' evaluations
+        old = pd.read_csv(earlier)
+        old = old[~old["variant"].isin(per_ep["variant"].unique())]
+        per_ep = pd.concat([old, per_ep], ignore_index=True) if len(old) else per_ep
     atomic_to_csv(per_ep, out / "evaluation.csv")
     per_run = (per_ep.assign(arrived=per_ep["arrived"].astype(float))
                .groupby(["variant", "seed"], sort=False)[["standing_share", "arrived", "steps"]]
