@@ -683,6 +683,12 @@ EVAL_COLUMNS = ["variant", "algo", "seed", "run", "episode", "steps", "arrived",
 """Columns of a study's ``evaluation.csv`` (:func:`evaluate_study`)."""
 
 
+STANDING_COLUMNS = ["variant", "algo", "seeds", "episodes"] + [
+    f"{key}_{stat}" for key in ("standing_share", "arrived", "steps")
+    for stat in ("mean", "ci_low", "ci_high")]
+"""Columns of a study's ``standing.csv`` (:func:`evaluate_study`), also when it is empty."""
+
+
 def _episode_standing(df: pd.DataFrame) -> dict[str, Any]:
     """Steps, outcome, reward, fuel and the standing share past 700 m of one episode."""
     body = df[df["step"] > 0]
@@ -759,6 +765,6 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
             mean, lo, hi = bootstrap_ci(sub[key].to_list())
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi})
         summary.append(row)
-    table = pd.DataFrame(summary)
+    table = pd.DataFrame(summary, columns=STANDING_COLUMNS)
     atomic_to_csv(table, out / "standing.csv")
     return table

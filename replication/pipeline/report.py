@@ -567,7 +567,7 @@ def row_standing_studies(ctx: Context) -> Row | None:
     tables = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
     parts = []
     for path in tables:
-        st = pd.read_csv(path)
+        st = pd.read_csv(path) if path.stat().st_size > 1 else pd.DataFrame()
         for _, r in st.iterrows():
             parts.append(f"{path.parent.name} {r['variant']}: "
                          f"{100 * r['standing_share_mean']:.1f} % "
