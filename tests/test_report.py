@@ -201,6 +201,6 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     results.mkdir()
     ctx = _ctx(results, "paper")
     row = report.row_f4_studies(ctx)
-    assert row.verdict == "these make learning faster: planning"
-    assert "as fast" in row.ours and "9.0k [8.0, 10.0]" in row.ours
+    assert row.verdict == "faster with planning; not with the model beyond more updates"
+    assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
     assert "by 9.0k real steps" in row.why

@@ -474,7 +474,7 @@ def _compare(a: pd.Series, b: pd.Series) -> str:
         return "faster"
     if a[f"{STUDY_METRIC}_ci_low"] > b[f"{STUDY_METRIC}_ci_high"]:
         return "slower"
-    return "as fast"
+    return "not distinguishable"
 
 
 def _pair(df: pd.DataFrame | None, a: str, b: str) -> tuple[pd.Series, pd.Series] | None:
@@ -487,7 +487,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
     """F4 explained: which ingredient makes an agent stop timing out sooner (issue 13)."""
     found = {n: _study(ctx, n) for n in ("planning_steps", "replay_control", "planning_model",
                                           "reward_density")}
-    facts, holds = [], []
+    facts, holds, fails = [], [], []
     pairs = [("planning", found["planning_steps"], "N=5", "N=0",
               "Dyna-Q N = 5 against N = 0 (planning against none)"),
              ("the model beyond more updates", _merge(found["planning_steps"],
@@ -511,8 +511,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
             continue
         verdict = _compare(*ab)
         facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
-        if verdict == "faster":
-            holds.append(claim)
+        (holds if verdict == "faster" else fails).append(claim)
     rd = found["reward_density"]
     if rd is not None and "dqn default" in rd.index:
         for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
@@ -527,8 +526,10 @@ def row_f4_studies(ctx: Context) -> Row | None:
     if specs:
         steps = float(json.loads(specs[0].read_text())["budget"])
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
-    verdict = ("these make learning faster: " + ", ".join(holds) if holds else
+    verdict = ("faster with " + ", ".join(holds) if holds else
                "no ingredient measured here makes learning faster")
+    if holds and fails:
+        verdict += "; not with " + ", ".join(fails)
     return Row(id="F4 explained", paper=_paper("F4"),
                ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
                     + budget + ": " + "; ".join(facts),
