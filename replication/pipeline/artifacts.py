@@ -172,6 +172,11 @@ class Artifacts:
         self.figures.mkdir(parents=True, exist_ok=True)
         return self.figures / FIGURES[name].file
 
+    @property
+    def studies(self) -> Path:
+        """The training studies' folders, ``data/results/studies/`` (beside the profiles')."""
+        return self.results.parent / "studies"
+
     def figure_ref(self, name: str) -> str:
         """The figure as the report links it (``figures/fig3_speed_error.png``)."""
         return f"{self.figure_link}/{FIGURES[name].file}"

@@ -296,7 +296,7 @@ def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame
 
     p = get_profile(profile)
     ev = p.evaluation
-    base = _eval_states_config(eval_env_config(p), p.eval_states)
+    base = evaluation_env_config(p)
     ctrls = evaluation_controllers(p, runs)
     episodes = list(range(ev.sweep_states))
     frames, summaries = [], []
@@ -327,8 +327,8 @@ def recording(profile: Profile | str, controller: str, episode: int,
 
     p = get_profile(profile)
     ctrl = next(c for c in evaluation_controllers(p, runs or {}) if c.name == controller)
-    cfg = _eval_states_config(eval_env_config(p), p.eval_states)
-    return pd.read_csv(record_controller(cfg, ctrl, [episode], p.evaluation)[0])
+    return pd.read_csv(record_controller(evaluation_env_config(p), ctrl, [episode],
+                                         p.evaluation)[0])
 
 
 def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str = "dyna"
@@ -343,11 +343,11 @@ def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str
     import numpy as np
 
     from replication.sim.rollout import states_from_table
-    from replication.studies.evaluation import record_controller, trained_controllers
+    from replication.studies.evaluation import episode_steps, trained_controllers
     from replication.studies.validation import accels_from_table, one_step_errors, table1
 
     p = get_profile(profile)
-    cfg = _eval_states_config(eval_env_config(p), p.eval_states)
+    cfg = evaluation_env_config(p)
     episodes = list(range(min(len(p.eval_episodes), p.eval_states)))
     frames = []
     for ctrl in trained_controllers(runs):
@@ -355,10 +355,9 @@ def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str
             continue
         params_path = ctrl.run_path / "model_params.npz"
         params = dict(np.load(params_path)) if params_path.exists() else None
-        for ep, path in zip(episodes, record_controller(cfg, ctrl, episodes, p.evaluation),
-                            strict=True):
-            df = pd.read_csv(path)
-            df = df[(df["step"] == 0) | df["in_episode"].astype(bool)].sort_values("step")
+        steps = episode_steps(cfg, ctrl, episodes, p.evaluation)
+        for ep, df in steps.groupby("episode", sort=False):
+            df = df.sort_values("step")
             err = one_step_errors(states_from_table(df, cfg.scenario.n_cells),
                                   accels_from_table(df), cfg, initial_params=params)
             frames.append(err.assign(run=ctrl.name, episode=ep))

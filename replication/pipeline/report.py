@@ -451,13 +451,16 @@ def row_f4(ctx: Context) -> Row:
 
 def _study(ctx: Context, name: str) -> pd.DataFrame | None:
     """A training study's ``summary.csv`` (``data/results/studies/<name>/``), if it ran."""
-    path = ctx.art.results.parent / "studies" / name / "summary.csv"
+    path = ctx.art.studies / name / "summary.csv"
     if not path.exists():
         return None
     df = pd.read_csv(path)
     return df[df["seeds_done"] > 0].set_index("variant")
 
 
+STUDY_NEVER = 0.9
+"""A variant whose mean last timeout is at or beyond this share of the budget is still timing
+out at the end of it."""
 STUDY_METRIC = "last_timeout_step"
 """How fast a variant learns in the studies: the real step at which its last timed-out
 episode ended (mean over seeds), which does not depend on the size of the timeout penalty."""
@@ -469,7 +472,7 @@ def _speed(r: pd.Series) -> str:
 
 
 def _compare(a: pd.Series, b: pd.Series) -> str:
-    """``faster``, ``slower`` or ``as fast`` (intervals overlap) for a against b."""
+    """``faster``, ``slower`` or ``not distinguishable`` (intervals overlap), a against b."""
     if a[f"{STUDY_METRIC}_ci_high"] < b[f"{STUDY_METRIC}_ci_low"]:
         return "faster"
     if a[f"{STUDY_METRIC}_ci_low"] > b[f"{STUDY_METRIC}_ci_high"]:
@@ -522,7 +525,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
     if not facts:
         return None
     budget, steps = "", float("inf")
-    specs = sorted((ctx.art.results.parent / "studies").glob("*/study.json"))
+    specs = sorted(ctx.art.studies.glob("*/study.json"))
     if specs:
         steps = float(json.loads(specs[0].read_text())["budget"])
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
@@ -546,12 +549,12 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str], budget: flo
             for v, r in df.iterrows() if np.isfinite(r[f"{STUDY_METRIC}_mean"])]
     if not rows:
         return ""
-    never = [n for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= 0.9 * budget]
+    never = [n for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= STUDY_NEVER * budget]
     learn = [r[f"{STUDY_METRIC}_mean"] for n, r in rows if n not in never]
     parts = []
     if learn:
-        parts.append(f"every other variant has its last timeout by {max(learn) / 1000:.1f}k "
-                     f"real steps (mean over seeds)")
+        parts.append(f"every {'other ' if never else ''}variant has its last timeout by "
+                     f"{max(learn) / 1000:.1f}k real steps (mean over seeds)")
     if never:
         parts.append("still timing out at the end of the budget: " + ", ".join(never))
     txt = "; ".join(parts)
@@ -564,7 +567,7 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str], budget: flo
 def row_standing_studies(ctx: Context) -> Row | None:
     """B-standing in the studies: the share of steps each trained policy of the ablation
     studies stands past the lane drop, by variant (issue 13 item 6)."""
-    folder = ctx.art.results.parent / "studies"
+    folder = ctx.art.studies
     tables = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
     parts = []
     for path in tables:
@@ -1149,7 +1152,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     prov = _provenance(ctx, wall_time_s)
     lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)
     lines += _studies_section(Path(results))
-    lines += _ablations_section(Path(results).parent / "studies")
+    lines += _ablations_section(ctx.art.studies)
     notes = Path(results) / "notes.json"
     if notes.exists():
         lines += ["", "## Notes", ""] + [f"- {n}" for n in json.loads(notes.read_text())]

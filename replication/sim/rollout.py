@@ -16,7 +16,7 @@ from replication.io import atomic_to_csv
 from replication.sim.env import PlatoonEnv
 
 __all__ = ["rollout", "record_episodes", "state_columns", "states_from_table", "window_rollout",
-           "NETWORK_KEYS"]
+           "episode_rows", "NETWORK_KEYS"]
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
 """Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
@@ -32,6 +32,15 @@ def state_columns(n_cells: int) -> list[str]:
 def states_from_table(df: pd.DataFrame, n_cells: int) -> np.ndarray:
     """The states of a rollout table as an array of shape (T + 1, 2 + 2n)."""
     return df[state_columns(n_cells)].to_numpy(dtype=np.float64)
+
+
+def _step_row(k: int, obs: np.ndarray, action: int, r: float, term: bool, trunc: bool,
+              info: dict[str, Any], cols: list[str]) -> dict[str, Any]:
+    """The table row of episode step ``k``: the state after it and what the step gave."""
+    return {"step": k, "time": info["time"], **dict(zip(cols, obs.tolist(), strict=True)),
+            "action": action, "accel": info["accel"], "speed_cmd": info["speed_cmd"],
+            "reward": r, **{key: info[key] for key in REWARD_KEYS}, "fuel": info["fuel"],
+            "terminated": term, "truncated": trunc}
 
 
 def rollout(env: PlatoonEnv, policy: Policy | None = None, seed: int | None = None,
@@ -67,13 +76,7 @@ def rollout(env: PlatoonEnv, policy: Policy | None = None, seed: int | None = No
         if on_step is not None:
             on_step(obs, action, nxt, info)
         k += 1
-        row: dict[str, Any] = {"step": k, "time": info["time"],
-                               **dict(zip(cols, nxt.tolist(), strict=True)),
-                               "action": action, "accel": info["accel"],
-                               "speed_cmd": info["speed_cmd"], "reward": r,
-                               **{key: info[key] for key in REWARD_KEYS}, "fuel": info["fuel"],
-                               "terminated": term, "truncated": trunc}
-        rows.append(row)
+        rows.append(_step_row(k, nxt, action, r, term, trunc, info, cols))
         obs = nxt
         done = term or trunc
     return pd.DataFrame(rows)
@@ -156,12 +159,8 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
         if running:
             action = 0 if policy is None else int(policy(obs))
             obs, r, term, trunc, info = env.step(action)
-            row: dict[str, Any] = {"step": k, "time": info["time"], "in_episode": True,
-                                   **dict(zip(cols, obs.tolist(), strict=True)),
-                                   "action": action, "accel": info["accel"],
-                                   "speed_cmd": info["speed_cmd"], "reward": r,
-                                   **{key: info[key] for key in REWARD_KEYS},
-                                   "fuel": info["fuel"], "terminated": term, "truncated": trunc}
+            row: dict[str, Any] = {"in_episode": True,
+                                   **_step_row(k, obs, action, r, term, trunc, info, cols)}
             running = not (term or trunc)
             if trunc and not term:
                 env.release_platoon()
@@ -174,3 +173,9 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
     columns = ["step", "time", "in_episode", *cols, "action", "accel", "speed_cmd", "reward",
                *REWARD_KEYS, "fuel", "terminated", "truncated", *NETWORK_KEYS]
     return pd.DataFrame(rows).reindex(columns=columns)
+
+
+def episode_rows(window: pd.DataFrame) -> pd.DataFrame:
+    """The paper's episode in a recording of :func:`window_rollout`: state 0 and the episode's
+    steps (the rows of :func:`rollout` for the same state and policy)."""
+    return window[(window["step"] == 0) | window["in_episode"].astype(bool)]

@@ -28,7 +28,7 @@ from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, t
 from replication.core.reward import REWARD_KEYS, step_fuel
 from replication.core.state import StateLayout
 from replication.io import atomic_to_csv, atomic_write_text
-from replication.sim.rollout import states_from_table, window_rollout
+from replication.sim.rollout import episode_rows, states_from_table, window_rollout
 from replication.sim.scenario import data_dir
 from replication.studies.baseline import krauss_config
 from replication.studies.calibration import congestion_stats
@@ -233,10 +233,8 @@ def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
     out: dict[str, Any] = {k: first[k] for k in ("controller", "method", "algo", "seed",
                                                  "run_dir", "episode")}
     out["episode"], out["seed"] = int(out["episode"]), int(out["seed"])
-    in_ep = df["in_episode"].astype(bool).to_numpy()
-    if in_ep.any():  # state 0 and the episode
-        out.update(_paper_measures(df.iloc[: int(np.flatnonzero(in_ep).max()) + 1], cfg, ev,
-                                   threshold))
+    if df["in_episode"].astype(bool).any():
+        out.update(_paper_measures(episode_rows(df), cfg, ev, threshold))
     else:  # no platoon: no episode
         out.update({"steps": 0, "arrived": False, "timed_out": False})
     out.update(_window_measures(df, cfg, threshold))
@@ -330,10 +328,11 @@ def fuel_reduction(metrics: pd.DataFrame, baseline: str = BASELINE) -> pd.DataFr
     """
     out = metrics.copy()
     keys = ["inflow", "episode"] if "inflow" in metrics else ["episode"]
-    base = metrics[metrics["controller"] == baseline].set_index(keys)
     idx = pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out["episode"]
 
-    def paired(col: str) -> np.ndarray:
+    def paired(col: str, frame: pd.DataFrame = metrics) -> np.ndarray:
+        """The baseline's ``col`` on each row's episode (``frame``: where ``col`` is)."""
+        base = frame[frame["controller"] == baseline].set_index(keys)
         return base[col].reindex(idx).to_numpy() if col in base else np.full(len(out), np.nan)
 
     if "fuel" in metrics:
@@ -349,18 +348,9 @@ def fuel_reduction(metrics: pd.DataFrame, baseline: str = BASELINE) -> pd.DataFr
             b = paired(col)
             out[f"reduction_pct_{mode}"] = 100.0 * (b - out[col]) / b
     for col in (*NETWORK_MEASURES, *PAIRED_DIFFERENCES):
-        if col in metrics or col in out:
-            out[f"{col}_baseline"] = paired(col) if col in metrics else _paired_col(out, base,
-                                                                                    col, keys)
+        if col in out:  # fuel_rate_mean exists only after the decomposition above
+            out[f"{col}_baseline"] = paired(col, out)
     return out
-
-
-def _paired_col(out: pd.DataFrame, base_rows: pd.DataFrame, col: str, keys: list[str]
-                ) -> np.ndarray:
-    """The baseline's value of a column computed after pairing (``fuel_rate_mean``)."""
-    base = out[out["controller"] == BASELINE].set_index(keys)[col]
-    idx = pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out["episode"]
-    return base.reindex(idx).to_numpy()
 
 
 def _decompose(m: pd.DataFrame) -> pd.DataFrame:
@@ -528,7 +518,7 @@ class Aggregates:
             acc[0] += fuel
             acc[1] += 1
         rho = df[StateLayout(self.n).rho_columns()].to_numpy(dtype=float)
-        if ctrl.method in self._rho and self._rho[ctrl.method].shape == rho.shape:
+        if ctrl.method in self._rho:  # every recording of an evaluation has the same window
             self._rho[ctrl.method] += rho
         else:
             self._rho[ctrl.method] = rho.copy()
@@ -574,8 +564,6 @@ def episode_steps(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
         root: output root of the recordings.
     """
     ev = ev or EvalConfig()
-    frames = []
-    for path in record_controller(cfg, ctrl, episodes, ev, root):
-        df = pd.read_csv(path)
-        frames.append(df[(df["step"] == 0) | df["in_episode"].astype(bool)])
-    return pd.concat(frames, ignore_index=True)
+    return pd.concat([episode_rows(pd.read_csv(path))
+                      for path in record_controller(cfg, ctrl, episodes, ev, root)],
+                     ignore_index=True)
