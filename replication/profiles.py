@@ -114,7 +114,7 @@ def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = N
     """
     import dataclasses
 
-    from replication.params import agent_config, env_config, normalise_overrides
+    from replication.params import agent_config, normalise_overrides
 
     if isinstance(name, Profile):
         if env_overrides or agent_overrides:
@@ -138,11 +138,9 @@ def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = N
     if not env_overrides and not agent_overrides and not eval_over:
         _check_evaluation(base)
         return base
-    env_over = env_overrides
-    env = tuple(sorted({**dict(base.env), **env_over}.items()))
+    env = tuple(sorted({**dict(base.env), **env_overrides}.items()))
     agent = tuple(sorted({**dict(base.agent), **agent_overrides}.items()))
-    env_config(base.variant, dict(env))  # validate the ranges now, before anything runs
-    agent_config(dict(agent))
+    agent_config(dict(agent))  # validate the ranges now, before anything runs
     states = eval_over.pop("eval_states", base.eval_states)
     evaluation = dataclasses.replace(base.evaluation, **eval_over)
     p = dataclasses.replace(base, env=env, agent=agent, custom=True, eval_states=states,
@@ -152,9 +150,8 @@ def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = N
 
 
 def _check_evaluation(p: Profile) -> None:
-    """The evaluation settings against the profile's environment, before anything runs."""
-    from replication.config import EnvConfig
+    """The profile's environment (its ranges) and the evaluation settings against it, before
+    anything runs."""
+    from replication.params import env_config
 
-    fields_ = dict(p.env)
-    env = EnvConfig.from_kwargs(variant=fields_.pop("variant", p.variant), **fields_)
-    p.evaluation.check_env(env, p.eval_states)
+    p.evaluation.check_env(env_config(p.variant, dict(p.env)), p.eval_states)
