@@ -63,7 +63,7 @@ from replication.config import (
     to_dict,
     to_json,
 )
-from replication.core.model import MacroModel
+from replication.core.model import MacroModel, PersistenceModel
 from replication.core.state import StateLayout
 from replication.io import atomic_to_csv, atomic_write_text
 from replication.sim.env import PlatoonEnv
@@ -381,24 +381,16 @@ def persistence_predict(s: ArrayLike, accel: ArrayLike, env_cfg: EnvConfig
     predicted as well as without any traffic model.
 
     Args:
-        s: states, shape (..., 2 + 2n).
-        accel: platoon accelerations, m/s^2, shape (...,).
+        s: states, shape (B, 2 + 2n) or (2 + 2n,).
+        accel: platoon accelerations, m/s^2, shape (B,) or ().
         env_cfg: the environment (time step, speed limit).
 
     Returns:
-        The predicted states, shape (..., 2 + 2n).
+        The predicted states, the shape of ``s``
+        (:meth:`replication.core.model.PersistenceModel.predict`).
     """
-    from replication.core.model import platoon_step
-
-    s = np.asarray(s, dtype=np.float64)
-    sc = env_cfg.scenario
-    lay = StateLayout.of(s)
-    v_ahead = np.full(s.shape[:-1], sc.speed_limit)
-    x, v = platoon_step(s[..., lay.X_P], s[..., lay.V_P], accel, v_ahead, sc.dt,
-                        sc.speed_limit)
-    out = s.copy()
-    out[..., lay.X_P], out[..., lay.V_P] = x, v
-    return out
+    # the same predictor Dyna-Q plans with under planning_model="persistence"
+    return PersistenceModel(env_cfg).predict(s, accel)[0]
 
 
 def persistence_errors(states: ArrayLike, accels: ArrayLike, env_cfg: EnvConfig,
