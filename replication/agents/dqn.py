@@ -14,14 +14,13 @@ Greedy actions use numpy *views* of the Q network's weights (zero-copy, so they 
 follow the in-place optimiser updates): for one observation a numpy forward pass of the
 34-256-256-9 network takes ~12 us against ~30-60 us for torch (measured, one thread).
 
-Only this package imports torch. :func:`save_state` / :func:`load_state` are the
-checkpoint I/O used by the training runner.
+Only this package imports torch. :func:`save_state` / :func:`load_state` write and read the
+final policy (checkpoints: :mod:`replication.agents.checkpoint`).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from replication.config import AgentConfig, to_dict
+from replication.io import atomic_path
 
 __all__ = [
     "linear_epsilon",
@@ -593,7 +593,7 @@ class DQNAgent:
 
     def load_policy(self, path: str | Path) -> None:
         """Load Q weights saved by :meth:`save_policy` into this agent (both networks)."""
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        data = load_state(path)
         self.q_net.load_state_dict(data["q_net"])
         self.target_net.load_state_dict(data["q_net"])
         self._np_net = numpy_layers(self.q_net)
@@ -604,7 +604,7 @@ class GreedyPolicy:
 
     def __init__(self, path: str | Path) -> None:
         torch.set_num_threads(1)
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        data = load_state(path)
         self.obs_dim = int(data["obs_dim"])
         self.n_actions = int(data["n_actions"])
         self.net = make_q_network(self.obs_dim, self.n_actions, tuple(data["hidden"]),
@@ -636,14 +636,9 @@ def seed_torch(seed: int) -> None:
 
 
 def save_state(obj: Any, path: str | Path) -> None:
-    """``torch.save`` to ``path`` atomically: write a temporary file, fsync, os.replace."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
+    """``torch.save`` to ``path`` atomically (:func:`replication.io.atomic_path`)."""
+    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
         torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def load_state(path: str | Path) -> Any:
