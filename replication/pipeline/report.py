@@ -886,11 +886,10 @@ def row_n_tts(ctx: Context) -> Row | None:
     nop = ctx.method("evaluation_summary", "no_platoon")
     why = []
     if _finite(nop, "tts_vehh_reduction_pct"):
-        why.append(f"the road's time is set by the queue of a demand above the drop's discharge "
-                   f"(a mean of {kr['pending_mean_mean']:.0f} vehicles wait to enter under "
-                   f"Krauss): even removing the platoon changes it by only "
-                   f"{_change(nop, 'tts_vehh_reduction_pct')}, so no platoon controller has "
-                   f"more to gain")
+        why.append(f"the road is jammed whatever the platoon does (a mean of "
+                   f"{kr['pending_mean_mean']:.0f} vehicles wait to enter under Krauss): even "
+                   f"removing the platoon changes its time by only "
+                   f"{_change(nop, 'tts_vehh_reduction_pct')}")
     if _standing(ctx):
         why.append(f"platoon steps standing past the lane drop per episode (one of the two "
                    f"remaining lanes blocked): {_standing(ctx)}")
@@ -922,10 +921,20 @@ def row_n_fuel(ctx: Context) -> Row | None:
                rule="reduction of the mean fuel of all vehicles against Krauss; agree if "
                     "Dyna-Q's 95 % paired bootstrap interval is above 0",
                rests_on="A17 (emission class), A18", figure=ctx.figure("fuel_rate"),
-               why=f"what the road burns follows its vehicle hours (N-TTS), which no controller "
-                   f"moves by more than the platoon's own presence; the platoon's own fuel is "
-                   f"{kr['fuel_platoon_L_mean']:.2f} L of {kr['fuel_all_L_mean']:.1f} L under "
-                   f"Krauss")
+               why=_n_fuel_why(ctx, kr))
+
+
+def _n_fuel_why(ctx: Context, kr: dict[str, Any]) -> str:
+    """What the fuel rows' numbers say about where the road's fuel goes, measured."""
+    dy = ctx.method("evaluation_summary", "dyna")
+    txt = (f"the platoon's own fuel is {kr['fuel_platoon_L_mean']:.2f} L of "
+           f"{kr['fuel_all_L_mean']:.1f} L under Krauss, so the differences are the human "
+           f"drivers'")
+    if _finite(dy, "tts_vehh_reduction_pct"):
+        txt += (f"; they go with the road's time spent: Dyna-Q "
+                f"{_change(dy, 'tts_vehh_reduction_pct')} time and "
+                f"{_change(dy, 'fuel_all_L_reduction_pct')} fuel (N-TTS)")
+    return txt
 
 
 def row_n_discharge(ctx: Context) -> Row | None:
@@ -950,8 +959,8 @@ def row_n_discharge(ctx: Context) -> Row | None:
                rule="mean paired difference from Krauss; agree if Dyna-Q's 95 % interval is "
                     "above 0 (more vehicles through the bottleneck)",
                rests_on="A18",
-               why="the drop discharges at its capacity whenever a queue stands before it; a "
-                   "platoon standing past the drop lowers it")
+               why=(f"platoon steps standing past the lane drop per episode: {_standing(ctx)}"
+                    if _standing(ctx) else ""))
 
 
 def row_n_sweep(ctx: Context) -> Row | None:
