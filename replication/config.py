@@ -499,7 +499,7 @@ class EnvConfig:
         return self.a_min + int(action)
 
     @classmethod
-    def from_kwargs(cls, variant: str = "calibrated", base: EnvConfig | None = None,
+    def from_kwargs(cls, variant: str | None = None, base: EnvConfig | None = None,
                     **kwargs: Any) -> EnvConfig:
         """Build from flat keyword arguments, each routed to the config that has the field.
 
@@ -507,13 +507,17 @@ class EnvConfig:
         ``scenario.inflow``, ``reward.bonus_cell`` and ``time_limit``.
 
         Args:
-            variant: scenario variant the scenario starts from (ignored with ``base``).
+            variant: scenario variant the scenario starts from (default ``calibrated``);
+                not allowed together with ``base``, whose scenario is the start.
             base: a config whose fields the keywords override.
             **kwargs: fields of EnvConfig, ScenarioConfig or RewardConfig.
 
         Raises:
-            ConfigError: unknown keyword or invalid value.
+            ConfigError: unknown keyword, invalid value, or both ``variant`` and ``base``.
         """
+        if base is not None and variant is not None:
+            raise ConfigError(f"variant={variant!r} and base= both given: the scenario starts "
+                              "from base's; pass one of them")
         scen_names = {f.name for f in fields(ScenarioConfig)}
         rew_names = {f.name for f in fields(RewardConfig)}
         own_names = {f.name for f in fields(cls)}
@@ -531,7 +535,7 @@ class EnvConfig:
                 raise ConfigError(f"unknown environment parameter {key!r}; allowed: "
                                   f"{', '.join(sorted(own_names | scen_names | rew_names))}")
         if base is None:
-            scenario = own.pop("scenario", None) or scenario_variant(variant)
+            scenario = own.pop("scenario", None) or scenario_variant(variant or "calibrated")
             reward = own.pop("reward", None) or RewardConfig()
         else:
             scenario = own.pop("scenario", base.scenario)

@@ -92,6 +92,14 @@ def test_kwargs_route_to_nested_configs() -> None:
     assert again.scenario.inflow == 2000.0 and again.reward.bonus_cell == 2.0
 
 
+def test_variant_with_base_is_refused() -> None:
+    """A variant next to a base would be silently ignored (the base's scenario is the start)."""
+    base = EnvConfig.from_kwargs(variant="paper")
+    with pytest.raises(ConfigError, match="variant='calibrated' and base"):
+        EnvConfig.from_kwargs(variant="calibrated", base=base, inflow=3000.0)
+    assert EnvConfig.from_kwargs().scenario == EnvConfig.from_kwargs(variant="calibrated").scenario
+
+
 def test_json_round_trip_and_hash() -> None:
     cfg = TrainConfig(algo="dqn", seed=3)
     back = from_dict(TrainConfig, to_dict(cfg))

@@ -95,14 +95,14 @@ class PlatoonEnv(gym.Env):
 
     Args:
         config: the environment config; if given, keyword arguments override its fields.
-        variant: scenario variant name used when ``config`` is None.
+        variant: scenario variant name (default ``calibrated``); only without ``config``.
         **kwargs: any field of :class:`EnvConfig`, :class:`ScenarioConfig` or
             :class:`RewardConfig` by name, e.g. ``inflow=3000, time_limit=300``.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, config: EnvConfig | None = None, variant: str = "calibrated",
+    def __init__(self, config: EnvConfig | None = None, variant: str | None = None,
                  **kwargs: Any) -> None:
         super().__init__()
         if config is not None and not isinstance(config, EnvConfig):

@@ -252,13 +252,13 @@ def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
 
 def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: Callable | None,
            progress: bool) -> Path:
+    """The training loop: resume, run episodes until the budget, checkpoint, finish."""
     from tqdm.auto import tqdm
 
-    from replication.agents.dqn import linear_epsilon, seed_torch
+    from replication.agents.dqn import seed_torch
 
     _check_config(run_dir, cfg)
     check_unfinished(run_dir)
-
     if env_fn is None:
         from replication.sim.env import PlatoonEnv
 
@@ -267,69 +267,26 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
 
     seed_torch(cfg.seed)
     env = env_fn(cfg.env)
-    metrics_path = run_dir / "metrics.csv"
-    ckpt_path = run_dir / "checkpoint.pt"
+    metrics_path, ckpt_path = run_dir / "metrics.csv", run_dir / "checkpoint.pt"
     bar = None
     try:
         agent = _make_agent(cfg, env, model_fn)
-        rows: list[dict[str, Any]] = []
-        step, episode, elapsed_before = 0, 0, 0.0
-        if ckpt_path.exists():
-            ckpt = load_checkpoint(ckpt_path)
-            if (not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION
-                    or ckpt.get("config") != to_json(cfg)):
-                raise ConfigMismatchError(f"{ckpt_path} was written by another config or "
-                                          f"version of the runner; delete it to start over")
-            agent.load_state_dict(ckpt["agent"])
-            rows = list(ckpt["metrics"])
-            step, episode = int(ckpt["step"]), int(ckpt["episode"])
-            elapsed_before = float(ckpt["wall_time"])
-            _check_finite(agent, 0.0, step, episode, run_dir)
+        rows, step, episode, elapsed_before = _resume(cfg, agent, ckpt_path, run_dir)
         _write_metrics(metrics_path, rows)  # drops rows written after the checkpoint
         every = cfg.checkpoint_every
         next_ckpt = (step // every + 1) * every
         t0 = time.perf_counter()
-
         bar = tqdm(total=cfg.total_steps, initial=step, disable=not progress,
                    desc=f"{cfg.algo} seed {cfg.seed}", unit="step", smoothing=0.05)
         while step < cfg.total_steps:
-            obs, _ = env.reset(seed=episode_seed(cfg.seed, episode))
-            ep_reward, length, losses = 0.0, 0, []
-            sums = dict.fromkeys(INFO_KEYS, 0.0)
-            seen: set[str] = set()
-            terminated = truncated = False
-            while step < cfg.total_steps:
-                action = agent.act(obs, step)
-                obs_next, r, terminated, truncated, info = env.step(action)
-                out = agent.observe(obs, action, float(r), obs_next, bool(terminated), step)
-                if math.isinf(out["loss"]):
-                    _check_finite(agent, out["loss"], step, episode, run_dir)
-                if not math.isnan(out["loss"]):
-                    losses.append(out["loss"])
-                ep_reward += float(r)
-                for k in INFO_KEYS:
-                    if k in info:
-                        sums[k] += float(info[k])
-                        seen.add(k)
-                step += 1
-                length += 1
-                obs = obs_next
-                bar.update(1)
-                if terminated or truncated:
-                    break
-            _check_finite(agent, 0.0, step, episode, run_dir)
-            if not (terminated or truncated):
+            step, row = _episode(cfg, env, agent, step, episode, run_dir, bar)
+            if row is None:
                 break  # budget reached mid-episode: the partial episode is not logged
-            row = {"episode": episode, "step": step, "reward": ep_reward,
-                   **{k: (sums[k] if k in seen else math.nan) for k in INFO_KEYS},
-                   "length": length, "timed_out": bool(truncated and not terminated),
-                   "epsilon": linear_epsilon(step - 1, cfg.agent),
-                   "loss": float(np.mean(losses)) if losses else math.nan,
-                   "wall_time": elapsed_before + time.perf_counter() - t0}
+            row["wall_time"] = elapsed_before + time.perf_counter() - t0
             rows.append(row)
             _append_metrics(metrics_path, row)
             episode += 1
-            bar.set_postfix(ep=episode, reward=f"{ep_reward:.1f}", refresh=False)
+            bar.set_postfix(ep=episode, reward=f"{row['reward']:.1f}", refresh=False)
             if step >= next_ckpt and step < cfg.total_steps:
                 save_checkpoint({"version": CHECKPOINT_VERSION, "config": to_json(cfg),
                                  "agent": agent.state_dict(), "metrics": rows, "step": step,
@@ -340,21 +297,83 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
         if bar is not None:
             bar.close()
         env.close()
+    _finish(cfg, agent, run_dir, step, episode, elapsed_before + time.perf_counter() - t0)
+    return run_dir
 
+
+def _resume(cfg: TrainConfig, agent: Any, ckpt_path: Path, run_dir: Path
+            ) -> tuple[list[dict[str, Any]], int, int, float]:
+    """The checkpoint's state loaded into ``agent``: (metrics rows, step, episode, wall time
+    before this process); an empty start without a checkpoint."""
+    if not ckpt_path.exists():
+        return [], 0, 0, 0.0
+    ckpt = load_checkpoint(ckpt_path)
+    if (not isinstance(ckpt, dict) or ckpt.get("version") != CHECKPOINT_VERSION
+            or ckpt.get("config") != to_json(cfg)):
+        raise ConfigMismatchError(f"{ckpt_path} was written by another config or "
+                                  f"version of the runner; delete it to start over")
+    agent.load_state_dict(ckpt["agent"])
+    step, episode = int(ckpt["step"]), int(ckpt["episode"])
+    _check_finite(agent, 0.0, step, episode, run_dir)
+    return list(ckpt["metrics"]), step, episode, float(ckpt["wall_time"])
+
+
+def _episode(cfg: TrainConfig, env: Any, agent: Any, step: int, episode: int, run_dir: Path,
+             bar: Any) -> tuple[int, dict[str, Any] | None]:
+    """One training episode from ``reset``: (real step after it, its metrics row without
+    ``wall_time``), the row None if the budget ended the episode."""
+    from replication.agents.dqn import linear_epsilon
+
+    obs, _ = env.reset(seed=episode_seed(cfg.seed, episode))
+    ep_reward, length, losses = 0.0, 0, []
+    sums = dict.fromkeys(INFO_KEYS, 0.0)
+    seen: set[str] = set()
+    terminated = truncated = False
+    while step < cfg.total_steps:
+        action = agent.act(obs, step)
+        obs_next, r, terminated, truncated, info = env.step(action)
+        out = agent.observe(obs, action, float(r), obs_next, bool(terminated), step)
+        if math.isinf(out["loss"]):
+            _check_finite(agent, out["loss"], step, episode, run_dir)
+        if not math.isnan(out["loss"]):
+            losses.append(out["loss"])
+        ep_reward += float(r)
+        for k in INFO_KEYS:
+            if k in info:
+                sums[k] += float(info[k])
+                seen.add(k)
+        step += 1
+        length += 1
+        obs = obs_next
+        bar.update(1)
+        if terminated or truncated:
+            break
+    _check_finite(agent, 0.0, step, episode, run_dir)
+    if not (terminated or truncated):
+        return step, None
+    return step, {"episode": episode, "step": step, "reward": ep_reward,
+                  **{k: (sums[k] if k in seen else math.nan) for k in INFO_KEYS},
+                  "length": length, "timed_out": bool(truncated and not terminated),
+                  "epsilon": linear_epsilon(step - 1, cfg.agent),
+                  "loss": float(np.mean(losses)) if losses else math.nan}
+
+
+def _finish(cfg: TrainConfig, agent: Any, run_dir: Path, step: int, episode: int,
+            wall: float) -> None:
+    """Write the policy, the model's final V and R, the manifest and ``done.json``; drop the
+    checkpoint."""
     agent.save_policy(run_dir / "policy.pt")
     model = getattr(agent, "model", None)
     if model is not None and hasattr(model, "params"):
         # the Kalman-estimated V and R at the end of training, for the model validation
         with atomic_path(run_dir / "model_params.npz") as tmp:
             np.savez(tmp, **{k: np.asarray(v) for k, v in model.params().items()})
-    wall = elapsed_before + time.perf_counter() - t0
     done = json.dumps({"steps": step, "episodes": episode, "wall_time": wall,
                        "config_hash": config_hash(cfg)}, indent=2)
     # the manifest records done.json before it is written: done.json marks a complete folder
     record_finished(run_dir, {"done.json": hashlib.sha256(done.encode()).hexdigest()})
     atomic_write_text(run_dir / "done.json", done)
-    ckpt_path.unlink(missing_ok=True)  # the finished run is complete without it (~80 MB)
-    return run_dir
+    (run_dir / "checkpoint.pt").unlink(missing_ok=True)  # complete without it (~80 MB)
 
 
 def load_metrics(run_dir: str | Path) -> pd.DataFrame:
