@@ -130,29 +130,37 @@ def _user_errors() -> tuple[type[BaseException], ...]:
             TrainingDiverged)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m replication``."""
-    import shlex
+_SETS = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeatable)"
 
-    from replication.pipeline.reproduce import resolve_data_paths
-    from replication.sim.sumo_sim import SumoError
 
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _build_parser() -> argparse.ArgumentParser:
+    """The ``python -m replication`` parser: one subcommand per ``_add_<name>``."""
     parser = _Parser(prog="python -m replication", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
-    sets = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeatable)"
+    _add_scenario(sub)
+    _add_baseline(sub)
+    _add_train(sub)
+    _add_reproduce(sub)
+    _add_study(sub)
+    return parser
 
+
+def _add_scenario(sub: Any) -> None:
     p = sub.add_parser("scenario", help="build the SUMO scenario and print its .sumocfg path")
     p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=_SETS)
     p.set_defaults(fn=_cmd_scenario)
 
+
+def _add_baseline(sub: Any) -> None:
     p = sub.add_parser("baseline", help="record the Krauss-driven platoon")
     p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
     p.add_argument("--episodes", type=_count, default=2, help="episodes (warm-up states 0..N-1)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=_SETS)
     p.set_defaults(fn=_cmd_baseline)
 
+
+def _add_train(sub: Any) -> None:
     p = sub.add_parser("train", help="train one agent (resumes an interrupted run)")
     p.add_argument("--algo", choices=("dqn", "dyna"), default="dyna", help="algorithm")
     p.add_argument("--seed", type=int, default=0, help="the run's seed")
@@ -160,12 +168,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint-every", type=int, default=0,
                    help="steps between checkpoints (0: TrainConfig's default, 10000)")
     p.add_argument("--variant", default="calibrated", help="scenario variant (paper, calibrated)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=sets)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=_SETS)
     p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
                    help="AgentConfig field, e.g. --agent planning_steps=10 (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(fn=_cmd_train)
 
+
+def _add_reproduce(sub: Any) -> None:
     p = sub.add_parser("reproduce", help="run every notebook with papermill")
     p.add_argument("--profile", choices=("quick", "short", "paper"), default="quick",
                    help="budget of the reproduction")
@@ -181,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="agent field for training, e.g. --agent planning_steps=10")
     p.set_defaults(fn=_cmd_reproduce)
 
+
+def _add_study(sub: Any) -> None:
     p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary")
     p.add_argument("name", help="study name (replication.pipeline.ablations.STUDIES), "
                                 "e.g. planning_steps")
@@ -196,6 +208,16 @@ def main(argv: list[str] | None = None) -> int:
                         "(standing share past 700 m: standing.csv)")
     p.set_defaults(fn=_cmd_study)
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m replication``."""
+    import shlex
+
+    from replication.pipeline.reproduce import resolve_data_paths
+    from replication.sim.sumo_sim import SumoError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _build_parser()
     args = parser.parse_args(argv)
     resolve_data_paths()  # a relative REPLICATION_DATA means the same folder everywhere
     try:

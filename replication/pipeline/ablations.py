@@ -722,13 +722,31 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     Returns:
         The per-variant table.
     """
-    from replication.pipeline.experiments import EVAL_SEED_OFFSET
     from replication.profiles import get_profile
-    from replication.studies.evaluation import episode_steps, trained_controllers
 
     study = get_study(name)
     eps = list(episodes) if episodes is not None else list(
         get_profile(study.base_profile).eval_episodes)
+    per_ep = pd.DataFrame(_evaluation_rows(study, only, eps), columns=EVAL_COLUMNS)
+    out = Path(out_dir) if out_dir is not None else study_dir(study)
+    out.mkdir(parents=True, exist_ok=True)
+    earlier = out / "evaluation.csv"
+    if only is not None and earlier.exists():  # keep the other variants' evaluations
+        old = pd.read_csv(earlier)
+        old = old[~old["variant"].isin(per_ep["variant"].unique())]
+        per_ep = pd.concat([old, per_ep], ignore_index=True) if len(old) else per_ep
+    atomic_to_csv(per_ep, out / "evaluation.csv")
+    table = _standing_table(study, per_ep, len(eps))
+    atomic_to_csv(table, out / "standing.csv")
+    return table
+
+
+def _evaluation_rows(study: Study, only: Iterable[str] | None, eps: list[int]
+                     ) -> list[dict[str, Any]]:
+    """One row per (finished run, held-out episode): identity and :func:`_episode_standing`."""
+    from replication.pipeline.experiments import EVAL_SEED_OFFSET
+    from replication.studies.evaluation import episode_steps, trained_controllers
+
     rows = []
     for r in study_runs(study, only):
         if not r.done:
@@ -742,15 +760,11 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
             rows.append({"variant": r.variant, "algo": r.cfg.algo, "seed": r.seed,
                          "run": r.run_dir.name, "episode": int(ep),
                          **_episode_standing(df.sort_values("step"))})
-    per_ep = pd.DataFrame(rows, columns=EVAL_COLUMNS)
-    out = Path(out_dir) if out_dir is not None else study_dir(study)
-    out.mkdir(parents=True, exist_ok=True)
-    earlier = out / "evaluation.csv"
-    if only is not None and earlier.exists():  # keep the other variants' evaluations
-        old = pd.read_csv(earlier)
-        old = old[~old["variant"].isin(per_ep["variant"].unique())]
-        per_ep = pd.concat([old, per_ep], ignore_index=True) if len(old) else per_ep
-    atomic_to_csv(per_ep, out / "evaluation.csv")
+    return rows
+
+
+def _standing_table(study: Study, per_ep: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
+    """Per variant: the mean over seeds of each run's episode means, 95 % bootstrap."""
     per_run = (per_ep.assign(arrived=per_ep["arrived"].astype(float))
                .groupby(["variant", "seed"], sort=False)[["standing_share", "arrived", "steps"]]
                .mean().reset_index())
@@ -760,11 +774,9 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
         if sub.empty:
             continue
         row: dict[str, Any] = {"variant": v.name, "algo": v.algo, "seeds": len(sub),
-                               "episodes": len(eps)}
+                               "episodes": n_episodes}
         for key in ("standing_share", "arrived", "steps"):
             mean, lo, hi = bootstrap_ci(sub[key].to_list())
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi})
         summary.append(row)
-    table = pd.DataFrame(summary, columns=STANDING_COLUMNS)
-    atomic_to_csv(table, out / "standing.csv")
-    return table
+    return pd.DataFrame(summary, columns=STANDING_COLUMNS)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from replication.config import ConfigError
 from replication.io import atomic_write_json, repo_root
-from replication.profiles import get_profile
+from replication.profiles import Profile, get_profile
 from replication.sim.scenario import data_dir
 
 __all__ = ["notebooks_dir", "list_notebooks", "reproduce", "resolve_data_paths",
@@ -44,6 +44,41 @@ def list_notebooks(folder: Path | None = None) -> list[Path]:
     return sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb"))
 
 
+def _checked_notebooks(folder: Path | None, only: list[str] | None, n_workers: int,
+                       backend: str) -> list[Path]:
+    """The notebooks, once the arguments that do not go into the profile are checked."""
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
+        raise ConfigError(f"n_workers must be an integer >= 1, got {n_workers!r}")
+    if backend not in ("process", "ray"):
+        raise ConfigError(f"backend must be 'process' or 'ray', got {backend!r}")
+    notebooks = list_notebooks(folder)
+    if only:
+        unmatched = [o for o in only if not any(nb.name.startswith(o) for nb in notebooks)]
+        if unmatched:
+            raise ConfigError(f"--only {', '.join(map(repr, unmatched))} matches no notebook; "
+                              f"the notebooks are {', '.join(nb.name for nb in notebooks)}")
+    return notebooks
+
+
+def _notebook_params(name: str, p: Profile, profile: str, timings: dict[str, float],
+                     env_overrides: dict[str, object] | None,
+                     agent_overrides: dict[str, object] | None, n_workers: int, backend: str,
+                     ray_address: str | None) -> dict[str, object]:
+    """The papermill parameters of notebook ``name`` under profile ``p``."""
+    params: dict[str, object] = {"profile": profile}
+    if p.custom:
+        params.update(env_overrides=dict(env_overrides or {}),
+                      agent_overrides=dict(agent_overrides or {}))
+    if name.startswith("03"):
+        params.update(n_workers=n_workers, backend=backend, ray_address=ray_address)
+    if name.startswith("05"):
+        # the notebooks' last recorded durations: a rerun of only some still adds up
+        params["wall_time_s"] = float(sum(v for k, v in timings.items() if k != name))
+        if p.name == "paper" and not p.custom:  # the committed report: the full budget
+            params["report_out"] = str(notebooks_dir().parent / "REPORT.md")
+    return params
+
+
 def reproduce(profile: str = "quick", only: list[str] | None = None,
               out_dir: Path | None = None, kernel: str = "python3", n_workers: int = 1,
               backend: str = "process", ray_address: str | None = None,
@@ -73,16 +108,7 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     import papermill as pm
 
     p = get_profile(profile, env_overrides, agent_overrides)  # validate before anything runs
-    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
-        raise ConfigError(f"n_workers must be an integer >= 1, got {n_workers!r}")
-    if backend not in ("process", "ray"):
-        raise ConfigError(f"backend must be 'process' or 'ray', got {backend!r}")
-    notebooks = list_notebooks(folder)
-    if only:
-        unmatched = [o for o in only if not any(nb.name.startswith(o) for nb in notebooks)]
-        if unmatched:
-            raise ConfigError(f"--only {', '.join(map(repr, unmatched))} matches no notebook; "
-                              f"the notebooks are {', '.join(nb.name for nb in notebooks)}")
+    notebooks = _checked_notebooks(folder, only, n_workers, backend)
     resolve_data_paths()
     out_dir = out_dir or notebooks_dir() / "executed" / p.key
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -95,17 +121,8 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
         out = out_dir / nb.name
         t0 = time.time()
         print(f"[reproduce] {nb.name} (profile {profile}) ...", flush=True)
-        params: dict[str, object] = {"profile": profile}
-        if p.custom:
-            params.update(env_overrides=dict(env_overrides or {}),
-                          agent_overrides=dict(agent_overrides or {}))
-        if nb.name.startswith("03"):
-            params.update(n_workers=n_workers, backend=backend, ray_address=ray_address)
-        if nb.name.startswith("05"):
-            # the notebooks' last recorded durations: a rerun of only some still adds up
-            params["wall_time_s"] = float(sum(v for k, v in timings.items() if k != nb.name))
-            if p.name == "paper" and not p.custom:  # the committed report: the full budget
-                params["report_out"] = str(notebooks_dir().parent / "REPORT.md")
+        params = _notebook_params(nb.name, p, profile, timings, env_overrides,
+                                  agent_overrides, n_workers, backend, ray_address)
         try:
             pm.execute_notebook(str(nb), str(out), parameters=params,
                                 kernel_name=kernel, cwd=str(nb.parent), progress_bar=False)

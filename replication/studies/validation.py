@@ -866,6 +866,20 @@ def run_validation(env_cfg: EnvConfig, model_cfg: ModelConfig | None = None,
     # the same numbers whether fresh or reused
     tables = {i: pd.read_csv(path) for i, path in zip(episodes, recorded, strict=True)}
 
+    errors_df, multi_df = _episode_errors(tables, cfg, model_cfg, initial_params, horizons)
+    table = table1(errors_df)
+    atomic_to_csv(errors_df, paths["errors"])
+    atomic_to_csv(multi_df, paths["multistep"])
+    atomic_write_text(paths["table1"], table.to_csv())
+    atomic_write_text(paths["table1_md"], table1_markdown(table))  # last: marks completion
+    return paths
+
+
+def _episode_errors(tables: dict[int, pd.DataFrame], cfg: EnvConfig, model_cfg: ModelConfig,
+            initial_params: dict[str, ArrayLike] | None, horizons: Sequence[int]
+            ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One-step errors of every episode (``episode`` column) and multi-step errors for the
+    untrained and each episode's final Kalman parameters (``episode``, ``params`` columns)."""
     n = cfg.scenario.n_cells
     errors, multi = [], []
     for i, df in tables.items():
@@ -878,13 +892,7 @@ def run_validation(env_cfg: EnvConfig, model_cfg: ModelConfig | None = None,
             ms.insert(0, "params", name)
             ms.insert(0, "episode", i)
             multi.append(ms)
-    errors_df = pd.concat(errors, ignore_index=True)
-    table = table1(errors_df)
-    atomic_to_csv(errors_df, paths["errors"])
-    atomic_to_csv(pd.concat(multi, ignore_index=True), paths["multistep"])
-    atomic_write_text(paths["table1"], table.to_csv())
-    atomic_write_text(paths["table1_md"], table1_markdown(table))  # last: marks completion
-    return paths
+    return pd.concat(errors, ignore_index=True), pd.concat(multi, ignore_index=True)
 
 
 def load_run(run_dir: str | Path) -> tuple[EnvConfig, ModelConfig, Policy, str]:
