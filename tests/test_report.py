@@ -193,14 +193,49 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
 
     studies = tmp_path / "studies"
     for name, rows in (("planning_steps", [("N=5", 3000, 2500, 3500), ("N=0", 9000, 8000,
-                                                                         10000)]),
-                       ("replay_control", [("replay N=5", 3100, 2600, 3600)])):
+                                                                         10000),
+                                           ("N=10", 4000, 3500, 4500),
+                                           ("N=2", 8500, 7000, 9500)]),
+                       ("replay_control", [("replay N=5", 3100, 2600, 3600),
+                                           ("replay N=10", 9000, 8500, 9500)])):
         (studies / name).mkdir(parents=True)
         summary(rows).to_csv(studies / name / "summary.csv", index=False)
     results = tmp_path / "paper"
     results.mkdir()
     ctx = _ctx(results, "paper")
     row = report.row_f4_studies(ctx)
-    assert row.verdict == "faster with planning; not with the model beyond more updates"
+    # every N of the study, in numeric order, grouped by claim; N = 2 has no replay control
+    assert row.verdict == ("faster with planning (N = 5, 10), the model beyond more updates "
+                           "(N = 10); not with planning (N = 2), the model beyond more "
+                           "updates (N = 5)")
     assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
     assert "by 9.0k real steps" in row.why
+
+
+def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:
+    def table(rows):
+        return pd.DataFrame([{"variant": v, "algo": a, "standing_share_mean": m,
+                              "standing_share_ci_low": lo, "standing_share_ci_high": hi}
+                             for v, a, m, lo, hi in rows])
+
+    studies = tmp_path / "studies"
+    for name, rows in (("planning_steps", [("N=0", "dyna", 0.0, 0.0, 0.01),
+                                           ("N=5", "dyna", 0.10, 0.05, 0.20)]),
+                       ("replay_control", [("replay N=5", "dyna", 0.005, 0.0, 0.02)]),
+                       ("fuel_mode", [("dqn network_mean", "dqn", 0.3, 0.2, 0.4),
+                                      ("dyna network_mean", "dyna", 0.0, 0.0, 0.0),
+                                      ("dqn platoon", "dqn", 0.05, 0.0, 0.1),
+                                      ("dyna platoon", "dyna", 0.0, 0.0, 0.0)])):
+        (studies / name).mkdir(parents=True)
+        table(rows).to_csv(studies / name / "standing.csv", index=False)
+    results = tmp_path / "paper"
+    results.mkdir()
+    row = report.row_standing_studies(_ctx(results, "paper"))
+    # N=5 against N=0; dqn platoon against dqn network_mean (same algorithm, not the dyna
+    # one); replay N=5 against planning_steps N=0, with which it overlaps
+    assert row.verdict == ("stands more: planning_steps N=5 (10.0 % [5.0, 20.0] against N=0 "
+                           "0.0 % [0.0, 1.0]); stands less: fuel_mode dqn platoon (5.0 % "
+                           "[0.0, 10.0] against dqn network_mean 30.0 % [20.0, 40.0])")
+    assert row.why.startswith("the most any study variant stands is 30.0 %")
+    (tmp_path / "empty" / "paper").mkdir(parents=True)  # no studies beside these results
+    assert report.row_standing_studies(_ctx(tmp_path / "empty" / "paper", "paper")) is None

@@ -490,31 +490,35 @@ def row_f4_studies(ctx: Context) -> Row | None:
     """F4 explained: which ingredient makes an agent stop timing out sooner (issue 13)."""
     found = {n: _study(ctx, n) for n in ("planning_steps", "replay_control", "planning_model",
                                           "reward_density")}
-    facts, holds, fails = [], [], []
-    pairs = [("planning", found["planning_steps"], "N=5", "N=0",
-              "Dyna-Q N = 5 against N = 0 (planning against none)"),
-             ("the model beyond more updates", _merge(found["planning_steps"],
-                                                      found["replay_control"]),
-              "N=5", "replay N=5", "Dyna-Q N = 5 with the model against 5 extra updates on "
-                                   "replayed real transitions"),
-             ("the Kalman-updated model", found["planning_model"], "kalman", "untrained",
-              "Kalman-updated model against the untrained one"),
-             ("a model at all", found["planning_model"], "kalman", "persistence",
-              "Kalman-updated model against persistence"),
-             ("Dyna-Q under the default reward", found["reward_density"], "dyna default",
-              "dqn default", "Dyna-Q against DQN, default reward")]
+    facts: list[str] = []
+    holds: list[tuple[str, str]] = []
+    fails: list[tuple[str, str]] = []
+    both = _merge(found["planning_steps"], found["replay_control"])
+    pairs = []
+    for n in _planning_ns(found["planning_steps"]):
+        pairs += [("planning", f"N = {n}", found["planning_steps"], f"N={n}", "N=0",
+                   f"Dyna-Q N = {n} against N = 0 (planning against none)"),
+                  ("the model beyond more updates", f"N = {n}", both, f"N={n}",
+                   f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
+                                    f"updates on replayed real transitions")]
+    pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
+               "Kalman-updated model against the untrained one"),
+              ("a model at all", "", found["planning_model"], "kalman", "persistence",
+               "Kalman-updated model against persistence"),
+              ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
+               "dqn default", "Dyna-Q against DQN, default reward")]
     for v, label in (("no_cell_bonus", "without the per-cell bonus"),
                      ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
                      ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
-        pairs.append((f"Dyna-Q {label}", found["reward_density"], f"dyna {v}", f"dqn {v}",
+        pairs.append((f"Dyna-Q {label}", "", found["reward_density"], f"dyna {v}", f"dqn {v}",
                       f"Dyna-Q against DQN {label}"))
-    for claim, df, a, b, label in pairs:
+    for claim, where, df, a, b, label in pairs:
         ab = _pair(df, a, b)
         if ab is None:
             continue
         verdict = _compare(*ab)
         facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
-        (holds if verdict == "faster" else fails).append(claim)
+        (holds if verdict == "faster" else fails).append((claim, where))
     rd = found["reward_density"]
     if rd is not None and "dqn default" in rd.index:
         for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
@@ -529,10 +533,10 @@ def row_f4_studies(ctx: Context) -> Row | None:
     if specs:
         steps = float(json.loads(specs[0].read_text())["budget"])
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
-    verdict = ("faster with " + ", ".join(holds) if holds else
+    verdict = ("faster with " + ", ".join(_grouped(holds)) if holds else
                "no ingredient measured here makes learning faster")
     if holds and fails:
-        verdict += "; not with " + ", ".join(fails)
+        verdict += "; not with " + ", ".join(_grouped(fails))
     return Row(id="F4 explained", paper=_paper("F4"),
                ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
                     + budget + ": " + "; ".join(facts),
@@ -540,10 +544,27 @@ def row_f4_studies(ctx: Context) -> Row | None:
                rule="an ingredient holds if the variant with it ends its last timeout earlier "
                     "than the one without, the 95 % intervals over seeds not overlapping",
                rests_on="A4, A5, A21, A24, docs/studies.md", figure="",
-               why=_f4_why(found, holds, steps))
+               why=_f4_why(found, bool(holds), steps))
 
 
-def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str], budget: float) -> str:
+def _planning_ns(df: pd.DataFrame | None) -> list[int]:
+    """The planning steps N > 0 of the ``planning_steps`` study's finished variants."""
+    if df is None:
+        return []
+    return sorted(int(v[2:]) for v in df.index if v.startswith("N=") and v[2:] != "0")
+
+
+def _grouped(claims: list[tuple[str, str]]) -> list[str]:
+    """``[("planning", "N = 1"), ("planning", "N = 5"), ("x", "")]`` ->
+    ``["planning (N = 1, 5)", "x"]``, in first-seen order."""
+    where: dict[str, list[str]] = {}
+    for claim, w in claims:
+        where.setdefault(claim, []).extend([w] if w else [])
+    return [f"{c} (N = {', '.join(w.removeprefix('N = ') for w in ws)})" if ws else c
+            for c, ws in where.items()]
+
+
+def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -> str:
     """Which variants learn to reach the end within the budget, and how soon, measured."""
     rows = [(f"{name} {v}", r) for name, df in found.items() if df is not None
             for v, r in df.iterrows() if np.isfinite(r[f"{STUDY_METRIC}_mean"])]
@@ -564,27 +585,77 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: list[str], budget: flo
     return txt
 
 
+STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0")}
+"""The variant a study's standing shares are compared with when it is not the study's first
+variant of the same algorithm: replayed updates against no extra updates at all."""
+
+
+def _share(r: pd.Series) -> str:
+    return (f"{100 * r['standing_share_mean']:.1f} % [{100 * r['standing_share_ci_low']:.1f}, "
+            f"{100 * r['standing_share_ci_high']:.1f}]")
+
+
+def _standing_reference(tables: dict[str, pd.DataFrame], study: str, r: pd.Series
+                        ) -> tuple[str, pd.Series] | None:
+    """(name, row) of the variant ``r`` is compared with, None if it is the reference."""
+    if study in STANDING_REFERENCE:
+        other, variant = STANDING_REFERENCE[study]
+        t = tables.get(other)
+        hit = t[t["variant"] == variant] if t is not None else pd.DataFrame()
+        return (f"{other} {variant}", hit.iloc[0]) if len(hit) else None
+    same = tables[study][tables[study]["algo"] == r["algo"]]
+    first = same.iloc[0]
+    return None if first["variant"] == r["variant"] else (first["variant"], first)
+
+
 def row_standing_studies(ctx: Context) -> Row | None:
     """B-standing in the studies: the share of steps each trained policy of the ablation
-    studies stands past the lane drop, by variant (issue 13 item 6)."""
+    studies stands past the lane drop, by variant, each against its study's reference
+    (issue 13 item 6)."""
     folder = ctx.art.studies
-    tables = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
-    parts = []
-    for path in tables:
-        st = pd.read_csv(path) if path.stat().st_size > 1 else pd.DataFrame()
+    paths = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
+    tables = {p.parent.name: pd.read_csv(p) for p in paths if p.stat().st_size > 1}
+    parts, more, fewer, top = [], [], [], None
+    for study, st in tables.items():
         for _, r in st.iterrows():
-            parts.append(f"{path.parent.name} {r['variant']}: "
-                         f"{100 * r['standing_share_mean']:.1f} % "
-                         f"[{100 * r['standing_share_ci_low']:.1f}, "
-                         f"{100 * r['standing_share_ci_high']:.1f}]")
+            parts.append(f"{study} {r['variant']}: {_share(r)}")
+            if top is None or r["standing_share_mean"] > top[1]["standing_share_mean"]:
+                top = (f"{study} {r['variant']}", r)
+            ref = _standing_reference(tables, study, r)
+            if ref is None:
+                continue
+            if r["standing_share_ci_low"] > ref[1]["standing_share_ci_high"]:
+                more.append(f"{study} {r['variant']} ({_share(r)} against {ref[0]} "
+                            f"{_share(ref[1])})")
+            elif r["standing_share_ci_high"] < ref[1]["standing_share_ci_low"]:
+                fewer.append(f"{study} {r['variant']} ({_share(r)} against {ref[0]} "
+                             f"{_share(ref[1])})")
     if not parts:
         return None
+    verdict = "; ".join(([f"stands more: {', '.join(more)}"] if more else [])
+                        + ([f"stands less: {', '.join(fewer)}"] if fewer else [])
+                        ) or "no variant stands more or less than its study's reference"
     return Row(id="B-standing in the studies", paper="(not in the paper)",
                ours="share of the evaluation steps with the platoon below 0.5 m/s past the lane "
                     "drop, held-out states, mean [95 % CI over seeds]: " + "; ".join(parts),
-               verdict="see the variants", rule="per variant of every evaluated study "
-                                                 "(`python -m replication study NAME --evaluate`)",
-               rests_on="A19, docs/studies.md")
+               verdict=verdict,
+               rule="a variant stands more (less) if its 95 % interval over seeds lies above "
+                    "(below) that of its study's first variant of the same algorithm (for "
+                    "replay_control: planning_steps N=0)",
+               rests_on="A19, docs/studies.md",
+               why=_standing_why(ctx, top))
+
+
+def _standing_why(ctx: Context, top: tuple[str, pd.Series]) -> str:
+    """The most any study variant stands, beside the profile's own Dyna-Q policies."""
+    txt = f"the most any study variant stands is {_share(top[1])} ({top[0]})"
+    dy = ctx.method("evaluation_summary", "dyna") if ctx.has("evaluation_summary") else None
+    if _finite(dy, "stand_two_mean") and _finite(dy, "steps_mean") and dy["steps_mean"] > 0:
+        txt += (f"; this profile's Dyna-Q policies ({ctx.profile.train_steps / 1000:.0f}k "
+                f"steps) stand past the drop {dy['stand_two_mean']:.1f} of "
+                f"{dy['steps_mean']:.0f} steps per episode "
+                f"({100 * dy['stand_two_mean'] / dy['steps_mean']:.1f} %, B-standing)")
+    return txt
 
 
 def _merge(a: pd.DataFrame | None, b: pd.DataFrame | None) -> pd.DataFrame | None:
