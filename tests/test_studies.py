@@ -143,6 +143,16 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
     only = ablations.run_study(study, only=["N=2"])
     assert only["variant"].tolist() == ["N=0", "N=2"]
 
+    # a fresh clone regenerates the committed tables from the runs, value for value
+    status = ablations.regenerate_studies(tmp_path / "again", evaluate=False, names=[study])
+    assert status[["study", "runs", "done", "same_as_committed"]].values.tolist() == [
+        ["fake", 4, 4, True]]
+    stale = pd.read_csv(out / "summary.csv")
+    stale.loc[0, "last_timeout_step_mean"] += 1.0
+    stale.to_csv(out / "summary.csv", index=False)
+    status = ablations.regenerate_studies(tmp_path / "again", evaluate=False, names=[study])
+    assert status["same_as_committed"].tolist() == [False]
+
 
 def test_bootstrap_ci() -> None:
     assert all(math.isnan(v) for v in ablations.bootstrap_ci([]))

@@ -56,6 +56,7 @@ __all__ = [
     "run_study",
     "run_metrics",
     "summarise_study",
+    "regenerate_studies",
     "bootstrap_ci",
     "study_dir",
     "describe_runs",
@@ -583,6 +584,59 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
                    title=f"study {study.name}: {study.budget} real steps, seeds "
                          f"{', '.join(map(str, study.seeds))}")
     return summary
+
+
+REGENERATED = ("runs.csv", "summary.csv", "curves.csv")
+"""The tables :func:`regenerate_studies` compares with the committed ones (``study.json``
+carries the commit and date of its writing, the figure's bytes depend on the renderer)."""
+
+
+def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True,
+                       names: Iterable[str | Study] | None = None) -> pd.DataFrame:
+    """Every study's tables and figure from its finished runs: nothing is trained.
+
+    Args:
+        out_root: where each study's folder is written (default ``data/results/studies/``,
+            the committed tables); elsewhere, the regenerated tables are compared with the
+            committed ones.
+        evaluate: also :func:`evaluate_study` (drives every finished policy on the
+            held-out episodes; the recordings are cached under ``data/evaluation/``).
+        names: the studies (default: every study of :data:`STUDIES`).
+
+    Returns:
+        One row per study: ``study``, ``variants``, ``runs``, ``done``, ``budget``,
+        ``evaluated``, and ``same_as_committed`` (with ``out_root``: whether each table of
+        :data:`REGENERATED` equals the committed one, value for value; else None).
+    """
+    rows = []
+    for name in (list(names) if names is not None else list(STUDIES)):
+        study = get_study(name)
+        runs = study_runs(study)
+        out = Path(out_root) / study.name if out_root is not None else study_dir(study)
+        summarise_study(study, out_dir=out)
+        if evaluate:
+            evaluate_study(study, out_dir=out)
+        same = None
+        if out_root is not None:
+            same = all(_same_table(out / f, study_dir(study) / f) for f in REGENERATED)
+        rows.append({"study": study.name, "variants": len(study.variants), "runs": len(runs),
+                     "done": sum(r.done for r in runs), "budget": study.budget,
+                     "evaluated": evaluate, "same_as_committed": same})
+    return pd.DataFrame(rows)
+
+
+def _same_table(a: Path, b: Path) -> bool:
+    """Whether two CSV tables hold the same values (float round trip tolerated)."""
+    if not (a.exists() and b.exists()):
+        return False
+    x, y = pd.read_csv(a), pd.read_csv(b)
+    if list(x.columns) != list(y.columns) or len(x) != len(y):
+        return False
+    try:
+        pd.testing.assert_frame_equal(x, y, check_exact=False, rtol=1e-12, atol=0.0)
+    except AssertionError:
+        return False
+    return True
 
 
 def _study_spec(study: Study, runs: list) -> dict[str, Any]:

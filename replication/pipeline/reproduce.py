@@ -71,7 +71,7 @@ def _notebook_params(name: str, p: Profile, profile: str, timings: dict[str, flo
                       agent_overrides=dict(agent_overrides or {}))
     if name.startswith("03"):
         params.update(n_workers=n_workers, backend=backend, ray_address=ray_address)
-    if name.startswith("05"):
+    if name.startswith("06"):
         # the notebooks' last recorded durations: a rerun of only some still adds up
         params["wall_time_s"] = float(sum(v for k, v in timings.items() if k != name))
         if p.name == "paper" and not p.custom:  # the committed report: the full budget
@@ -114,6 +114,7 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     timings_path = data_dir() / "results" / p.key / "timings.json"
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    timings = {k: v for k, v in timings.items() if k in {nb.name for nb in notebooks}}
     done = []
     for nb in notebooks:
         if only and not any(nb.name.startswith(prefix) for prefix in only):
