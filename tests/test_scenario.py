@@ -32,3 +32,14 @@ def test_cache_by_config_hash(tmp_path) -> None:
     c = build_scenario(scenario_variant("paper", inflow=3000.0), root=tmp_path)
     assert c.folder != a.folder
     assert 'vehsPerHour="3000"' in c.routes.read_text()
+
+
+def test_data_root_redirects_and_restores(tmp_path) -> None:
+    from replication.sim.scenario import data_dir, data_root
+
+    before = data_dir()
+    with data_root(tmp_path / "other") as root:
+        assert data_dir() == root == tmp_path / "other"
+    assert data_dir() == before
+    with data_root(None):
+        assert data_dir() == before

@@ -592,7 +592,8 @@ carries the commit and date of its writing, the figure's bytes depend on the ren
 
 
 def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True,
-                       names: Iterable[str | Study] | None = None) -> pd.DataFrame:
+                       names: Iterable[str | Study] | None = None,
+                       source: str | Path | None = None) -> pd.DataFrame:
     """Every study's tables and figure from its finished runs: nothing is trained.
 
     Args:
@@ -602,23 +603,31 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
         evaluate: also :func:`evaluate_study` (drives every finished policy on the
             held-out episodes; the recordings are cached under ``data/evaluation/``).
         names: the studies (default: every study of :data:`STUDIES`).
+        source: the data folder whose runs and committed tables are read (default
+            :func:`~replication.sim.scenario.data_dir`; the repository's ``data/`` for a test
+            run, whose own data folder is empty).
 
     Returns:
         One row per study: ``study``, ``variants``, ``runs``, ``done``, ``budget``,
         ``evaluated``, and ``same_as_committed`` (with ``out_root``: whether each table of
         :data:`REGENERATED` equals the committed one, value for value; else None).
     """
+    from replication.sim.scenario import data_root
+
     rows = []
     for name in (list(names) if names is not None else list(STUDIES)):
         study = get_study(name)
-        runs = study_runs(study)
-        out = Path(out_root) / study.name if out_root is not None else study_dir(study)
-        summarise_study(study, out_dir=out)
-        if evaluate:
-            evaluate_study(study, out_dir=out)
+        out = Path(out_root) / study.name if out_root is not None else None
+        with data_root(source):
+            runs = study_runs(study)
+            committed = study_dir(study)
+            out = out or committed
+            summarise_study(study, out_dir=out)
+            if evaluate:
+                evaluate_study(study, out_dir=out)
         same = None
         if out_root is not None:
-            same = all(_same_table(out / f, study_dir(study) / f) for f in REGENERATED)
+            same = all(_same_table(out / f, committed / f) for f in REGENERATED)
         rows.append({"study": study.name, "variants": len(study.variants), "runs": len(runs),
                      "done": sum(r.done for r in runs), "budget": study.budget,
                      "evaluated": evaluate, "same_as_committed": same})

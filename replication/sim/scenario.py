@@ -16,10 +16,12 @@ netconvert drops the rightmost lane at the 3-to-2 node by itself; ``--default.ju
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,8 +30,8 @@ from replication.io import repo_root, umask
 from replication.sim.caches import record_scenario, scenario_ok
 
 __all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "EMISSION_CLASS",
-           "build_scenario", "edge_offsets", "sumo_binary", "data_dir", "figures_dir",
-           "sim_end_time"]
+           "build_scenario", "edge_offsets", "sumo_binary", "data_dir", "data_root",
+           "figures_dir", "sim_end_time"]
 
 EDGES = ("e_pre", "e_main", "e_drop")
 """Edge ids in driving order."""
@@ -60,6 +62,27 @@ def data_dir() -> Path:
     if env:
         return Path(env)
     return repo_root() / "data"
+
+
+@contextlib.contextmanager
+def data_root(path: str | Path | None) -> Iterator[Path]:
+    """Within the block, :func:`data_dir` is ``path`` (``None``: unchanged); restored after.
+
+    For reading another data folder's runs and tables (a test run's notebooks read the
+    repository's committed ones while writing into their own folder). Process-wide.
+    """
+    if path is None:
+        yield data_dir()
+        return
+    before = os.environ.get("REPLICATION_DATA")
+    os.environ["REPLICATION_DATA"] = str(path)
+    try:
+        yield Path(path)
+    finally:
+        if before is None:
+            os.environ.pop("REPLICATION_DATA", None)
+        else:
+            os.environ["REPLICATION_DATA"] = before
 
 
 def figures_dir() -> Path:
