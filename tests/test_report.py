@@ -6,6 +6,7 @@ and check the typed row's verdict, not rendered markdown.
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -200,14 +201,22 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
                                            ("replay N=10", 9000, 8500, 9500)])):
         (studies / name).mkdir(parents=True)
         summary(rows).to_csv(studies / name / "summary.csv", index=False)
+    pd.DataFrame([{"x": "planning_steps", "metric": "last_timeout_step", "runs": 12,
+                   "levels": 4, "rho": -0.6, "ci_low": -0.8, "ci_high": -0.3}]).to_csv(
+        studies / "planning_steps" / "trend.csv", index=False)
+    pd.DataFrame([{"x": "planning_steps", "metric": "last_timeout_step", "runs": 6,
+                   "levels": 2, "rho": np.nan, "ci_low": np.nan, "ci_high": np.nan}]).to_csv(
+        studies / "replay_control" / "trend.csv", index=False)  # too few N: no fact
     results = tmp_path / "paper"
     results.mkdir()
     ctx = _ctx(results, "paper")
     row = report.row_f4_studies(ctx)
     # every N of the study, in numeric order, grouped by claim; N = 2 has no replay control
     assert row.verdict == ("faster with planning (N = 5, 10), the model beyond more updates "
-                           "(N = 10); not with planning (N = 2), the model beyond more "
-                           "updates (N = 5)")
+                           "(N = 10), more planning steps; not with planning (N = 2), the "
+                           "model beyond more updates (N = 5)")
+    assert "(4 values of N, 12 runs): -0.60 [-0.80, -0.30], faster" in row.ours
+    assert "replay_control runs" not in row.ours
     assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
     assert "by 9.0k real steps" in row.why
 

@@ -122,7 +122,8 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
     monkeypatch.setattr("replication.training.parallel.run_many", boom)
     summary = ablations.run_study(study)
     out = ablations.study_dir(study)
-    for f in ("study.json", "runs.csv", "summary.csv", "curves.csv", "fig_fake.png"):
+    for f in ("study.json", "runs.csv", "summary.csv", "curves.csv", "trend.csv",
+              "fig_fake.png"):
         assert (out / f).exists(), f
     per_run = pd.read_csv(out / "runs.csv")
     assert list(per_run.columns) == ablations.RUN_COLUMNS and len(per_run) == 4
@@ -214,3 +215,17 @@ def test_tiny_real_study_runs_end_to_end_and_reruns_nothing(monkeypatch) -> None
     ev = pd.read_csv(ablations.study_dir(study) / "evaluation.csv")
     assert list(ev.columns) == ablations.EVAL_COLUMNS and len(ev) == 2
     assert ev["standing_share"].between(0, 1).all() and (ev["steps"] <= 100).all()
+
+
+def test_rank_trend() -> None:
+    per = pd.DataFrame({"N": [0, 0, 0, 1, 1, 1, 5, 5, 5, 10, 10, 10],
+                        "m": [3.7, 3.2, 4.0, 3.0, 3.1, 2.9, 2.6, 2.3, 3.1, 2.0, 2.2, 1.9]})
+    row = ablations.rank_trend(per, "N", "m")
+    assert list(row) == ablations.TREND_COLUMNS
+    assert row["rho"] == pytest.approx(-0.91925471974)  # scipy.stats.spearmanr
+    assert row["ci_low"] <= row["rho"] <= row["ci_high"] < 0
+    assert (row["runs"], row["levels"]) == (12, 4)
+    flat = ablations.rank_trend(per.assign(m=1.0), "N", "m")
+    assert math.isnan(flat["rho"])  # no trend is defined on a constant metric
+    two = ablations.rank_trend(per[per["N"] < 5], "N", "m")
+    assert two["levels"] == 2 and math.isnan(two["rho"]) and math.isnan(two["ci_low"])

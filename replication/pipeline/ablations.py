@@ -57,6 +57,7 @@ __all__ = [
     "run_metrics",
     "summarise_study",
     "regenerate_studies",
+    "rank_trend",
     "bootstrap_ci",
     "study_dir",
     "describe_runs",
@@ -561,6 +562,8 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
       with a finite value);
     - ``curves.csv``: per variant, the learning curve's mean, std, min and max over seeds
       on 200 grid points (:func:`replication.studies.analysis.curves_over_seeds`);
+    - ``trend.csv`` (studies with an ``x`` field): :func:`rank_trend` of the last timeout
+      against ``x`` over the finished runs;
     - ``fig_<study>.png``: :func:`replication.pipeline.plots.plot_study` (reward against real steps
       per variant; steps to timeout-free against the x field or the variant).
 
@@ -577,6 +580,9 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     summary, curves_df = _per_variant(study, runs, per_run)
     atomic_to_csv(summary, out / "summary.csv")
     atomic_to_csv(curves_df, out / "curves.csv")
+    if study.x in per_run.columns:
+        atomic_to_csv(pd.DataFrame([rank_trend(per_run, study.x)], columns=TREND_COLUMNS),
+                      out / "trend.csv")
     if len(per_run):
         from replication.pipeline.plots import plot_study
 
@@ -586,7 +592,63 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     return summary
 
 
-REGENERATED = ("runs.csv", "summary.csv", "curves.csv")
+TREND_COLUMNS = ["x", "metric", "runs", "levels", "rho", "ci_low", "ci_high"]
+"""Columns of ``trend.csv``: the x field, the run metric, finished runs with a finite value,
+distinct x values, Spearman's rank correlation and its 95 % bootstrap interval."""
+
+
+def _ranks(a: np.ndarray) -> np.ndarray:
+    """1-based ranks, ties given their average rank, shape of ``a`` (1-d)."""
+    _, inv, counts = np.unique(a, return_inverse=True, return_counts=True)
+    end = np.cumsum(counts)
+    return ((end - counts + 1 + end) / 2.0)[inv]
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation (average ranks for ties); nan if either is constant."""
+    rx, ry = _ranks(x), _ranks(y)
+    if rx.std() == 0 or ry.std() == 0:
+        return math.nan
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def rank_trend(per_run: pd.DataFrame, x: str, metric: str = "last_timeout_step",
+               n_boot: int = 10_000, seed: int = 0) -> dict[str, Any]:
+    """Does ``metric`` fall or rise with ``x`` (e.g. the last timeout with N)?
+
+    Spearman's rank correlation between ``x`` and ``metric`` over the runs, with a 95 %
+    bootstrap interval that resamples the seeds within each value of ``x`` (the design's
+    levels stay; seeded).
+
+    Args:
+        per_run: one row per finished run (``runs.csv``), with columns ``x`` and ``metric``.
+        x: the column the variants differ in.
+        metric: the run metric.
+
+    Returns:
+        A row of :data:`TREND_COLUMNS`; rho and interval nan with fewer than 3 levels.
+    """
+    d = per_run[[x, metric]].astype(float).dropna()
+    levels = sorted(d[x].unique())
+    row = {"x": x, "metric": metric, "runs": len(d), "levels": len(levels),
+           "rho": math.nan, "ci_low": math.nan, "ci_high": math.nan}
+    if len(levels) < 3:
+        return row
+    row["rho"] = _spearman(d[x].to_numpy(), d[metric].to_numpy())
+    groups = [d.loc[d[x] == v, metric].to_numpy() for v in levels]
+    rng = np.random.default_rng(seed)
+    boots = np.empty(n_boot)
+    for b in range(n_boot):
+        ys = [g[rng.integers(0, g.size, g.size)] for g in groups]
+        boots[b] = _spearman(np.repeat(levels, [g.size for g in groups]), np.concatenate(ys))
+    boots = boots[np.isfinite(boots)]
+    if boots.size:
+        row["ci_low"], row["ci_high"] = (float(np.quantile(boots, 0.025)),
+                                         float(np.quantile(boots, 0.975)))
+    return row
+
+
+REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv")
 """The tables :func:`regenerate_studies` compares with the committed ones (``study.json``
 carries the commit and date of its writing, the figure's bytes depend on the renderer)."""
 
@@ -610,7 +672,8 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
     Returns:
         One row per study: ``study``, ``variants``, ``runs``, ``done``, ``budget``,
         ``evaluated``, and ``same_as_committed`` (with ``out_root``: whether each table of
-        :data:`REGENERATED` equals the committed one, value for value; else None).
+        :data:`REGENERATED` equals the committed one, value for value, or both are
+        missing; else None).
     """
     from replication.sim.scenario import data_root
 
@@ -635,9 +698,10 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
 
 
 def _same_table(a: Path, b: Path) -> bool:
-    """Whether two CSV tables hold the same values (float round trip tolerated)."""
+    """Whether two CSV tables hold the same values (float round trip tolerated); two
+    missing tables are the same (a study without an ``x`` has no ``trend.csv``)."""
     if not (a.exists() and b.exists()):
-        return False
+        return not (a.exists() or b.exists())
     x, y = pd.read_csv(a), pd.read_csv(b)
     if list(x.columns) != list(y.columns) or len(x) != len(y):
         return False

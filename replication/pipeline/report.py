@@ -519,6 +519,16 @@ def row_f4_studies(ctx: Context) -> Row | None:
         verdict = _compare(*ab)
         facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
         (holds if verdict == "faster" else fails).append((claim, where))
+    for name, claim in (("planning_steps", "more planning steps"),
+                        ("replay_control", "more replayed updates")):
+        trend = _trend(ctx, name)
+        if trend is not None:
+            verdict = _trend_verdict(trend)
+            facts.append(f"rank correlation of the last timeout with N over the {name} runs "
+                         f"({int(trend['levels'])} values of N, {int(trend['runs'])} runs): "
+                         f"{trend['rho']:+.2f} [{trend['ci_low']:+.2f}, {trend['ci_high']:+.2f}]"
+                         f", {verdict}")
+            (holds if verdict == "faster" else fails).append((claim, ""))
     rd = found["reward_density"]
     if rd is not None and "dqn default" in rd.index:
         for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
@@ -542,9 +552,30 @@ def row_f4_studies(ctx: Context) -> Row | None:
                     + budget + ": " + "; ".join(facts),
                verdict=verdict,
                rule="an ingredient holds if the variant with it ends its last timeout earlier "
-                    "than the one without, the 95 % intervals over seeds not overlapping",
+                    "than the one without, the 95 % intervals over seeds not overlapping; more "
+                    "updates hold if the 95 % interval of the rank correlation of the last "
+                    "timeout with N is below 0",
                rests_on="A4, A5, A21, A24, docs/studies.md", figure="",
                why=_f4_why(found, bool(holds), steps))
+
+
+def _trend(ctx: Context, name: str) -> pd.Series | None:
+    """A study's ``trend.csv`` row, if it has a finite rank correlation."""
+    path = ctx.art.studies / name / "trend.csv"
+    if not path.exists():
+        return None
+    t = pd.read_csv(path)
+    return t.iloc[0] if len(t) and np.isfinite(t.iloc[0]["ci_low"]) else None
+
+
+def _trend_verdict(t: pd.Series) -> str:
+    """``faster`` (the last timeout falls with N: the interval below 0), ``slower`` (above)
+    or ``no trend`` (the interval holds 0)."""
+    if t["ci_high"] < 0:
+        return "faster"
+    if t["ci_low"] > 0:
+        return "slower"
+    return "no trend"
 
 
 def _planning_ns(df: pd.DataFrame | None) -> list[int]:
