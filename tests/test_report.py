@@ -6,6 +6,8 @@ and check the typed row's verdict, not rendered markdown.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -248,3 +250,25 @@ def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path
     assert row.why.startswith("the most any study variant stands is 30.0 %")
     (tmp_path / "empty" / "paper").mkdir(parents=True)  # no studies beside these results
     assert report.row_standing_studies(_ctx(tmp_path / "empty" / "paper", "paper")) is None
+
+
+def test_ablations_section_rows_carry_standing_and_cost(tmp_path) -> None:
+    folder = tmp_path / "studies" / "planning_steps"
+    folder.mkdir(parents=True)
+    (folder / "study.json").write_text(json.dumps({
+        "name": "planning_steps", "budget": 30000, "seeds": [0, 1, 2],
+        "provenance": {"commit": "abc1234", "date": "2026-12-13 19:00 UTC"}}))
+    pd.DataFrame([{"variant": v, "seeds_done": 3, "last_timeout_step_mean": 2600.0,
+                   "last_timeout_step_ci_low": 2300.0, "last_timeout_step_ci_high": 3100.0,
+                   "wall_time_s_mean": w} for v, w in (("N=0", 90.0), ("N=5", 330.0))]).to_csv(
+        folder / "summary.csv", index=False)
+    pd.DataFrame([{"variant": "N=5", "algo": "dyna", "standing_share_mean": 0.02,
+                   "standing_share_ci_low": 0.01, "standing_share_ci_high": 0.03}]).to_csv(
+        folder / "standing.csv", index=False)
+    lines = report._ablations_section(tmp_path / "studies")
+    header = next(line for line in lines if line.startswith("| study |"))
+    rows = [line for line in lines if line.startswith("| planning_steps |")]
+    assert len(rows) == 2 and all(r.count("|") == header.count("|") for r in rows)
+    assert "| 2.0 % [1.0, 3.0] | 5.5 |" in rows[1]  # standing share, minutes per run
+    assert "| n/a | 1.5 |" in rows[0]  # N=0 not evaluated
+    assert "2.6 [2.3, 3.1]" in rows[1] and "abc1234" in rows[1]

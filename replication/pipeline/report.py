@@ -1317,7 +1317,7 @@ def _studies_section(results: Path) -> list[str]:
     A study is a ``data/results/<profile>-<hash>/`` folder that a run with ``--set`` or
     ``--agent`` wrote (``profile.json`` with ``custom`` true) and whose evaluation finished;
     its numbers are recomputed here from its own tables, and its provenance is the one its
-    own notebook 05 recorded.
+    own notebook 06 recorded.
     """
     studies = _studies(results)
     if not studies:
@@ -1346,6 +1346,10 @@ def _mean_ci(r: pd.Series, metric: str, digits: int = 0, scale: float = 1.0) -> 
     return f"{m / scale:.{digits}f}{ci}{part}"
 
 
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f}" if np.isfinite(seconds) else "n/a"
+
+
 def _ablations_section(folder: Path) -> list[str]:
     """The training studies of issue 13 (``data/results/studies/<study>/``), one table row
     per variant: what each study asks, its budget and commit, and the learning speed."""
@@ -1358,12 +1362,18 @@ def _ablations_section(folder: Path) -> list[str]:
              "Steps are real environment steps, with the mean over seeds and a 95 % bootstrap "
              "interval over seeds; \"timeout-free\" is the first episode end after which the "
              "10-episode mean reward never falls to -3000 again (A15), \"last timeout\" the "
-             "end of the last episode that timed out.", "",
+             "end of the last episode that timed out; \"stands past the drop\" the share of "
+             "the held-out evaluation steps with the platoon below 0.5 m/s past the lane drop "
+             "(B-standing in the studies), \"min per run\" the mean training wall time.", "",
              "| study | variant | seeds | timeout-free from (k steps) | last timeout (k steps) "
-             "| mean reward, first 20k | final reward | budget | run |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| mean reward, first 20k | final reward | stands past the drop | min per run "
+             "| budget | run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for path in found:
         summ = pd.read_csv(path)
+        st_path = path.parent / "standing.csv"
+        st = (pd.read_csv(st_path).set_index("variant")
+              if st_path.exists() and st_path.stat().st_size > 1 else pd.DataFrame())
         spec = json.loads((path.parent / "study.json").read_text())
         prov = spec.get("provenance", {})
         run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
@@ -1375,5 +1385,7 @@ def _ablations_section(folder: Path) -> list[str]:
                          f"{_mean_ci(r, 'timeout_free_step', 1, 1000.0)} | "
                          f"{_mean_ci(r, 'last_timeout_step', 1, 1000.0)} | "
                          f"{_mean_ci(r, 'early_reward')} | {_mean_ci(r, 'final_reward')} | "
+                         f"{_share(st.loc[r['variant']]) if r['variant'] in st.index else 'n/a'}"
+                         f" | {_minutes(r.get('wall_time_s_mean', np.nan))} | "
                          f"{budget} | {run} |")
     return lines
