@@ -15,8 +15,8 @@ from replication.core.state import StateLayout
 from replication.io import atomic_to_csv
 from replication.sim.env import PlatoonEnv
 
-__all__ = ["rollout", "record_episodes", "state_columns", "states_from_table", "window_rollout",
-           "episode_rows", "NETWORK_KEYS"]
+__all__ = ["rollout", "record_episodes", "record_missing", "state_columns", "states_from_table",
+           "window_rollout", "episode_rows", "NETWORK_KEYS"]
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
 """Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
@@ -103,17 +103,33 @@ def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: 
             raise ValueError(f"episodes must be warm-up indices in [0, {cfg.n_warmup_states - 1}]"
                              f", got {i}")
     folder.mkdir(parents=True, exist_ok=True)
+
+    def record(env: PlatoonEnv, i: int) -> pd.DataFrame:
+        df = rollout(env, policy, seed=i, warmup_index=i)
+        df.insert(0, "episode", i)
+        df.insert(0, "controller", name)
+        return df
+
+    return record_missing(cfg, episodes, lambda i: folder / pattern.format(name=name, i=i),
+                          record)
+
+
+def record_missing(cfg: EnvConfig, episodes: Sequence[int], path_of: Callable[[int], Path],
+                   record: Callable[[PlatoonEnv, int], pd.DataFrame]) -> list[Path]:
+    """``record(env, i)`` written atomically to ``path_of(i)`` for every episode whose file
+    does not exist yet; the environment is opened only if one is missing, and closed.
+
+    Returns:
+        The paths, one per episode, in order.
+    """
     paths = []
     env: PlatoonEnv | None = None
     try:
         for i in episodes:
-            path = folder / pattern.format(name=name, i=i)
+            path = path_of(i)
             if not path.exists():
                 env = env or PlatoonEnv(cfg)
-                df = rollout(env, policy, seed=i, warmup_index=i)
-                df.insert(0, "episode", i)
-                df.insert(0, "controller", name)
-                atomic_to_csv(df, path)
+                atomic_to_csv(record(env, i), path)
             paths.append(path)
     finally:
         if env is not None:

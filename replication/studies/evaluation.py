@@ -27,8 +27,8 @@ import pandas as pd
 from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, to_json
 from replication.core.reward import REWARD_KEYS, step_fuel
 from replication.core.state import StateLayout
-from replication.io import atomic_to_csv, atomic_write_text
-from replication.sim.rollout import episode_rows, states_from_table, window_rollout
+from replication.io import atomic_write_text
+from replication.sim.rollout import episode_rows, record_missing, states_from_table, window_rollout
 from replication.sim.scenario import data_dir
 from replication.studies.baseline import krauss_config
 from replication.studies.calibration import congestion_stats
@@ -185,22 +185,17 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
     env_cfg = krauss_config(cfg) if ctrl.kind == "krauss" else dataclasses.replace(
         cfg, platoon_control="agent")
     steps = round(ev.window / cfg.scenario.dt)
-    paths, loaded, env = [], {}, None
-    try:
-        for i in episodes:
-            path = folder / f"{ctrl.stem}-w{ev.window:g}-ep{i}.csv"
-            if not path.exists():
-                env = env or PlatoonEnv(env_cfg)
-                df = window_rollout(env, make_policy(ctrl, cfg, ev, i, loaded), steps, i,
-                                    seed=i, remove_platoon=ctrl.kind == "removed")
-                for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
-                    df.insert(k, col, value)
-                atomic_to_csv(df, path)
-            paths.append(path)
-    finally:
-        if env is not None:
-            env.close()
-    return paths
+    loaded: dict = {}
+
+    def record(env: PlatoonEnv, i: int) -> pd.DataFrame:
+        df = window_rollout(env, make_policy(ctrl, cfg, ev, i, loaded), steps, i, seed=i,
+                            remove_platoon=ctrl.kind == "removed")
+        for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
+            df.insert(k, col, value)
+        return df
+
+    return record_missing(env_cfg, episodes,
+                          lambda i: folder / f"{ctrl.stem}-w{ev.window:g}-ep{i}.csv", record)
 
 
 def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
