@@ -532,11 +532,13 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
         mean = s[f"{key}_mean"].to_numpy(dtype=float)
         lo = mean - s[f"{key}_ci_low"].to_numpy(dtype=float)
         hi = s[f"{key}_ci_high"].to_numpy(dtype=float) - mean
-        spread = float(np.ptp(pos)) / 8 if x and x in s.columns and len(pos) > 1 else 1.0
-        shift = pos + off * spread
+        # beside each other at every x (the x axis is symlog: the offset grows with x)
+        shift = pos + off * (0.3 + 0.3 * np.abs(pos)) if x and x in s.columns else pos + off
         ax_r.errorbar(shift, mean, yerr=np.vstack([lo, hi]), fmt=marker + "-" if x else marker,
                       capsize=3, lw=1.0, label=label)
     if x and x in s.columns:
+        ax_r.set_xscale("symlog", linthresh=1.0)  # N = 0, 1, 2, 5, 10, 20 evenly apart
+        ax_r.set_xticks(pos, [f"{v:g}" for v in pos])
         ax_r.set_xlabel(x)
     else:
         ax_r.set_xticks(pos, s["variant"].astype(str).tolist(), rotation=20, ha="right",
