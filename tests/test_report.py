@@ -221,6 +221,7 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     assert "replay_control runs" not in row.ours
     assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
     assert "by 9.0k real steps" in row.why
+    assert "lead of Dyna-Q over DQN" not in row.why  # no reward_density study here
 
 
 def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:
@@ -272,3 +273,11 @@ def test_ablations_section_rows_carry_standing_and_cost(tmp_path) -> None:
     assert "| 2.0 % [1.0, 3.0] | 5.5 |" in rows[1]  # standing share, minutes per run
     assert "| n/a | 1.5 |" in rows[0]  # N=0 not evaluated
     assert "2.6 [2.3, 3.1]" in rows[1] and "abc1234" in rows[1]
+
+
+def test_largest_gap_between_dyna_and_dqn() -> None:
+    rd = pd.DataFrame({"last_timeout_step_mean": [2600.0, 3700.0, 17400.0, 10200.0, 1000.0]},
+                      index=["dyna default", "dqn default", "dyna sparse", "dqn sparse",
+                             "dyna alone"])
+    assert report._largest_gap(rd) == "2.6k vs 3.7k (default)"  # DQN faster when sparse
+    assert report._largest_gap(rd.drop(["dyna default"])) == ""

@@ -610,10 +610,29 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -
     if never:
         parts.append("still timing out at the end of the budget: " + ", ".join(never))
     txt = "; ".join(parts)
+    gap = _largest_gap(found.get("reward_density"))
+    if gap:
+        txt += (f"; the largest lead of Dyna-Q over DQN under any reward here: {gap}, against "
+                f"the paper's ~20k for Dyna-Q and > 100k for DQN")
     if not holds:
         txt += ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not appear "
                 "under any of these choices")
     return txt
+
+
+def _largest_gap(rd: pd.DataFrame | None) -> str:
+    """``2.6k vs 3.7k (default)``: the reward under which DQN's mean last timeout exceeds
+    Dyna-Q's the most; empty if it does under none."""
+    if rd is None:
+        return ""
+    best, where = 0.0, ""
+    for v in rd.index:
+        if not v.startswith("dyna ") or f"dqn {v[5:]}" not in rd.index:
+            continue
+        a, b = (rd.loc[v, f"{STUDY_METRIC}_mean"], rd.loc[f"dqn {v[5:]}", f"{STUDY_METRIC}_mean"])
+        if np.isfinite(a) and np.isfinite(b) and b - a > best:
+            best, where = b - a, f"{a / 1000:.1f}k vs {b / 1000:.1f}k ({v[5:]})"
+    return where
 
 
 STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0")}
