@@ -25,4 +25,5 @@ dependencies:
       - eclipse-sumo==1.28.0
       - libsumo==1.28.0
       - sumolib==1.28.0
+      - stable-baselines3==2.9.2
       - -e .

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from replication.config import ConfigError
+from replication.config import ALGOS, ConfigError
 
 __all__ = ["main"]
 
@@ -162,7 +162,8 @@ def _add_baseline(sub: Any) -> None:
 
 def _add_train(sub: Any) -> None:
     p = sub.add_parser("train", help="train one agent (resumes an interrupted run)")
-    p.add_argument("--algo", choices=("dqn", "dyna"), default="dyna", help="algorithm")
+    p.add_argument("--algo", choices=ALGOS, default="dyna",
+                   help="algorithm (sb3_dqn: Stable-Baselines3's DQN, the peer)")
     p.add_argument("--seed", type=int, default=0, help="the run's seed")
     p.add_argument("--steps", type=_count, default=200_000, help="real environment steps")
     p.add_argument("--checkpoint-every", type=int, default=0,

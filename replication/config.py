@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
 
 __all__ = [
+    "ALGOS",
     "ConfigError",
     "ScenarioConfig",
     "RewardConfig",
@@ -671,12 +672,18 @@ class AgentConfig:
 # --------------------------------------------------------------------------------------
 
 
+ALGOS = ("dqn", "dyna", "sb3_dqn")
+"""Training algorithms: ours (:mod:`replication.agents.dqn`, :mod:`replication.agents.dyna`)
+and Stable-Baselines3's DQN as a peer (:mod:`replication.agents.peer`)."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run: (algorithm, environment, agent, seed, budget)."""
 
     algo: str = "dyna"
-    """``dqn`` or ``dyna`` (Dyna-Q with the macroscopic model)."""
+    """``dqn``, ``dyna`` (Dyna-Q with the macroscopic model) or ``sb3_dqn``
+    (Stable-Baselines3's DQN with the same hyperparameters, a peer implementation)."""
     total_steps: int = 200_000  # Sec. 4.4
     """Real environment steps of the run."""
     seed: int = 0
@@ -694,7 +701,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _normalise_all(self)
-        _check_choice("algo", self.algo, ("dqn", "dyna"))
+        _check_choice("algo", self.algo, ALGOS)
         _check_int("total_steps", self.total_steps, 1)
         _check_int("seed", self.seed, 0, 2**31 - 1)
         _check_int("checkpoint_every", self.checkpoint_every, 1)

@@ -200,7 +200,9 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
                                            ("N=10", 4000, 3500, 4500),
                                            ("N=2", 8500, 7000, 9500)]),
                        ("replay_control", [("replay N=5", 3100, 2600, 3600),
-                                           ("replay N=10", 9000, 8500, 9500)])):
+                                           ("replay N=10", 9000, 8500, 9500)]),
+                       ("peer_dqn", [("dqn", 3700, 3200, 4000),
+                                     ("sb3 dqn", 3900, 3300, 4500)])):
         (studies / name).mkdir(parents=True)
         summary(rows).to_csv(studies / name / "summary.csv", index=False)
     pd.DataFrame([{"x": "planning_steps", "metric": "last_timeout_step", "runs": 12,
@@ -216,7 +218,10 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     # every N of the study, in numeric order, grouped by claim; N = 2 has no replay control
     assert row.verdict == ("faster with planning (N = 5, 10), the model beyond more updates "
                            "(N = 10), more planning steps; not with planning (N = 2), the "
-                           "model beyond more updates (N = 5)")
+                           "model beyond more updates (N = 5), our DQN's code (against "
+                           "Stable-Baselines3's)")
+    assert "3.7k [3.2, 4.0] (3 seeds) vs 3.9k [3.3, 4.5] (3 seeds), not distinguishable" in (
+        row.ours)
     assert "(4 values of N, 12 runs): -0.60 [-0.80, -0.30], faster" in row.ours
     assert "replay_control runs" not in row.ours
     assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours

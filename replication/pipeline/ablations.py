@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.config import AgentConfig, ConfigError, TrainConfig, config_hash
+from replication.config import ALGOS, AgentConfig, ConfigError, TrainConfig, config_hash
 from replication.io import atomic_to_csv, atomic_write_json
 from replication.sim.scenario import data_dir
 
@@ -76,9 +76,11 @@ value runs with the override dropped (it is what the code does); a variant setti
 anything else is skipped with a message. Once AgentConfig has the field, it is passed on
 like any other."""
 
-COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 3.0, "dyna_per_planning_step": 1.8}
+COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 3.0, "dyna_per_planning_step": 1.8,
+                    "sb3_dqn": 6.0}
 """CPU cost of one real training step after learning starts, in ms, on this machine
-(one shared core; docs/studies.md): DQN 3.3 ms; Dyna-Q 3.0 ms + 1.8 ms per planning update.
+(one shared core; docs/studies.md): DQN 3.3 ms; Dyna-Q 3.0 ms + 1.8 ms per planning update;
+SB3's DQN (the peer) 6 ms, estimated from its update rate in docs/benchmarks.md.
 Measured by ``scripts/bench_study_cost.py`` (2000 steps each: DQN 3.26, Dyna-Q N = 0, 5, 20:
 2.85, 12.35, 37.99 ms), rounded up a little for the machine's 10-20 % variation."""
 
@@ -110,9 +112,9 @@ class Variant:
     def __post_init__(self) -> None:
         object.__setattr__(self, "agent", _pairs(self.agent))
         object.__setattr__(self, "env", _pairs(self.env))
-        if self.algo not in ("dqn", "dyna"):
-            raise ConfigError(f"variant {self.name!r}: algo must be 'dqn' or 'dyna', got "
-                              f"{self.algo!r}")
+        if self.algo not in ALGOS:
+            raise ConfigError(f"variant {self.name!r}: algo must be one of "
+                              f"{', '.join(map(repr, ALGOS))}, got {self.algo!r}")
         if not self.name or "/" in self.name:
             raise ConfigError(f"variant name must be non-empty without '/', got {self.name!r}")
 
@@ -266,6 +268,15 @@ STUDIES: dict[str, Study] = {
                                     f"fuel_mode={mode}")
                        for mode in ("network_mean", "platoon", "vehicles")
                        for algo in ("dqn", "dyna"))),
+    "peer_dqn": Study(
+        name="peer_dqn",
+        question="Is our DQN's speed our code's? Stable-Baselines3's DQN, a widely used "
+                 "implementation, with the same hyperparameters and the same warm-up states, "
+                 "beside ours. (issue 13, 'Why')",
+        variants=(Variant("dqn", "dqn", note="our DQN (replication.agents.dqn)"),
+                  Variant("sb3 dqn", "sb3_dqn",
+                          note="Stable-Baselines3's DQN (replication.agents.peer; Huber "
+                               "loss, A25)"))),
 }
 """The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
 profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""
@@ -374,21 +385,20 @@ def study_configs(study: str | Study, only: Iterable[str] | None = None
 
 def estimate_cost_s(cfg: TrainConfig) -> float:
     """Estimated CPU seconds of a run on this machine (:data:`COST_MS_PER_STEP`)."""
-    steps = cfg.total_steps
-    if cfg.algo == "dqn":
-        ms = COST_MS_PER_STEP["dqn"]
-    else:
-        ms = (COST_MS_PER_STEP["dyna_base"]
-              + COST_MS_PER_STEP["dyna_per_planning_step"] * cfg.agent.planning_steps)
-    return ms * steps / 1e3
+    return _ms_per_step(cfg.algo, cfg.agent.planning_steps) * cfg.total_steps / 1e3
+
+
+def _ms_per_step(algo: str, planning_steps: int) -> float:
+    if algo != "dyna":
+        return COST_MS_PER_STEP[algo]
+    return (COST_MS_PER_STEP["dyna_base"]
+            + COST_MS_PER_STEP["dyna_per_planning_step"] * planning_steps)
 
 
 def _variant_cost_s(study: Study, variant: Variant) -> float:
     """Estimated CPU seconds of one run of a variant, whether or not it can run yet."""
     n = dict(variant.agent).get("planning_steps", AgentConfig().planning_steps)
-    ms = (COST_MS_PER_STEP["dqn"] if variant.algo == "dqn" else
-          COST_MS_PER_STEP["dyna_base"] + COST_MS_PER_STEP["dyna_per_planning_step"] * n)
-    return ms * study.budget / 1e3
+    return _ms_per_step(variant.algo, n) * study.budget / 1e3
 
 
 def study_dir(study: str | Study) -> Path:

@@ -489,7 +489,7 @@ def _pair(df: pd.DataFrame | None, a: str, b: str) -> tuple[pd.Series, pd.Series
 def row_f4_studies(ctx: Context) -> Row | None:
     """F4 explained: which ingredient makes an agent stop timing out sooner (issue 13)."""
     found = {n: _study(ctx, n) for n in ("planning_steps", "replay_control", "planning_model",
-                                          "reward_density")}
+                                          "reward_density", "peer_dqn")}
     facts: list[str] = []
     holds: list[tuple[str, str]] = []
     fails: list[tuple[str, str]] = []
@@ -507,6 +507,9 @@ def row_f4_studies(ctx: Context) -> Row | None:
                "Kalman-updated model against persistence"),
               ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
                "dqn default", "Dyna-Q against DQN, default reward")]
+    pairs.append(("our DQN's code (against Stable-Baselines3's)", "", found["peer_dqn"],
+                  "dqn", "sb3 dqn", "our DQN against Stable-Baselines3's DQN with the same "
+                                    "hyperparameters and warm-up states (A25)"))
     for v, label in (("no_cell_bonus", "without the per-cell bonus"),
                      ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
                      ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
@@ -555,7 +558,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
                     "than the one without, the 95 % intervals over seeds not overlapping; more "
                     "updates hold if the 95 % interval of the rank correlation of the last "
                     "timeout with N is below 0",
-               rests_on="A4, A5, A21, A24, docs/studies.md", figure="",
+               rests_on="A4, A5, A21, A24, A25, docs/studies.md", figure="",
                why=_f4_why(found, bool(holds), steps))
 
 
@@ -635,9 +638,10 @@ def _largest_gap(rd: pd.DataFrame | None) -> str:
     return where
 
 
-STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0")}
+STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0"), "peer_dqn": ("peer_dqn", "dqn")}
 """The variant a study's standing shares are compared with when it is not the study's first
-variant of the same algorithm: replayed updates against no extra updates at all."""
+variant of the same algorithm: replayed updates against no extra updates at all; the peer
+DQN against ours."""
 
 
 def _share(r: pd.Series) -> str:
@@ -650,6 +654,8 @@ def _standing_reference(tables: dict[str, pd.DataFrame], study: str, r: pd.Serie
     """(name, row) of the variant ``r`` is compared with, None if it is the reference."""
     if study in STANDING_REFERENCE:
         other, variant = STANDING_REFERENCE[study]
+        if other == study and r["variant"] == variant:
+            return None
         t = tables.get(other)
         hit = t[t["variant"] == variant] if t is not None else pd.DataFrame()
         return (f"{other} {variant}", hit.iloc[0]) if len(hit) else None
@@ -691,7 +697,7 @@ def row_standing_studies(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="a variant stands more (less) if its 95 % interval over seeds lies above "
                     "(below) that of its study's first variant of the same algorithm (for "
-                    "replay_control: planning_steps N=0)",
+                    "replay_control: planning_steps N=0; for peer_dqn: our DQN)",
                rests_on="A19, docs/studies.md",
                why=_standing_why(ctx, top))
 

@@ -232,6 +232,10 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
     with run_lock(run_dir):
         if (run_dir / "done.json").exists():  # finished by the lock's previous holder
             return _reuse(run_dir, cfg)
+        if cfg.algo == "sb3_dqn":  # the peer implementation drives its own loop
+            from replication.training.peer import train_peer
+
+            return train_peer(cfg, run_dir, env_fn, progress)
         return _train(cfg, run_dir, env_fn, model_fn, progress)
 
 
@@ -368,6 +372,12 @@ def _finish(cfg: TrainConfig, agent: Any, run_dir: Path, step: int, episode: int
         # the Kalman-estimated V and R at the end of training, for the model validation
         with atomic_path(run_dir / "model_params.npz") as tmp:
             np.savez(tmp, **{k: np.asarray(v) for k, v in model.params().items()})
+    _finish_files(cfg, run_dir, step, episode, wall)
+
+
+def _finish_files(cfg: TrainConfig, run_dir: Path, step: int, episode: int,
+                  wall: float) -> None:
+    """Once the policy is written: the manifest and ``done.json``; drop the checkpoint."""
     done = json.dumps({"steps": step, "episodes": episode, "wall_time": wall,
                        "config_hash": config_hash(cfg)}, indent=2)
     # the manifest records done.json before it is written: done.json marks a complete folder
