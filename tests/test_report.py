@@ -227,6 +227,8 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
     assert "by 9.0k real steps" in row.why
     assert "lead of Dyna-Q over DQN" not in row.why  # no reward_density study here
+    assert "Stable-Baselines3's DQN with the same hyperparameters has its last timeout at " \
+           "3.9k [3.3, 4.5] (3 seeds)" in row.why
 
 
 def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:

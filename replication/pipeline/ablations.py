@@ -77,10 +77,10 @@ anything else is skipped with a message. Once AgentConfig has the field, it is p
 like any other."""
 
 COST_MS_PER_STEP = {"dqn": 3.3, "dyna_base": 3.0, "dyna_per_planning_step": 1.8,
-                    "sb3_dqn": 6.0}
+                    "sb3_dqn": 4.0}
 """CPU cost of one real training step after learning starts, in ms, on this machine
 (one shared core; docs/studies.md): DQN 3.3 ms; Dyna-Q 3.0 ms + 1.8 ms per planning update;
-SB3's DQN (the peer) 6 ms, estimated from its update rate in docs/benchmarks.md.
+SB3's DQN (the peer) 4 ms, its committed runs' wall time beside another training process.
 Measured by ``scripts/bench_study_cost.py`` (2000 steps each: DQN 3.26, Dyna-Q N = 0, 5, 20:
 2.85, 12.35, 37.99 ms), rounded up a little for the machine's 10-20 % variation."""
 

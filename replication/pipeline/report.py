@@ -613,6 +613,14 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -
     if never:
         parts.append("still timing out at the end of the budget: " + ", ".join(never))
     txt = "; ".join(parts)
+    peer = found.get("peer_dqn")
+    if peer is not None and "sb3 dqn" in peer.index:
+        r = peer.loc["sb3 dqn"]
+        m = r[f"{STUDY_METRIC}_mean"]
+        if np.isfinite(m) and m < STUDY_NEVER * budget:
+            txt += (f"; Stable-Baselines3's DQN with the same hyperparameters has its last "
+                    f"timeout at {_speed(r)}: a DQN still unstable at 100k is a property of "
+                    f"neither implementation on this road")
     gap = _largest_gap(found.get("reward_density"))
     if gap:
         txt += (f"; the largest lead of Dyna-Q over DQN under any reward here: {gap}, against "
