@@ -493,28 +493,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
     facts: list[str] = []
     holds: list[tuple[str, str]] = []
     fails: list[tuple[str, str]] = []
-    both = _merge(found["planning_steps"], found["replay_control"])
-    pairs = []
-    for n in _planning_ns(found["planning_steps"]):
-        pairs += [("planning", f"N = {n}", found["planning_steps"], f"N={n}", "N=0",
-                   f"Dyna-Q N = {n} against N = 0 (planning against none)"),
-                  ("the model beyond more updates", f"N = {n}", both, f"N={n}",
-                   f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
-                                    f"updates on replayed real transitions")]
-    pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
-               "Kalman-updated model against the untrained one"),
-              ("a model at all", "", found["planning_model"], "kalman", "persistence",
-               "Kalman-updated model against persistence"),
-              ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
-               "dqn default", "Dyna-Q against DQN, default reward")]
-    pairs.append(("our DQN's code (against Stable-Baselines3's)", "", found["peer_dqn"],
-                  "dqn", "sb3 dqn", "our DQN against Stable-Baselines3's DQN with the same "
-                                    "hyperparameters and warm-up states (A25)"))
-    for v, label in (("no_cell_bonus", "without the per-cell bonus"),
-                     ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
-                     ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
-        pairs.append((f"Dyna-Q {label}", "", found["reward_density"], f"dyna {v}", f"dqn {v}",
-                      f"Dyna-Q against DQN {label}"))
+    pairs = _f4_pairs(found)
     for claim, where, df, a, b, label in pairs:
         ab = _pair(df, a, b)
         if ab is None:
@@ -560,6 +539,33 @@ def row_f4_studies(ctx: Context) -> Row | None:
                     "timeout with N is below 0",
                rests_on="A4, A5, A21, A24, A25, docs/studies.md", figure="",
                why=_f4_why(found, bool(holds), steps))
+
+
+def _f4_pairs(found: dict[str, pd.DataFrame | None]) -> list[tuple]:
+    """(claim, where, summary, variant with, variant without, label) of every comparison."""
+    both = _merge(found["planning_steps"], found["replay_control"])
+    pairs = []
+    for n in _planning_ns(found["planning_steps"]):
+        pairs += [("planning", f"N = {n}", found["planning_steps"], f"N={n}", "N=0",
+                   f"Dyna-Q N = {n} against N = 0 (planning against none)"),
+                  ("the model beyond more updates", f"N = {n}", both, f"N={n}",
+                   f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
+                                    f"updates on replayed real transitions")]
+    pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
+               "Kalman-updated model against the untrained one"),
+              ("a model at all", "", found["planning_model"], "kalman", "persistence",
+               "Kalman-updated model against persistence"),
+              ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
+               "dqn default", "Dyna-Q against DQN, default reward")]
+    pairs.append(("our DQN's code (against Stable-Baselines3's)", "", found["peer_dqn"],
+                  "dqn", "sb3 dqn", "our DQN against Stable-Baselines3's DQN with the same "
+                                    "hyperparameters and warm-up states (A25)"))
+    for v, label in (("no_cell_bonus", "without the per-cell bonus"),
+                     ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
+                     ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
+        pairs.append((f"Dyna-Q {label}", "", found["reward_density"], f"dyna {v}", f"dqn {v}",
+                      f"Dyna-Q against DQN {label}"))
+    return pairs
 
 
 def _trend(ctx: Context, name: str) -> pd.Series | None:

@@ -60,9 +60,30 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
         ImportError: ``backend="ray"`` without Ray installed.
         RuntimeError: some runs failed (after all the others finished).
     """
+    cfgs = list(cfgs)
+    dirs = _checked_dirs(cfgs, n_workers, backend, ray_address, run_dirs)
+    if not cfgs:
+        return []
+    n = n_workers if n_workers is not None else min(len(cfgs), os.cpu_count() or 1)
+    jobs = [(c, str(d), env_fn, model_fn) for c, d in zip(cfgs, dirs, strict=True)]
+
+    if backend == "process":
+        results = _run_processes(jobs, n)
+    else:
+        results = _run_ray(jobs, n, ray_address)
+    failed = [(str(d), e) for d, e in zip(dirs, results, strict=True)
+              if isinstance(e, BaseException)]
+    if failed:
+        lines = "\n".join(f"  {d}: {type(e).__name__}: {e}" for d, e in failed)
+        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed:\n{lines}") from failed[0][1]
+    return [Path(r) for r in results]
+
+
+def _checked_dirs(cfgs: list[TrainConfig], n_workers: int | None, backend: str,
+                  ray_address: str | None, run_dirs: list[Path] | None) -> list[Path]:
+    """The run folders, once every argument of :func:`run_many` is checked."""
     from replication.training.train import default_run_dir
 
-    cfgs = list(cfgs)
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}; "
                          f"got {backend!r}")
@@ -84,21 +105,7 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
     dup = sorted({str(d) for d in resolved if resolved.count(d) > 1})
     if dup:
         raise ValueError(f"cfgs/run_dirs give the same run folder more than once: {dup}")
-    if not cfgs:
-        return []
-    n = n_workers if n_workers is not None else min(len(cfgs), os.cpu_count() or 1)
-    jobs = [(c, str(d), env_fn, model_fn) for c, d in zip(cfgs, dirs, strict=True)]
-
-    if backend == "process":
-        results = _run_processes(jobs, n)
-    else:
-        results = _run_ray(jobs, n, ray_address)
-    failed = [(str(d), e) for d, e in zip(dirs, results, strict=True)
-              if isinstance(e, BaseException)]
-    if failed:
-        lines = "\n".join(f"  {d}: {type(e).__name__}: {e}" for d, e in failed)
-        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed:\n{lines}") from failed[0][1]
-    return [Path(r) for r in results]
+    return dirs
 
 
 def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
