@@ -234,7 +234,8 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
 def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:
     def table(rows):
         return pd.DataFrame([{"variant": v, "algo": a, "standing_share_mean": m,
-                              "standing_share_ci_low": lo, "standing_share_ci_high": hi}
+                              "standing_share_ci_low": lo, "standing_share_ci_high": hi,
+                              "arrived_mean": 0.5 if v == "dyna platoon" else 1.0}
                              for v, a, m, lo, hi in rows])
 
     studies = tmp_path / "studies"
@@ -244,7 +245,9 @@ def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path
                        ("fuel_mode", [("dqn network_mean", "dqn", 0.3, 0.2, 0.4),
                                       ("dyna network_mean", "dyna", 0.0, 0.0, 0.0),
                                       ("dqn platoon", "dqn", 0.05, 0.0, 0.1),
-                                      ("dyna platoon", "dyna", 0.0, 0.0, 0.0)])):
+                                      ("dyna platoon", "dyna", 0.0, 0.0, 0.0),
+                                      # disjoint, but less than a percentage point apart
+                                      ("dyna vehicles", "dyna", 0.005, 0.004, 0.006)])):
         (studies / name).mkdir(parents=True)
         table(rows).to_csv(studies / name / "standing.csv", index=False)
     results = tmp_path / "paper"
@@ -256,6 +259,8 @@ def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path
                            "0.0 % [0.0, 1.0]); stands less: fuel_mode dqn platoon (5.0 % "
                            "[0.0, 10.0] against dqn network_mean 30.0 % [20.0, 40.0])")
     assert row.why.startswith("the most any study variant stands is 30.0 %")
+    assert "where not all do (a policy that times out instead of standing): fuel_mode dyna " \
+           "platoon 50 %" in row.why
     (tmp_path / "empty" / "paper").mkdir(parents=True)  # no studies beside these results
     assert report.row_standing_studies(_ctx(tmp_path / "empty" / "paper", "paper")) is None
 

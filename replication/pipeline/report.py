@@ -658,6 +658,11 @@ variant of the same algorithm: replayed updates against no extra updates at all;
 DQN against ours."""
 
 
+STANDING_MIN_DIFF = 0.01
+"""The smallest difference of mean standing shares (1 percentage point of the steps) that
+B-standing in the studies calls more or less standing, beside disjoint intervals."""
+
+
 def _share(r: pd.Series) -> str:
     return (f"{100 * r['standing_share_mean']:.1f} % [{100 * r['standing_share_ci_low']:.1f}, "
             f"{100 * r['standing_share_ci_high']:.1f}]")
@@ -694,12 +699,14 @@ def row_standing_studies(ctx: Context) -> Row | None:
             ref = _standing_reference(tables, study, r)
             if ref is None:
                 continue
-            if r["standing_share_ci_low"] > ref[1]["standing_share_ci_high"]:
-                more.append(f"{study} {r['variant']} ({_share(r)} against {ref[0]} "
-                            f"{_share(ref[1])})")
-            elif r["standing_share_ci_high"] < ref[1]["standing_share_ci_low"]:
-                fewer.append(f"{study} {r['variant']} ({_share(r)} against {ref[0]} "
-                             f"{_share(ref[1])})")
+            diff = r["standing_share_mean"] - ref[1]["standing_share_mean"]
+            text = f"{study} {r['variant']} ({_share(r)} against {ref[0]} {_share(ref[1])})"
+            if (r["standing_share_ci_low"] > ref[1]["standing_share_ci_high"]
+                    and diff >= STANDING_MIN_DIFF):
+                more.append(text)
+            elif (r["standing_share_ci_high"] < ref[1]["standing_share_ci_low"]
+                  and -diff >= STANDING_MIN_DIFF):
+                fewer.append(text)
     if not parts:
         return None
     verdict = "; ".join(([f"stands more: {', '.join(more)}"] if more else [])
@@ -709,16 +716,25 @@ def row_standing_studies(ctx: Context) -> Row | None:
                ours="share of the evaluation steps with the platoon below 0.5 m/s past the lane "
                     "drop, held-out states, mean [95 % CI over seeds]: " + "; ".join(parts),
                verdict=verdict,
-               rule="a variant stands more (less) if its 95 % interval over seeds lies above "
-                    "(below) that of its study's first variant of the same algorithm (for "
-                    "replay_control: planning_steps N=0; for peer_dqn: our DQN)",
+               rule=f"a variant stands more (less) if its 95 % interval over seeds lies above "
+                    f"(below) that of its study's first variant of the same algorithm (for "
+                    f"replay_control: planning_steps N=0; for peer_dqn: our DQN) and the means "
+                    f"differ by at least {100 * STANDING_MIN_DIFF:g} percentage point(s)",
                rests_on="A19, docs/studies.md",
-               why=_standing_why(ctx, top))
+               why=_standing_why(ctx, top, tables))
 
 
-def _standing_why(ctx: Context, top: tuple[str, pd.Series]) -> str:
-    """The most any study variant stands, beside the profile's own Dyna-Q policies."""
+def _standing_why(ctx: Context, top: tuple[str, pd.Series],
+                  tables: dict[str, pd.DataFrame]) -> str:
+    """The most any study variant stands, the variants whose policies do not always arrive
+    on the held-out states, beside the profile's own Dyna-Q policies."""
     txt = f"the most any study variant stands is {_share(top[1])} ({top[0]})"
+    short = [f"{study} {r['variant']} {100 * r['arrived_mean']:.0f} %"
+             for study, st in tables.items() if "arrived_mean" in st.columns
+             for _, r in st.iterrows() if r["arrived_mean"] < 1.0]
+    if short:
+        txt += ("; held-out episodes that arrive, where not all do (a policy that times out "
+                "instead of standing): " + ", ".join(short))
     dy = ctx.method("evaluation_summary", "dyna") if ctx.has("evaluation_summary") else None
     if _finite(dy, "stand_two_mean") and _finite(dy, "steps_mean") and dy["steps_mean"] > 0:
         txt += (f"; this profile's Dyna-Q policies ({ctx.profile.train_steps / 1000:.0f}k "
