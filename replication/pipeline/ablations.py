@@ -607,16 +607,12 @@ TREND_COLUMNS = ["x", "metric", "runs", "levels", "rho", "ci_low", "ci_high"]
 distinct x values, Spearman's rank correlation and its 95 % bootstrap interval."""
 
 
-def _ranks(a: np.ndarray) -> np.ndarray:
-    """1-based ranks, ties given their average rank, shape of ``a`` (1-d)."""
-    _, inv, counts = np.unique(a, return_inverse=True, return_counts=True)
-    end = np.cumsum(counts)
-    return ((end - counts + 1 + end) / 2.0)[inv]
+def _spearman(rx: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of ranks ``rx`` with ``y`` (average ranks for ties,
+    ``scipy.stats.rankdata``); nan if either is constant."""
+    from scipy.stats import rankdata
 
-
-def _spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation (average ranks for ties); nan if either is constant."""
-    rx, ry = _ranks(x), _ranks(y)
+    ry = rankdata(y)
     if rx.std() == 0 or ry.std() == 0:
         return math.nan
     return float(np.corrcoef(rx, ry)[0, 1])
@@ -644,13 +640,17 @@ def rank_trend(per_run: pd.DataFrame, x: str, metric: str = "last_timeout_step",
            "rho": math.nan, "ci_low": math.nan, "ci_high": math.nan}
     if len(levels) < 3:
         return row
-    row["rho"] = _spearman(d[x].to_numpy(), d[metric].to_numpy())
+    from scipy.stats import rankdata
+
+    row["rho"] = _spearman(rankdata(d[x].to_numpy()), d[metric].to_numpy())
     groups = [d.loc[d[x] == v, metric].to_numpy() for v in levels]
+    # the resampled design keeps every level's size, so its x ranks are fixed
+    rx = rankdata(np.repeat(levels, [g.size for g in groups]))
     rng = np.random.default_rng(seed)
     boots = np.empty(n_boot)
     for b in range(n_boot):
         ys = [g[rng.integers(0, g.size, g.size)] for g in groups]
-        boots[b] = _spearman(np.repeat(levels, [g.size for g in groups]), np.concatenate(ys))
+        boots[b] = _spearman(rx, np.concatenate(ys))
     boots = boots[np.isfinite(boots)]
     if boots.size:
         row["ci_low"], row["ci_high"] = (float(np.quantile(boots, 0.025)),
