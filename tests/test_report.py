@@ -278,7 +278,9 @@ def test_ablations_section_rows_carry_standing_and_cost(tmp_path) -> None:
     pd.DataFrame([{"variant": "N=5", "algo": "dyna", "standing_share_mean": 0.02,
                    "standing_share_ci_low": 0.01, "standing_share_ci_high": 0.03}]).to_csv(
         folder / "standing.csv", index=False)
-    lines = report._ablations_section(tmp_path / "studies")
+    ctx = _ctx(tmp_path / "results", "paper")
+    assert ctx.art.studies == tmp_path / "studies"
+    lines = report._ablations_section(tmp_path / "studies", report.study_standing(ctx))
     header = next(line for line in lines if line.startswith("| study |"))
     rows = [line for line in lines if line.startswith("| planning_steps |")]
     assert len(rows) == 2 and all(r.count("|") == header.count("|") for r in rows)

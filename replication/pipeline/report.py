@@ -100,11 +100,13 @@ class Context:
         profile: the profile the results come from.
         art: where its tables and figures are.
         tables: tables already read (or given, in tests), by name.
+        standing: the studies' standing tables by study, once read (:func:`study_standing`).
     """
 
     profile: Profile
     art: Artifacts
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    standing: dict[str, pd.DataFrame] | None = None
 
     def read(self, name: str, **fmt: str) -> pd.DataFrame:
         """Table ``name`` (raises :class:`MissingArtifact` naming it if it does not exist)."""
@@ -683,13 +685,20 @@ def _standing_reference(tables: dict[str, pd.DataFrame], study: str, r: pd.Serie
     return None if first["variant"] == r["variant"] else (first["variant"], first)
 
 
+def study_standing(ctx: Context) -> dict[str, pd.DataFrame]:
+    """Each study's ``standing.csv`` (non-empty ones), by study name, read once per report."""
+    if ctx.standing is None:
+        folder = ctx.art.studies
+        paths = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
+        ctx.standing = {p.parent.name: pd.read_csv(p) for p in paths if p.stat().st_size > 1}
+    return ctx.standing
+
+
 def row_standing_studies(ctx: Context) -> Row | None:
     """B-standing in the studies: the share of steps each trained policy of the ablation
     studies stands past the lane drop, by variant, each against its study's reference
     (issue 13 item 6)."""
-    folder = ctx.art.studies
-    paths = sorted(folder.glob("*/standing.csv")) if folder.exists() else []
-    tables = {p.parent.name: pd.read_csv(p) for p in paths if p.stat().st_size > 1}
+    tables = study_standing(ctx)
     parts, more, fewer, top = [], [], [], None
     for study, st in tables.items():
         for _, r in st.iterrows():
@@ -1318,7 +1327,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     prov = _provenance(ctx, wall_time_s)
     lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)
     lines += _studies_section(Path(results))
-    lines += _ablations_section(ctx.art.studies)
+    lines += _ablations_section(ctx.art.studies, study_standing(ctx))
     notes = Path(results) / "notes.json"
     if notes.exists():
         lines += ["", "## Notes", ""] + [f"- {n}" for n in json.loads(notes.read_text())]
@@ -1405,9 +1414,14 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f}" if np.isfinite(seconds) else "n/a"
 
 
-def _ablations_section(folder: Path) -> list[str]:
+def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame]) -> list[str]:
     """The training studies of issue 13 (``data/results/studies/<study>/``), one table row
-    per variant: what each study asks, its budget and commit, and the learning speed."""
+    per variant: what each study asks, its budget and commit, and the learning speed.
+
+    Args:
+        folder: the studies folder.
+        standing: each study's standing table (:func:`study_standing`), by study name.
+    """
     found = sorted(folder.glob("*/summary.csv")) if folder.exists() else []
     if not found:
         return []
@@ -1426,9 +1440,8 @@ def _ablations_section(folder: Path) -> list[str]:
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for path in found:
         summ = pd.read_csv(path)
-        st_path = path.parent / "standing.csv"
-        st = (pd.read_csv(st_path).set_index("variant")
-              if st_path.exists() and st_path.stat().st_size > 1 else pd.DataFrame())
+        st = (standing[path.parent.name].set_index("variant")
+              if path.parent.name in standing else pd.DataFrame())
         spec = json.loads((path.parent / "study.json").read_text())
         prov = spec.get("provenance", {})
         run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"

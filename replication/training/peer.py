@@ -111,12 +111,10 @@ def train_peer(cfg: TrainConfig, run_dir: Path, env_fn: Callable[[Any], Any] | N
         model.learn(total_timesteps=cfg.total_steps, progress_bar=False)
     finally:
         log.close()
-    for name in ("q_net", "q_net_target"):
-        for pname, param in getattr(model, name).named_parameters():
-            if not bool(param.detach().isfinite().all()):
-                raise tr.TrainingDiverged(f"training diverged: parameter {name}.{pname} of "
-                                          f"SB3's DQN is not finite; {run_dir} is not marked "
-                                          f"finished")
+    bad = tr.nonfinite_parameter(model, ("q_net", "q_net_target"))
+    if bad is not None:
+        raise tr.TrainingDiverged(f"training diverged: {bad} in SB3's DQN; {run_dir} is not "
+                                  f"marked finished")
     export_policy(model, np.asarray(low), np.asarray(high), cfg.agent, run_dir / "policy.pt")
     tr._finish_files(cfg, run_dir, log.steps, log.episode, time.perf_counter() - log.t0)
     return run_dir

@@ -90,16 +90,9 @@ class TrainingDiverged(RuntimeError):
 
 def _check_finite(agent: Any, loss: float, step: int, episode: int, run_dir: Path) -> None:
     """Raise :class:`TrainingDiverged` on an infinite loss or a non-finite parameter."""
-    bad = None
-    if math.isinf(loss):
-        bad = f"the TD loss is {loss}"
-    for name in ("q_net", "target_net"):
-        net = getattr(agent, name, None)
-        if bad is None and net is not None and hasattr(net, "named_parameters"):
-            for pname, param in net.named_parameters():
-                if not bool(param.detach().isfinite().all()):
-                    bad = f"parameter {name}.{pname} is not finite"
-                    break
+    bad = f"the TD loss is {loss}" if math.isinf(loss) else None
+    if bad is None:
+        bad = nonfinite_parameter(agent, ("q_net", "target_net"))
     model = getattr(agent, "model", None)
     if bad is None and model is not None and hasattr(model, "params"):
         for pname, value in model.params().items():
@@ -112,6 +105,26 @@ def _check_finite(agent: Any, loss: float, step: int, episode: int, run_dir: Pat
             f"{run_dir} is not marked finished and its last checkpoint is kept; a smaller "
             f"learning rate (--agent lr=...) or gradient clip (--agent grad_clip=...) is a "
             f"new run")
+
+
+def nonfinite_parameter(owner: Any, names: tuple[str, ...]) -> str | None:
+    """``"parameter NET.P is not finite"`` for the first such parameter of the named nets.
+
+    Args:
+        owner: object whose attributes ``names`` are torch modules (missing ones skipped).
+        names: attribute names of the networks to check, in order.
+
+    Returns:
+        The message for the first non-finite parameter, or None when all are finite.
+    """
+    for name in names:
+        net = getattr(owner, name, None)
+        if net is None or not hasattr(net, "named_parameters"):
+            continue
+        for pname, param in net.named_parameters():
+            if not bool(param.detach().isfinite().all()):
+                return f"parameter {name}.{pname} is not finite"
+    return None
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
