@@ -289,6 +289,13 @@ def test_ablations_section_rows_carry_standing_and_cost(tmp_path) -> None:
     assert "2.6 [2.3, 3.1]" in rows[1] and "abc1234" in rows[1]
 
 
+def test_timeout_free_is_na_where_the_line_does_not_mark_timeouts() -> None:
+    r = pd.Series({"timeout_free_step_mean": float("nan"), "seeds_done": 3})
+    assert report._mean_ci(r, "timeout_free_step", 1, 1000.0) == "never"
+    unmarked = pd.Series({**r.to_dict(), "timeout_line_marks": False})
+    assert report._mean_ci(unmarked, "timeout_free_step", 1, 1000.0) == "n/a"
+
+
 def test_largest_gap_between_dyna_and_dqn() -> None:
     rd = pd.DataFrame({"last_timeout_step_mean": [2600.0, 3700.0, 17400.0, 10200.0, 1000.0]},
                       index=["dyna default", "dqn default", "dyna sparse", "dqn sparse",

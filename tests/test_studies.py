@@ -137,6 +137,7 @@ def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
     assert row["last_timeout_step_mean"] == pytest.approx((700 + 800) / 2)
     assert row["last_timeout_step_ci_low"] >= 700 and row["last_timeout_step_ci_high"] <= 800
     assert row["seeds_done"] == 2 and row["last_timeout_step_n"] == 2
+    assert per_run["timeout_line_marks"].all() and summary["timeout_line_marks"].all()
     info = json.loads((out / "study.json").read_text())
     assert [r["done"] for r in info["runs"]] == [True] * 4
     assert all(r["run_dir"].startswith("runs/") for r in info["runs"])

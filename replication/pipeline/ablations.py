@@ -504,7 +504,8 @@ def bootstrap_ci(values: Sequence[float], level: float = 0.95, n_boot: int = 10_
 
 
 RUN_COLUMNS = ["variant", "algo", "seed", "run", "planning_steps", "episodes", "steps",
-               "timeout_free_step", "last_timeout_step", "timeouts", "early_reward",
+               "timeout_free_step", "timeout_line_marks", "last_timeout_step", "timeouts",
+               "early_reward",
                "early_timeout_share", "final_reward", "final_timeout_share", "final_fuel",
                "final_length", "wall_time_s"]
 """Columns of a study's ``runs.csv`` (see :func:`run_metrics`)."""
@@ -520,8 +521,10 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
 
     - ``timeout_free_step``: :func:`replication.studies.analysis.timeout_free_step` (the step from
       which the 10-episode rolling mean reward stays above -3000, the report's F4
-      definition); nan for a run whose timeout penalty is not the default 3000 (the reward
-      line then does not mark timeouts) or that never gets there;
+      definition); nan for a run that never gets there or whose rewards the line does not
+      split into timeouts and arrivals (a smaller timeout penalty, ``fuel_mode="vehicles"``);
+    - ``timeout_line_marks``: :func:`replication.studies.analysis.line_marks_timeouts`, whether
+      it does;
     - ``last_timeout_step``: the real step at the end of the last episode that timed out
       (0 if none did): from there on every episode arrives, whatever the reward;
     - ``timeouts``: number of timed-out episodes;
@@ -529,19 +532,19 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
       tenth of the episodes (reward, timeout share, fuel, length in steps);
     - ``wall_time_s``: the run's training wall time (``done.json``).
     """
-    from replication.studies.analysis import timeout_free_step
+    from replication.studies.analysis import line_marks_timeouts, timeout_free_step
     from replication.training.train import load_metrics
 
     run_dir = Path(run_dir)
     m = load_metrics(run_dir)
-    cfg = json.loads((run_dir / "config.json").read_text())
     done = json.loads((run_dir / "done.json").read_text())
     tail = m.tail(max(1, len(m) // 10))
     early = m[m["step"] <= early_steps]
     timed_out = m["timed_out"].astype(bool)
-    default_penalty = float(cfg["env"]["reward"]["timeout_base"]) == 3000.0
+    marks = line_marks_timeouts(m)
     return {"run": run_dir.name, "episodes": len(m), "steps": int(done["steps"]),
-            "timeout_free_step": timeout_free_step(m) if default_penalty else math.nan,
+            "timeout_free_step": timeout_free_step(m) if marks else math.nan,
+            "timeout_line_marks": marks,
             "last_timeout_step": float(m.loc[timed_out, "step"].max()) if timed_out.any()
             else 0.0,
             "timeouts": int(timed_out.sum()),
@@ -771,7 +774,8 @@ def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
             if v.algo == "dyna" else 0,
             "overrides": json.dumps({"agent": agent, "env": dict(v.env)}, sort_keys=True),
             "seeds_done": len(sub), "seeds_skipped": sum(r.cfg is None for r in vr),
-            "note": v.note}
+            "note": v.note,
+            "timeout_line_marks": bool(sub["timeout_line_marks"].astype(bool).all())}
         for key in SUMMARY_METRICS:
             mean, lo, hi = bootstrap_ci(sub[key].to_list())
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi,

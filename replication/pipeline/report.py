@@ -1398,6 +1398,8 @@ def _studies_section(results: Path) -> list[str]:
 
 
 def _mean_ci(r: pd.Series, metric: str, digits: int = 0, scale: float = 1.0) -> str:
+    if metric == "timeout_free_step" and not bool(r.get("timeout_line_marks", True)):
+        return "n/a"  # the -3000 line does not split this variant's timeouts from arrivals
     m = r.get(f"{metric}_mean", float("nan"))
     if not np.isfinite(m):
         return "never" if metric.endswith("step") else "n/a"
@@ -1430,7 +1432,8 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame]) -> list[
              "(`python -m replication study NAME`, docs/studies.md); finished runs are reused. "
              "Steps are real environment steps, with the mean over seeds and a 95 % bootstrap "
              "interval over seeds; \"timeout-free\" is the first episode end after which the "
-             "10-episode mean reward never falls to -3000 again (A15), \"last timeout\" the "
+             "10-episode mean reward never falls to -3000 again (A15; n/a where that line does "
+             "not split the variant's timed-out episodes from its arrivals), \"last timeout\" the "
              "end of the last episode that timed out; \"stands past the drop\" the share of "
              "the held-out evaluation steps with the platoon below 0.5 m/s past the lane drop "
              "(B-standing in the studies), \"min per run\" the mean training wall time.", "",

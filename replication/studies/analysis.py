@@ -7,7 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["learning_curve", "curves_over_seeds", "timeout_free_step", "TIMEOUT_LINE"]
+__all__ = ["learning_curve", "curves_over_seeds", "timeout_free_step", "line_marks_timeouts",
+           "TIMEOUT_LINE"]
 
 TIMEOUT_LINE = -3000.0
 """Sec. 4.4: episode rewards below -3000 mean the platoon timed out."""
@@ -54,6 +55,23 @@ def curves_over_seeds(runs: Sequence[pd.DataFrame], total_steps: int, points: in
                              "min": np.nanmin(curves, axis=0),
                              "max": np.nanmax(curves, axis=0),
                              "n": np.isfinite(curves).sum(axis=0)})
+
+
+def line_marks_timeouts(metrics: pd.DataFrame, line: float = TIMEOUT_LINE) -> bool:
+    """Whether the reward ``line`` tells this run's timeouts from its arrivals.
+
+    True when every timed-out episode's reward is at or below ``line`` and every arriving
+    episode's reward above it (Sec. 4.4's reading of Fig. 4). A smaller timeout penalty
+    puts timeouts above the line; ``fuel_mode="vehicles"`` puts arrivals below it; then
+    :func:`timeout_free_step` measures the reward's scale, not timeouts.
+
+    Args:
+        metrics: one row per episode with columns ``reward`` and ``timed_out``.
+        line: the reward line.
+    """
+    timed_out = metrics["timed_out"].astype(bool).to_numpy()
+    reward = metrics["reward"].to_numpy(dtype=float)
+    return bool(np.all(reward[timed_out] <= line) and np.all(reward[~timed_out] > line))
 
 
 def timeout_free_step(metrics: pd.DataFrame, window: int = 10,
