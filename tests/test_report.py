@@ -200,7 +200,8 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
                                            ("N=10", 4000, 3500, 4500),
                                            ("N=2", 8500, 7000, 9500)]),
                        ("replay_control", [("replay N=5", 3100, 2600, 3600),
-                                           ("replay N=10", 9000, 8500, 9500)]),
+                                           ("replay N=10", 9000, 8500, 9500),
+                                           ("replay N=2", 3000, 2500, 3400)]),
                        ("peer_dqn", [("dqn", 3700, 3200, 4000),
                                      ("sb3 dqn", 3900, 3300, 4500)])):
         (studies / name).mkdir(parents=True)
@@ -215,11 +216,13 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     results.mkdir()
     ctx = _ctx(results, "paper")
     row = report.row_f4_studies(ctx)
-    # every N of the study, in numeric order, grouped by claim; N = 2 has no replay control
+    # every N of the study, in numeric order, grouped by claim and by direction
     assert row.verdict == ("faster with planning (N = 5, 10), the model beyond more updates "
-                           "(N = 10), more planning steps; not with planning (N = 2), the "
+                           "(N = 10), more planning steps; slower with the model beyond more "
+                           "updates (N = 2); not distinguishable with planning (N = 2), the "
                            "model beyond more updates (N = 5), our DQN's code (against "
                            "Stable-Baselines3's)")
+    assert "8.5k [7.0, 9.5] (3 seeds) vs 3.0k [2.5, 3.4] (3 seeds), slower" in row.ours
     assert "3.7k [3.2, 4.0] (3 seeds) vs 3.9k [3.3, 4.5] (3 seeds), not distinguishable" in (
         row.ours)
     assert "(4 values of N, 12 runs): -0.60 [-0.80, -0.30], faster" in row.ours

@@ -494,7 +494,9 @@ def row_f4_studies(ctx: Context) -> Row | None:
                                           "reward_density", "peer_dqn")}
     facts: list[str] = []
     holds: list[tuple[str, str]] = []
+    slower: list[tuple[str, str]] = []
     fails: list[tuple[str, str]] = []
+    sort = {"faster": holds, "slower": slower}
     pairs = _f4_pairs(found)
     for claim, where, df, a, b, label in pairs:
         ab = _pair(df, a, b)
@@ -502,7 +504,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
             continue
         verdict = _compare(*ab)
         facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
-        (holds if verdict == "faster" else fails).append((claim, where))
+        sort.get(verdict, fails).append((claim, where))
     for name, claim in (("planning_steps", "more planning steps"),
                         ("replay_control", "more replayed updates")):
         trend = _trend(ctx, name)
@@ -512,7 +514,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
                          f"({int(trend['levels'])} values of N, {int(trend['runs'])} runs): "
                          f"{trend['rho']:+.2f} [{trend['ci_low']:+.2f}, {trend['ci_high']:+.2f}]"
                          f", {verdict}")
-            (holds if verdict == "faster" else fails).append((claim, ""))
+            sort.get(verdict, fails).append((claim, ""))
     rd = found["reward_density"]
     if rd is not None and "dqn default" in rd.index:
         for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
@@ -529,16 +531,18 @@ def row_f4_studies(ctx: Context) -> Row | None:
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
     verdict = ("faster with " + ", ".join(_grouped(holds)) if holds else
                "no ingredient measured here makes learning faster")
+    if slower:
+        verdict += "; slower with " + ", ".join(_grouped(slower))
     if holds and fails:
-        verdict += "; not with " + ", ".join(_grouped(fails))
+        verdict += "; not distinguishable with " + ", ".join(_grouped(fails))
     return Row(id="F4 explained", paper=_paper("F4"),
                ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
                     + budget + ": " + "; ".join(facts),
                verdict=verdict,
-               rule="an ingredient holds if the variant with it ends its last timeout earlier "
-                    "than the one without, the 95 % intervals over seeds not overlapping; more "
-                    "updates hold if the 95 % interval of the rank correlation of the last "
-                    "timeout with N is below 0",
+               rule="an ingredient makes learning faster (slower) if the variant with it ends "
+                    "its last timeout earlier (later) than the one without, the 95 % intervals "
+                    "over seeds not overlapping; more updates do if the 95 % interval of the "
+                    "rank correlation of the last timeout with N is below (above) 0",
                rests_on="A4, A5, A21, A24, A25, docs/studies.md", figure="",
                why=_f4_why(found, bool(holds), steps))
 
