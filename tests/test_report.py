@@ -234,6 +234,17 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
            "3.9k [3.3, 4.5] (3 seeds)" in row.why
 
 
+def test_f4_why_tells_a_relapse_from_a_variant_that_learns() -> None:
+    cols = ["seeds_done", "last_timeout_step_mean", "last_timeout_step_ci_low",
+            "last_timeout_step_ci_high", "early_timeout_share_mean", "final_timeout_share_mean"]
+    replay = pd.DataFrame([[3, 3500.0, 2900.0, 4000.0, 0.05, 0.0],
+                           [3, 28400.0, 27000.0, 29900.0, 0.03, 0.12]], columns=cols,
+                          index=["replay N=10", "replay N=20"])
+    why = report._f4_why({"replay_control": replay}, holds=True, budget=30000.0)
+    assert "every other variant has its last timeout by 3.5k real steps" in why
+    assert "replay_control replay N=20 (3 %, then 12 %)" in why
+
+
 def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:
     def table(rows):
         return pd.DataFrame([{"variant": v, "algo": a, "standing_share_mean": m,

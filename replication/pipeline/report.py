@@ -616,14 +616,17 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -
             for v, r in df.iterrows() if np.isfinite(r[f"{STUDY_METRIC}_mean"])]
     if not rows:
         return ""
-    never = [n for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= STUDY_NEVER * budget]
-    learn = [r[f"{STUDY_METRIC}_mean"] for n, r in rows if n not in never]
+    never = [(n, r) for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= STUDY_NEVER * budget]
+    names = {n for n, _ in never}
+    learn = [r[f"{STUDY_METRIC}_mean"] for n, r in rows if n not in names]
     parts = []
     if learn:
         parts.append(f"every {'other ' if never else ''}variant has its last timeout by "
                      f"{max(learn) / 1000:.1f}k real steps (mean over seeds)")
     if never:
-        parts.append("still timing out at the end of the budget: " + ", ".join(never))
+        parts.append("still timing out at the end of the budget (timed-out share of the "
+                     "episodes in the first 20k steps, then in the last tenth): "
+                     + ", ".join(f"{n}{_timeout_shares(r)}" for n, r in never))
     txt = "; ".join(parts)
     peer = found.get("peer_dqn")
     if peer is not None and "sb3 dqn" in peer.index:
@@ -641,6 +644,16 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -
         txt += ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not appear "
                 "under any of these choices")
     return txt
+
+
+def _timeout_shares(r: pd.Series) -> str:
+    """`` (5 %, then 12 %)``: a variant's timed-out shares early and at the end of training
+    (a variant that learns and then relapses has the second above the first); empty if the
+    summary lacks them."""
+    early, final = r.get("early_timeout_share_mean"), r.get("final_timeout_share_mean")
+    if early is None or final is None or not (np.isfinite(early) and np.isfinite(final)):
+        return ""
+    return f" ({100 * early:.0f} %, then {100 * final:.0f} %)"
 
 
 def _largest_gap(rd: pd.DataFrame | None) -> str:
