@@ -238,14 +238,19 @@ STUDIES: dict[str, Study] = {
         name="planning_model",
         question="Which model plans: Dyna-Q N = 5 with the Kalman-updated macroscopic model "
                  "(the paper), the untrained one (fixed initial V and R) and persistence "
-                 "(traffic unchanged, the platoon moved by its own kinematics). "
-                 "(issue 13 item 3)",
+                 "(traffic unchanged, the platoon moved by its own kinematics); and at "
+                 "N = 20, where replayed updates alone relapse, the Kalman model against "
+                 "persistence. (issue 13 item 3)",
         variants=tuple(Variant(m, "dyna", {"planning_steps": 5, "planning_model": m},
                                note=note)
                        for m, note in (
                            ("kalman", "the macroscopic model, Kalman-updated (the paper)"),
                            ("untrained", "the macroscopic model at its initial V and R"),
-                           ("persistence", "traffic unchanged, the platoon's kinematics")))),
+                           ("persistence", "traffic unchanged, the platoon's kinematics")))
+        + tuple(Variant(f"{m} N=20", "dyna", {"planning_steps": 20, "planning_model": m},
+                        note=f"{note}, N = 20 (kalman N=20 is planning_steps' N=20)")
+                for m, note in (("kalman", "the Kalman-updated model"),
+                                ("persistence", "persistence")))),
     "reward_density": Study(
         name="reward_density",
         question="Does DQN become slow or unstable when driving on is not paid at every cell, "

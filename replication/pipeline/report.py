@@ -557,10 +557,16 @@ def _f4_pairs(found: dict[str, pd.DataFrame | None]) -> list[tuple]:
                   ("the model beyond more updates", f"N = {n}", both, f"N={n}",
                    f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
                                     f"updates on replayed real transitions")]
+    models = _merge(found["planning_model"], found["replay_control"])
     pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
                "Kalman-updated model against the untrained one"),
-              ("a model at all", "", found["planning_model"], "kalman", "persistence",
-               "Kalman-updated model against persistence"),
+              ("a model at all", "N = 5", found["planning_model"], "kalman", "persistence",
+               "Kalman-updated model against persistence, N = 5"),
+              ("a model at all", "N = 20", found["planning_model"], "kalman N=20",
+               "persistence N=20", "Kalman-updated model against persistence, N = 20"),
+              ("persistence beyond more updates", "N = 20", models, "persistence N=20",
+               "replay N=20", "Dyna-Q N = 20 planning with persistence against 20 extra "
+                              "updates on replayed real transitions"),
               ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
                "dqn default", "Dyna-Q against DQN, default reward")]
     pairs.append(("our DQN's code (against Stable-Baselines3's)", "", found["peer_dqn"],
