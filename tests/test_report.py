@@ -234,6 +234,15 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
            "3.9k [3.3, 4.5] (3 seeds)" in row.why
 
 
+def test_content_why_needs_both_models_to_beat_replay_and_to_tie() -> None:
+    beat = [("the model beyond more updates", "N = 20"),
+            ("persistence beyond more updates", "N = 20")]
+    tie = [("a model at all", "N = 20")]
+    assert "at N = 20 planning with persistence" in report._content_why(beat, tie)
+    assert report._content_why(beat, []) == ""  # the models differ: no such reading
+    assert report._content_why(beat[1:], tie) == ""  # the Kalman model does not beat replay
+
+
 def test_f4_why_tells_a_relapse_from_a_variant_that_learns() -> None:
     cols = ["seeds_done", "last_timeout_step_mean", "last_timeout_step_ci_low",
             "last_timeout_step_ci_high", "early_timeout_share_mean", "final_timeout_share_mean"]

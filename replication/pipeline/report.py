@@ -544,7 +544,20 @@ def row_f4_studies(ctx: Context) -> Row | None:
                     "over seeds not overlapping; more updates do if the 95 % interval of the "
                     "rank correlation of the last timeout with N is below (above) 0",
                rests_on="A4, A5, A21, A24, A25, docs/studies.md", figure="",
-               why=_f4_why(found, bool(holds), steps))
+               why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
+
+
+def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> str:
+    """The measured reading when planning with persistence beats the replayed updates at
+    some N but cannot be told from the Kalman model there; empty otherwise."""
+    ns = [w for c, w in holds if c == "persistence beyond more updates"
+          and ("a model at all", w) in fails and ("the model beyond more updates", w) in holds]
+    if not ns:
+        return ""
+    return (f"; at {', '.join(ns)} planning with persistence beats the same number of replayed "
+            f"updates as the Kalman-updated model does, and the two models cannot be told "
+            f"apart: what helps there is planning on model-made transitions, not what the "
+            f"macroscopic model knows about traffic")
 
 
 def _f4_pairs(found: dict[str, pd.DataFrame | None]) -> list[tuple]:
