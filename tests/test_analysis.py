@@ -13,6 +13,7 @@ from replication.studies.analysis import (
     curves_over_seeds,
     learning_curve,
     line_marks_timeouts,
+    marked_timeout_free_step,
     timeout_free_step,
 )
 
@@ -60,3 +61,10 @@ def test_line_marks_timeouts_only_when_it_splits_them_from_arrivals() -> None:
     # fuel of every vehicle (fuel_mode="vehicles"): arrivals below the line
     assert not line_marks_timeouts(_metrics([-25000.0, -16000.0], timed_out=[True, False]))
     assert line_marks_timeouts(_metrics([-500.0, -300.0]))  # no timeouts at all
+
+
+def test_marked_timeout_free_step_is_nan_where_the_line_does_not_mark() -> None:
+    marked = _metrics([-4000.0] * 3 + [-500.0] * 20)
+    assert marked_timeout_free_step(marked) == (500.0, True)
+    step, marks = marked_timeout_free_step(_metrics([-700.0, -300.0], timed_out=[True, False]))
+    assert math.isnan(step) and not marks  # timeout_free_step alone would say 100

@@ -84,6 +84,10 @@ def test_table1_and_training_rows(tmp_path) -> None:
     f4 = report.row_f4(ctx)
     assert f4.verdict == "agree" and "never" in f4.ours  # DQN never timeout-free
     assert "random policy times out in 25 % of the 8" in f4.ours
+    # a reward whose scale moves the -3000 line: "never" would mean nothing, so no verdict
+    ctx.tables["training_summary"] = tr.assign(timeout_line_marks=[True, False])
+    f4 = report.row_f4(ctx)
+    assert f4.verdict.startswith("not testable") and "dqn: timeout-free from n/a" in f4.ours
     assert report._provenance(ctx, None)["training compute"].startswith("1.5 min over 2 runs")
 
 

@@ -510,9 +510,8 @@ def bootstrap_ci(values: Sequence[float], level: float = 0.95, n_boot: int = 10_
 
 RUN_COLUMNS = ["variant", "algo", "seed", "run", "planning_steps", "episodes", "steps",
                "timeout_free_step", "timeout_line_marks", "last_timeout_step", "timeouts",
-               "early_reward",
-               "early_timeout_share", "final_reward", "final_timeout_share", "final_fuel",
-               "final_length", "wall_time_s"]
+               "early_reward", "early_timeout_share", "final_reward", "final_timeout_share",
+               "final_fuel", "final_length", "wall_time_s"]
 """Columns of a study's ``runs.csv`` (see :func:`run_metrics`)."""
 
 SUMMARY_METRICS = ("timeout_free_step", "last_timeout_step", "early_reward",
@@ -524,8 +523,8 @@ SUMMARY_METRICS = ("timeout_free_step", "last_timeout_step", "early_reward",
 def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any]:
     """The summary metrics of one finished run (from its ``metrics.csv`` and ``done.json``).
 
-    - ``timeout_free_step``: :func:`replication.studies.analysis.timeout_free_step` (the step from
-      which the 10-episode rolling mean reward stays above -3000, the report's F4
+    - ``timeout_free_step``: :func:`replication.studies.analysis.marked_timeout_free_step`
+      (the step from which the 10-episode rolling mean reward stays above -3000, the report's F4
       definition); nan for a run that never gets there or whose rewards the line does not
       split into timeouts and arrivals (a smaller timeout penalty, ``fuel_mode="vehicles"``);
     - ``timeout_line_marks``: :func:`replication.studies.analysis.line_marks_timeouts`, whether
@@ -537,7 +536,7 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
       tenth of the episodes (reward, timeout share, fuel, length in steps);
     - ``wall_time_s``: the run's training wall time (``done.json``).
     """
-    from replication.studies.analysis import line_marks_timeouts, timeout_free_step
+    from replication.studies.analysis import marked_timeout_free_step
     from replication.training.train import load_metrics
 
     run_dir = Path(run_dir)
@@ -546,10 +545,9 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
     tail = m.tail(max(1, len(m) // 10))
     early = m[m["step"] <= early_steps]
     timed_out = m["timed_out"].astype(bool)
-    marks = line_marks_timeouts(m)
+    free, marks = marked_timeout_free_step(m)
     return {"run": run_dir.name, "episodes": len(m), "steps": int(done["steps"]),
-            "timeout_free_step": timeout_free_step(m) if marks else math.nan,
-            "timeout_line_marks": marks,
+            "timeout_free_step": free, "timeout_line_marks": marks,
             "last_timeout_step": float(m.loc[timed_out, "step"].max()) if timed_out.any()
             else 0.0,
             "timeouts": int(timed_out.sum()),

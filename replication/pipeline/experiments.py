@@ -184,14 +184,16 @@ EARLY_STEPS = 20_000
 def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame:
     """Per run: the step from which it stops timing out, early and final rewards, wall time.
 
-    ``early_*`` columns cover the episodes that end within the first :data:`EARLY_STEPS`
-    steps; ``final_*`` the last tenth of the episodes.
+    ``timeout_free_step`` and ``timeout_line_marks`` come from
+    :func:`replication.studies.analysis.marked_timeout_free_step`; ``early_*`` columns cover
+    the episodes that end within the first :data:`EARLY_STEPS` steps; ``final_*`` the last
+    tenth of the episodes.
 
     Writes ``results/<profile>/training_summary.csv`` and ``curves_<algo>.csv``.
     """
     import json
 
-    from replication.studies.analysis import curves_over_seeds, timeout_free_step
+    from replication.studies.analysis import curves_over_seeds, marked_timeout_free_step
     from replication.training.train import load_metrics
 
     p = get_profile(profile)
@@ -204,8 +206,9 @@ def training_summary(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFr
         tail = m.tail(max(1, len(m) // 10))
         early = m[m["step"] <= EARLY_STEPS]
         done = json.loads((Path(d) / "done.json").read_text())
+        free, marks = marked_timeout_free_step(m)
         rows.append({"run": name, "algo": algo, "seed": seed, "episodes": len(m),
-                     "timeout_free_step": timeout_free_step(m),
+                     "timeout_free_step": free, "timeout_line_marks": marks,
                      "final_reward": float(tail["reward"].mean()),
                      "final_fuel": float(tail["fuel"].mean()),
                      "final_timeout_share": float(tail["timed_out"].astype(float).mean()),

@@ -404,8 +404,11 @@ def _timeout_free(tr: pd.DataFrame) -> tuple[list[str], dict[str, np.ndarray]]:
         if g.empty:
             continue
         steps = g["timeout_free_step"].to_numpy(dtype=float)
+        marks = (g["timeout_line_marks"].astype(bool).to_numpy() if "timeout_line_marks" in g
+                 else np.ones(len(g), dtype=bool))
         free[algo] = steps
-        txt = ", ".join("never" if np.isnan(s) else f"{s / 1000:.1f}k" for s in steps)
+        txt = ", ".join("n/a" if not mk else "never" if np.isnan(s) else f"{s / 1000:.1f}k"
+                        for s, mk in zip(steps, marks, strict=True))
         early = ""
         if "early_timeout_share" in g:
             early = (f", {100 * g['early_timeout_share'].mean():.0f} % of its episodes in "
@@ -432,8 +435,12 @@ def _f4_verdict(train_steps: int, free: dict[str, np.ndarray]) -> str:
 def row_f4(ctx: Context) -> Row:
     """F4: how soon each algorithm stops timing out."""
     p = ctx.profile
-    parts, free = _timeout_free(ctx.read("training_summary"))
+    tr = ctx.read("training_summary")
+    parts, free = _timeout_free(tr)
     verdict = _f4_verdict(p.train_steps, free)
+    if "timeout_line_marks" in tr and not tr["timeout_line_marks"].astype(bool).all():
+        verdict = ("not testable: under this reward the -3000 line does not split the "
+                   "timed-out episodes from the arrivals (A15)")
     rnd = ctx.method("evaluation_summary", "random")
     why_key = ""
     if rnd and "timed_out_mean" in rnd and verdict.startswith("differ"):
@@ -547,11 +554,17 @@ def row_f4_studies(ctx: Context) -> Row | None:
                why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
 
 
+_MODEL_VS_REPLAY = "the model beyond more updates"
+_PERSISTENCE_VS_REPLAY = "persistence beyond more updates"
+_KALMAN_VS_PERSISTENCE = "a model at all"
+"""Claims of F4 explained that :func:`_content_why` reads back (set in :func:`_f4_pairs`)."""
+
+
 def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> str:
     """The measured reading when planning with persistence beats the replayed updates at
     some N but cannot be told from the Kalman model there; empty otherwise."""
-    ns = [w for c, w in holds if c == "persistence beyond more updates"
-          and ("a model at all", w) in fails and ("the model beyond more updates", w) in holds]
+    ns = [w for c, w in holds if c == _PERSISTENCE_VS_REPLAY
+          and (_KALMAN_VS_PERSISTENCE, w) in fails and (_MODEL_VS_REPLAY, w) in holds]
     if not ns:
         return ""
     return (f"; at {', '.join(ns)} planning with persistence beats the same number of replayed "
@@ -567,17 +580,17 @@ def _f4_pairs(found: dict[str, pd.DataFrame | None]) -> list[tuple]:
     for n in _planning_ns(found["planning_steps"]):
         pairs += [("planning", f"N = {n}", found["planning_steps"], f"N={n}", "N=0",
                    f"Dyna-Q N = {n} against N = 0 (planning against none)"),
-                  ("the model beyond more updates", f"N = {n}", both, f"N={n}",
+                  (_MODEL_VS_REPLAY, f"N = {n}", both, f"N={n}",
                    f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
                                     f"updates on replayed real transitions")]
     models = _merge(found["planning_model"], found["replay_control"])
     pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
                "Kalman-updated model against the untrained one"),
-              ("a model at all", "N = 5", found["planning_model"], "kalman", "persistence",
+              (_KALMAN_VS_PERSISTENCE, "N = 5", found["planning_model"], "kalman", "persistence",
                "Kalman-updated model against persistence, N = 5"),
-              ("a model at all", "N = 20", found["planning_model"], "kalman N=20",
+              (_KALMAN_VS_PERSISTENCE, "N = 20", found["planning_model"], "kalman N=20",
                "persistence N=20", "Kalman-updated model against persistence, N = 20"),
-              ("persistence beyond more updates", "N = 20", models, "persistence N=20",
+              (_PERSISTENCE_VS_REPLAY, "N = 20", models, "persistence N=20",
                "replay N=20", "Dyna-Q N = 20 planning with persistence against 20 extra "
                               "updates on replayed real transitions"),
               ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",

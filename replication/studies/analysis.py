@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["learning_curve", "curves_over_seeds", "timeout_free_step", "line_marks_timeouts",
-           "TIMEOUT_LINE"]
+           "marked_timeout_free_step", "TIMEOUT_LINE"]
 
 TIMEOUT_LINE = -3000.0
 """Sec. 4.4: episode rewards below -3000 mean the platoon timed out."""
@@ -91,3 +91,16 @@ def timeout_free_step(metrics: pd.DataFrame, window: int = 10,
     if last_bad + 1 >= len(m):
         return float("nan")
     return float(m["step"].iloc[last_bad + 1])
+
+
+def marked_timeout_free_step(metrics: pd.DataFrame, window: int = 10,
+                             line: float = TIMEOUT_LINE) -> tuple[float, bool]:
+    """:func:`timeout_free_step` where ``line`` marks the run's timeouts, and whether it does.
+
+    Returns:
+        (step, marks): the timeout-free step (nan if it never gets there, and nan where the
+        line does not split the timed-out episodes from the arrivals) and
+        :func:`line_marks_timeouts`.
+    """
+    marks = line_marks_timeouts(metrics, line)
+    return (timeout_free_step(metrics, window, line) if marks else float("nan")), marks
