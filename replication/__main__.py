@@ -62,9 +62,49 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_ray(args: argparse.Namespace) -> None:
+    """``--ray-address`` only with ``--backend ray``; an address that does not answer within
+    :data:`RAY_CONNECT_TIMEOUT_S` is named before any notebook runs (Ray itself would wait
+    without a message)."""
+    address = getattr(args, "ray_address", None)
+    if address is None:
+        return
+    if getattr(args, "backend", "process") != "ray":
+        raise ConfigError(f"--ray-address {address} is only used with --backend ray (got "
+                          f"--backend {args.backend}); add --backend ray or drop the address")
+    probe_ray_address(address)
+
+
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""Seconds to wait for a Ray cluster's address to answer before giving up."""
+
+
+def probe_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Raise :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) accepts a
+    TCP connection within ``timeout_s`` (``auto`` and ``local`` are left to Ray)."""
+    import socket
+
+    text = address.strip()
+    if text in ("auto", "local"):
+        return
+    hostport = text.split("://", 1)[1] if "://" in text else text
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--ray-address must be HOST:PORT (or ray://HOST:PORT, auto), got "
+                          f"{address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise ConfigError(f"no Ray cluster answers at {address} ({why} after at most "
+                          f"{timeout_s:g} s); start it (ray start --head --port {port}) or "
+                          f"give the right --ray-address") from None
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from replication.pipeline.reproduce import NotebookFailed, reproduce
 
+    _check_ray(args)
     try:
         reproduce(args.profile, only=args.only or None, n_workers=args.workers,
                   backend=args.backend, ray_address=args.ray_address,
@@ -80,6 +120,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from replication.pipeline import ablations
 
     study = ablations.get_study(args.name, args.seeds, args.steps)
+    _check_study_runs(ablations, study, args.only or None)
     only = args.only or None
     if args.dry_run:
         print(ablations.describe_runs(study, only))
@@ -96,6 +137,21 @@ def _cmd_study(args: argparse.Namespace) -> int:
             print(standing[["variant", "seeds", "standing_share_mean", "arrived_mean",
                             "steps_mean"]].to_string(index=False))
     return 0
+
+
+def _check_study_runs(ablations: Any, study: Any, only: list[str] | None) -> None:
+    """Every finished run of the study against its manifest, and no run locked by another
+    process, before anything trains (each a one-line user error)."""
+    from replication.training.runfolder import check_finished, run_lock
+
+    for r in ablations.study_runs(study, only):
+        if r.cfg is None or not r.run_dir.is_dir():
+            continue
+        if r.done:
+            check_finished(r.run_dir)
+            continue
+        with run_lock(r.run_dir):  # RunLockedError names the process that holds it
+            pass
 
 
 class _Parser(argparse.ArgumentParser):
@@ -120,14 +176,27 @@ def _count(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's to fix: reported in one line, exit status 2."""
     from replication.sim.simslot import SimulationInUseError
     from replication.training.runfolder import RunFolderError
     from replication.training.train import ConfigMismatchError, TrainingDiverged
 
-    return (ConfigError, ConfigMismatchError, RunFolderError, SimulationInUseError,
-            TrainingDiverged)
+    from replication.io import ArtifactError
+
+    return (ConfigError, ConfigMismatchError, ArtifactError, RunFolderError,
+            SimulationInUseError, TrainingDiverged)
 
 
 _SETS = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeatable)"
@@ -197,9 +266,11 @@ def _add_study(sub: Any) -> None:
     p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary")
     p.add_argument("name", help="study name (replication.pipeline.ablations.STUDIES), "
                                 "e.g. planning_steps")
-    p.add_argument("--workers", type=int, default=1, help="parallel training processes")
-    p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: study's)")
-    p.add_argument("--steps", type=int, default=None, help="real steps per run (default: budget)")
+    p.add_argument("--workers", type=_count, default=1, help="parallel training processes")
+    p.add_argument("--seeds", type=_seed, nargs="+", default=None,
+                   help="seeds (default: study's)")
+    p.add_argument("--steps", type=_count, default=None,
+                   help="real steps per run (default: budget)")
     p.add_argument("--only", action="append", default=[], metavar="VARIANT",
                    help="run only this variant (repeatable)")
     p.add_argument("--dry-run", action="store_true",
@@ -221,18 +292,64 @@ def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     resolve_data_paths()  # a relative REPLICATION_DATA means the same folder everywhere
+    user = _user_errors()
     try:
+        _check_data_folders()
         return int(args.fn(args))
-    except _user_errors() as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
+    except user as exc:
+        return _one_line(exc, 2)
     except SumoError as exc:  # SUMO's own message, in one line
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 1
+        return _one_line(exc, 1)
+    except MemoryError as exc:
+        return _one_line(f"not enough memory ({exc or 'MemoryError'}); a smaller replay "
+                         f"memory (--agent buffer_size=...) or fewer workers fit", 1)
+    except OSError as exc:  # the machine's: full disk, read-only or missing folder
+        from replication.io import describe_os_error
+
+        msg = describe_os_error(exc)
+        if msg is None:
+            raise
+        return _one_line(msg, 1)
+    except RuntimeError as exc:  # run_many: some runs failed, for reasons of the user's
+        if isinstance(exc.__cause__, user) and "runs failed" in str(exc):
+            return _one_line(exc, 2)
+        from replication.io import describe_os_error
+
+        msg = describe_os_error(exc)  # torch's "enforce fail" on a full disk
+        if msg is None:
+            raise
+        return _one_line(msg, 1)
     except KeyboardInterrupt:
         print(f"\ninterrupted; finished work is kept, resume with: python -m replication "
               f"{shlex.join(argv)}", file=sys.stderr)
         return 130
+
+
+def _one_line(exc: BaseException | str, status: int) -> int:
+    print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+    return status
+
+
+def _check_data_folders() -> None:
+    """``REPLICATION_DATA`` / ``REPLICATION_FIGURES`` must be folders (or not exist yet); the
+    temporary files an interrupted write left in the data folder's caches are removed."""
+    import os
+    from pathlib import Path
+
+    from replication.io import StorageError, remove_stale_temporaries
+
+    for var in ("REPLICATION_DATA", "REPLICATION_FIGURES"):
+        value = os.environ.get(var)
+        if value and Path(value).exists() and not Path(value).is_dir():
+            raise StorageError(f"{var}={value} is a file, not a folder; point {var} at a "
+                               f"folder (it is created if missing) or unset it")
+    from replication.sim.scenario import data_dir
+
+    root = data_dir()
+    if root.is_dir():  # run folders are cleaned under their lock (runfolder.run_lock)
+        for sub in root.iterdir():
+            if sub.is_dir() and sub.name != "runs":
+                remove_stale_temporaries(sub, min_age_s=600.0, recursive=True)
 
 
 if __name__ == "__main__":

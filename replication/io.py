@@ -1,11 +1,28 @@
-"""Atomic file writes: a result file is complete or absent, never half-written."""
+"""Atomic file writes and verified reads: a result file is complete or absent, never
+half-written, and a reused file is read only through its manifest.
+
+- **Writes** (:func:`atomic_path` and the writers built on it): a temporary file beside the
+  target, fsynced and renamed onto it; :func:`remove_stale_temporaries` removes the ones an
+  interrupted write (a ``kill -9``, a full disk) left behind, on the next start.
+- **Verified reads** (:func:`read_verified`, :func:`verify_manifest`): every artifact a later
+  step reuses (a finished run's files, the paper's numbers, ...) is listed with its SHA-256 in
+  a manifest (:func:`write_manifest`, ``{"version": 1, "files": {name: sha256}}``) and read
+  only through these functions. A missing, empty or mismatching manifest is never adopted:
+  :class:`ArtifactError` names the file, what is wrong and the command that restores or
+  rebuilds it. There is no path that trusts files by hashing them as they are.
+- **Machine errors** (:func:`describe_os_error`): a full disk, a read-only or missing folder,
+  or a data folder that is a file, in one line naming the cause and the path.
+"""
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
+import re
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -14,8 +31,37 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
     import pandas as pd
 
-__all__ = ["sha256_file", "repo_root", "umask", "atomic_path", "atomic_write_text",
-           "atomic_write_json", "atomic_to_csv"]
+__all__ = ["sha256_file", "sha256_bytes", "repo_root", "umask", "atomic_path",
+           "atomic_write_text", "atomic_write_json", "atomic_to_csv", "ArtifactError",
+           "MANIFEST", "read_manifest", "manifest_files", "write_manifest", "read_verified",
+           "verify_manifest", "remove_stale_temporaries", "describe_os_error",
+           "StorageError"]
+
+MANIFEST = "manifest.json"
+"""The default name of a folder's manifest."""
+
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+
+
+class ArtifactError(RuntimeError):
+    """A reused file that is missing, damaged or differs from its manifest.
+
+    The message names the file, what is wrong and the one command that restores or
+    rebuilds it; nothing is adopted.
+    """
+
+
+class StorageError(OSError):
+    """The machine cannot store a file (full disk, read-only or missing folder, a path
+    that is a file): one line naming the cause and the path (:func:`describe_os_error`)."""
+
+    def __init__(self, message: str, code: int | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.errno = code  # type: ignore[misc]
+
+    def __str__(self) -> str:
+        return self.message
 
 
 def sha256_file(path: Path) -> str:
@@ -25,6 +71,11 @@ def sha256_file(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def sha256_bytes(data: bytes) -> str:
+    """Hex SHA-256 of ``data``."""
+    return hashlib.sha256(data).hexdigest()
 
 
 def repo_root() -> Path:
@@ -63,9 +114,12 @@ def atomic_path(path: Path) -> Iterator[Path]:
             np.savez(tmp, **params)
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
-                                dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
+                                    dir=path.parent)
+    except OSError as exc:
+        raise _storage_error(exc, path) from exc
     os.close(fd)
     tmp = Path(name)
     try:
@@ -74,9 +128,21 @@ def atomic_path(path: Path) -> Iterator[Path]:
         with open(tmp, "rb+") as fh:  # the data reach the disk before the name does
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, Exception) and not isinstance(exc, StorageError):
+            msg = describe_os_error(exc, path)
+            if msg is not None:  # a full disk or a read-only folder, named in one line
+                raise StorageError(msg, getattr(exc, "errno", None)) from exc
         raise
+
+
+def _storage_error(exc: OSError, path: Path) -> OSError:
+    """``exc`` as a :class:`StorageError` when it is the machine's (else ``exc`` itself)."""
+    if isinstance(exc, StorageError):
+        return exc
+    msg = describe_os_error(exc, path)
+    return StorageError(msg, exc.errno) if msg is not None else exc
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
@@ -94,3 +160,224 @@ def atomic_write_json(path: Path, data: Any) -> Path:
 def atomic_to_csv(df: pd.DataFrame, path: Path) -> Path:
     """Write a DataFrame as CSV (no index), atomically."""
     return atomic_write_text(path, df.to_csv(index=False))
+
+
+# --------------------------------------------------------------------------------------
+# Manifests and verified reads
+# --------------------------------------------------------------------------------------
+
+
+def read_manifest(path: Path, fix: str) -> dict[str, Any] | None:
+    """The manifest at ``path`` as a dict, or None if there is none.
+
+    Args:
+        path: the manifest file.
+        fix: what to do, appended to the error (e.g. ``"restore it: git checkout -- ..."``).
+
+    Raises:
+        ArtifactError: it is not a readable JSON object.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path} cannot be read ({_first_line(exc)}); {fix}") from None
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise ArtifactError(f"{path} is damaged (not valid JSON: {_first_line(exc)}); "
+                            f"{fix}") from None
+    if not isinstance(data, dict):
+        raise ArtifactError(f"{path} is damaged (not a JSON object); {fix}")
+    return data
+
+
+def manifest_files(path: Path, fix: str, required: tuple[str, ...] = ()) -> dict[str, str]:
+    """The ``files`` of the manifest at ``path``: ``{name: sha256}``, checked in form.
+
+    Args:
+        path: the manifest file.
+        fix: what to do, appended to every error.
+        required: names the manifest must list.
+
+    Raises:
+        ArtifactError: the manifest is missing, damaged, lists no files, lists a file with
+            something else than a SHA-256, or does not list a required one.
+    """
+    path = Path(path)
+    data = read_manifest(path, fix)
+    if data is None:
+        raise ArtifactError(f"{path} is missing: the files it should vouch for are not "
+                            f"trusted without it (never adopted by hashing them as they "
+                            f"are); {fix}")
+    files = data.get("files")
+    if not isinstance(files, dict) or not files:
+        raise ArtifactError(f"{path} lists no files (an empty or removed file list is never "
+                            f"adopted); {fix}")
+    for name, digest in files.items():
+        if (not isinstance(name, str) or "/" in name or name in ("", ".", "..")
+                or not isinstance(digest, str) or not _HEX64.fullmatch(digest)):
+            raise ArtifactError(f"{path} is damaged (entry {name!r}: {digest!r} is not a "
+                                f"file name and a SHA-256); {fix}")
+    missing = [n for n in required if n not in files]
+    if missing:
+        raise ArtifactError(f"{path} does not list {', '.join(missing)} (an incomplete "
+                            f"manifest is never adopted); {fix}")
+    return dict(files)
+
+
+def write_manifest(folder: Path, names: tuple[str, ...] | list[str],
+                   manifest: str = MANIFEST, extra: dict[str, Any] | None = None
+                   ) -> dict[str, str]:
+    """Write ``folder/manifest`` with the SHA-256 of each of ``names`` (atomically).
+
+    Args:
+        folder: the folder holding the files.
+        names: file names inside ``folder`` (each must exist).
+        manifest: the manifest's file name.
+        extra: further top-level entries of the manifest (e.g. a ``"rebuild"`` command).
+
+    Returns:
+        The ``files`` written.
+    """
+    folder = Path(folder)
+    files = {name: sha256_file(folder / name) for name in names}
+    atomic_write_json(folder / manifest, {**(extra or {}), "version": 1, "files": files})
+    return files
+
+
+def read_verified(path: Path, digest: str, fix: str) -> bytes:
+    """The bytes of ``path``, read once and checked against ``digest`` (the one read path of
+    a reused file: what is returned is what was hashed).
+
+    Raises:
+        ArtifactError: the file is missing, unreadable or differs from ``digest``.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ArtifactError(f"{path} is missing (its manifest lists it); {fix}") from None
+    except OSError as exc:
+        raise ArtifactError(f"{path} cannot be read ({_first_line(exc)}); {fix}") from None
+    if sha256_bytes(data) != digest:
+        raise ArtifactError(f"{path} does not match the hash in its manifest (the file is "
+                            f"damaged or was edited; an edit is never adopted); {fix}")
+    return data
+
+
+def verify_manifest(folder: Path, fix: str, manifest: str = MANIFEST,
+                    required: tuple[str, ...] = ()) -> dict[str, str]:
+    """Check every file the manifest of ``folder`` lists; return its ``files``.
+
+    Raises:
+        ArtifactError: see :func:`manifest_files` and :func:`read_verified`.
+    """
+    folder = Path(folder)
+    files = manifest_files(folder / manifest, fix, required)
+    for name, digest in sorted(files.items()):
+        path = folder / name
+        if not path.is_file():
+            raise ArtifactError(f"{path} is missing (its manifest lists it); {fix}")
+        if sha256_file(path) != digest:
+            raise ArtifactError(f"{path} does not match the hash in {folder / manifest} (the "
+                                f"file is damaged or was edited; an edit is never adopted); "
+                                f"{fix}")
+    return files
+
+
+# --------------------------------------------------------------------------------------
+# Temporary files of interrupted writes, and the machine's errors
+# --------------------------------------------------------------------------------------
+
+_TEMP = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp")  # atomic_path's mkstemp names
+_TEMP_PID = re.compile(r"^\..+\.tmp(\d+)$")  # save_checkpoint's ``.<name>.tmp<pid>``
+
+
+def remove_stale_temporaries(folder: Path, min_age_s: float = 60.0,
+                             recursive: bool = False) -> list[Path]:
+    """Remove the temporary files an interrupted write left in ``folder`` (and, with
+    ``recursive``, in its subfolders).
+
+    A file named as :func:`atomic_path` names its temporaries is removed once it is older
+    than ``min_age_s`` (a younger one may belong to a write under way in another process);
+    a checkpoint's ``.<name>.tmp<pid>`` is removed when process ``pid`` no longer runs.
+
+    Returns:
+        The removed paths.
+    """
+    folder = Path(folder)
+    removed: list[Path] = []
+    try:
+        if recursive:
+            entries = [Path(d) / n for d, _, names in os.walk(folder) for n in names]
+        else:
+            entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    now = time.time()
+    for path in entries:
+        name = path.name
+        pid = _TEMP_PID.match(name)
+        try:
+            if pid is not None:
+                stale = int(pid.group(1)) != os.getpid() and not _alive(int(pid.group(1)))
+            elif _TEMP.match(name):
+                stale = now - path.lstat().st_mtime > min_age_s
+            else:
+                continue
+            if stale and path.is_file():
+                path.unlink()
+                removed.append(path)
+        except OSError:
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+_CAUSES = {
+    errno.ENOSPC: "the disk is full",
+    errno.EDQUOT: "the disk quota is exhausted",
+    errno.EROFS: "the file system is read-only",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.ENOENT: "the folder does not exist",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EEXIST: "a file is in the way of a folder",
+}
+
+
+def describe_os_error(exc: BaseException, path: Path | str | None = None) -> str | None:
+    """``"cannot write <path>: the disk is full (...)"`` for an error of the machine, or None.
+
+    Args:
+        exc: the exception (an :class:`OSError`, or torch's ``RuntimeError`` from a failed
+            write, which wraps the OS error in text).
+        path: the path written, when the exception does not carry it.
+    """
+    if isinstance(exc, OSError) and exc.errno in _CAUSES:
+        where = exc.filename if exc.filename is not None else path
+        return (f"cannot write {where}: {_CAUSES[exc.errno]} ({os.strerror(exc.errno)}); "
+                f"free space, fix the folder's permissions or set REPLICATION_DATA to a "
+                f"writable folder, then run the command again (finished work is kept)")
+    text = str(exc)
+    if "No space left on device" in text or "enforce fail" in text and "PytorchStream" in text:
+        return (f"cannot write {path}: the disk is full (No space left on device); free "
+                f"space, then run the command again (finished work is kept)")
+    return None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

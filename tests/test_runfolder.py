@@ -173,22 +173,59 @@ def test_damaged_file_of_a_finished_run_is_named(tmp_path, name) -> None:
 COMMITTED = sorted(p.parent for p in (REPO / "data" / "runs").glob("*/done.json"))
 
 
+def _lose_manifest(run: Path, how: str) -> None:
+    """Take away what a finished run's manifest vouches for, as a careless user might."""
+    path = run / MANIFEST
+    if how == "deleted":
+        path.unlink()
+    elif how == "emptied":
+        data = json.loads(path.read_text())
+        data["files"] = {}
+        path.write_text(json.dumps(data))
+    elif how == "files removed":
+        data = json.loads(path.read_text())
+        del data["files"]
+        path.write_text(json.dumps(data))
+    elif how == "metrics.csv unlisted":
+        data = json.loads(path.read_text())
+        del data["files"]["metrics.csv"]
+        path.write_text(json.dumps(data))
+    elif how == "empty file":
+        path.write_text("")
+
+
 @pytest.mark.skipif(not COMMITTED, reason="no committed runs")
-def test_legacy_finished_run_without_manifest_is_reused_and_recorded(tmp_path) -> None:
+@pytest.mark.parametrize("how", ["deleted", "emptied", "files removed", "metrics.csv unlisted",
+                                 "empty file"])
+def test_finished_run_without_a_whole_manifest_is_never_adopted(tmp_path, how) -> None:
+    """No "legacy" path: an edited metrics.csv with the manifest taken away is refused, the
+    error names the file and what rebuilds the run, and nothing in the folder changes."""
     src = next(p for p in COMMITTED if p.name.startswith("dqn-"))
     run = tmp_path / src.name
     shutil.copytree(src, run)
-    (run / MANIFEST).unlink(missing_ok=True)  # as committed before manifests existed
+    with open(run / "metrics.csv", "a") as fh:  # an edit ...
+        fh.write("999,1,0,0,0,0,0,0,1,False,0,0,0\n")
+    _lose_manifest(run, how)  # ... and the manifest that would reveal it taken away
     cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
     before = {p.name: p.read_bytes() for p in run.iterdir()}
-    assert run_training(cfg, run, env_fn=make_failing_env, progress=False) == run  # no training
-    assert {p.name: p.read_bytes() for p in run.iterdir() if p.name != MANIFEST} == before
-    manifest = json.loads((run / MANIFEST).read_text())
-    assert {"policy.pt", "metrics.csv", "config.json", "done.json"} <= set(manifest["files"])
-    run_training(cfg, run, env_fn=make_failing_env, progress=False)  # now checked
-    _flip_byte(run / "policy.pt")
-    with pytest.raises(ManifestMismatchError, match="policy.pt"):
+    with pytest.raises(RunFolderError, match=r"manifest\.json.*(git checkout|delete the "
+                                             r"folder)"):
         run_training(cfg, run, env_fn=make_failing_env, progress=False)
+    with pytest.raises(RunFolderError, match=r"manifest\.json"):
+        load_policy(run)
+    from replication.pipeline.ablations import run_metrics
+
+    with pytest.raises(RunFolderError, match=r"manifest\.json"):
+        run_metrics(run)
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # nothing written
+
+
+@pytest.mark.skipif(not COMMITTED, reason="no committed runs")
+def test_every_committed_run_verifies_against_its_manifest() -> None:
+    from replication.training.runfolder import check_finished
+
+    for run in COMMITTED:
+        assert check_finished(run)
 
 
 @pytest.mark.skipif(not COMMITTED, reason="no committed runs")
@@ -205,10 +242,13 @@ def test_damaged_manifest_is_named(tmp_path) -> None:
     cfg = _cfg(steps=200)
     run = _train(cfg, tmp_path / "run")
     (run / MANIFEST).write_text('{"files": ')
-    with pytest.raises(RunFolderError, match=r"manifest\.json is damaged.*delete it"):
+    with pytest.raises(RunFolderError, match=r"manifest\.json is damaged.*delete the folder"):
         run_training(cfg, run, env_fn=make_failing_env, progress=False)
-    (run / MANIFEST).unlink()  # as told: the finished run's manifest is rebuilt on next use
-    run_training(cfg, run, env_fn=make_failing_env, progress=False)
+    (run / MANIFEST).unlink()  # deleting it does not make the run trusted
+    with pytest.raises(RunFolderError, match=r"manifest\.json is missing"):
+        run_training(cfg, run, env_fn=make_failing_env, progress=False)
+    shutil.rmtree(run)  # as told: the run is trained again
+    _train(cfg, run)
     assert json.loads((run / MANIFEST).read_text())["files"]
 
 
@@ -255,10 +295,12 @@ def test_crafted_policy_does_not_execute_code(tmp_path) -> None:
     run = _train(_cfg(steps=200), tmp_path / "run")
     marker = tmp_path / "pwned"
     torch.save({"evil": _Payload(str(marker))}, run / "policy.pt")
-    (run / MANIFEST).unlink()  # as a legacy run
-    with pytest.raises(Exception):  # noqa: B017 - torch's UnpicklingError or ours
+    (run / MANIFEST).unlink()  # no manifest: refused before anything is loaded
+    with pytest.raises(RunFolderError, match="manifest"):
         load_policy(run)
-    with pytest.raises(RunFolderError, match="damaged file"):
+    with pytest.raises(Exception):  # noqa: B017 - torch's UnpicklingError
+        load_policy(run, check=False)
+    with pytest.raises(RunFolderError, match="manifest"):
         run_training(_cfg(steps=200), run, env_fn=make_failing_env, progress=False)
     assert not marker.exists()
 

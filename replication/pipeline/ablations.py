@@ -55,8 +55,10 @@ __all__ = [
     "estimate_cost_s",
     "run_study",
     "run_metrics",
+    "verified_metrics",
     "summarise_study",
     "regenerate_studies",
+    "stale_message",
     "rank_trend",
     "bootstrap_ci",
     "study_dir",
@@ -537,11 +539,12 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
     - ``wall_time_s``: the run's training wall time (``done.json``).
     """
     from replication.studies.analysis import marked_timeout_free_step
-    from replication.training.train import load_metrics
+    from replication.training.runfolder import check_finished, finished_bytes
 
     run_dir = Path(run_dir)
-    m = load_metrics(run_dir)
-    done = json.loads((run_dir / "done.json").read_text())
+    check_finished(run_dir)  # every file against the manifest: an edit is never summarised
+    m = verified_metrics(run_dir)
+    done = json.loads(finished_bytes(run_dir, "done.json"))
     tail = m.tail(max(1, len(m) // 10))
     early = m[m["step"] <= early_steps]
     timed_out = m["timed_out"].astype(bool)
@@ -559,6 +562,21 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
             "final_fuel": float(tail["fuel"].mean()),
             "final_length": float(tail["length"].mean()),
             "wall_time_s": float(done["wall_time"])}
+
+
+def verified_metrics(run_dir: str | Path) -> pd.DataFrame:
+    """A finished run's ``metrics.csv``, read through its manifest
+    (:func:`replication.training.runfolder.finished_bytes`: what is parsed is what was hashed).
+
+    Raises:
+        ManifestMismatchError: the run's manifest is missing, incomplete or disagrees (the
+            message names the file and the command that restores or rebuilds it).
+    """
+    import io
+
+    from replication.training.runfolder import finished_bytes
+
+    return pd.read_csv(io.BytesIO(finished_bytes(Path(run_dir), "metrics.csv")))
 
 
 def summarise_study(name: str | Study, only: Iterable[str] | None = None,
@@ -704,13 +722,61 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
             summarise_study(study, out_dir=out)
             if evaluate:
                 evaluate_study(study, out_dir=out)
-        same = None
+        same, differs = None, ""
         if out_root is not None:
             same = all(_same_table(out / f, committed / f) for f in REGENERATED)
+            differs = "" if same else _what_differs(out, committed)
         rows.append({"study": study.name, "variants": len(study.variants), "runs": len(runs),
                      "done": sum(r.done for r in runs), "budget": study.budget,
-                     "evaluated": evaluate, "same_as_committed": same})
+                     "evaluated": evaluate, "same_as_committed": same, "differs": differs})
     return pd.DataFrame(rows)
+
+
+def stale_message(status: pd.DataFrame) -> str:
+    """The message for studies whose committed tables differ from their (verified) runs:
+    which run's row and which table changed, and a command that adopts no edit.
+
+    Every run was checked against its manifest while the tables were regenerated (an edited
+    run stops :func:`regenerate_studies` with the file named), so a difference is in the
+    committed tables or in the code that computes them.
+    """
+    stale = status[status["same_as_committed"] == False]  # noqa: E712 (None under paper)
+    if stale.empty:
+        return ""
+    parts = [f"{r.study} ({r.differs})" for r in stale.itertuples()]
+    folders = " ".join(f"data/results/studies/{name}" for name in stale["study"])
+    return (f"the committed tables of {'; '.join(parts)} differ from the tables computed "
+            f"from their runs, which match their manifests: the committed tables or the code "
+            f"that computes them changed. Restore the tables (git checkout -- {folders}) or, "
+            f"for a deliberate change of the code, write them from the verified runs with "
+            f"python -m replication reproduce --profile paper --only 05")
+
+
+def _what_differs(out: Path, committed: Path) -> str:
+    """Which runs' rows of ``runs.csv`` differ (by run folder name), else which tables."""
+    a, b = out / "runs.csv", committed / "runs.csv"
+    names: list[str] = []
+    if a.exists() and b.exists():
+        x, y = pd.read_csv(a), pd.read_csv(b)
+        if "run" in x.columns and "run" in y.columns:
+            xs = {str(k): g for k, g in x.groupby("run")}
+            ys = {str(k): g for k, g in y.groupby("run")}
+            for run in sorted(set(xs) | set(ys)):
+                if run not in xs or run not in ys or not _same_rows(xs[run], ys[run]):
+                    names.append(f"run {run}")
+    tables = [f for f in REGENERATED if not _same_table(out / f, committed / f)]
+    return ", ".join(names) if names else "tables " + ", ".join(tables)
+
+
+def _same_rows(x: pd.DataFrame, y: pd.DataFrame) -> bool:
+    if list(x.columns) != list(y.columns) or len(x) != len(y):
+        return False
+    try:
+        pd.testing.assert_frame_equal(x.reset_index(drop=True), y.reset_index(drop=True),
+                                      check_exact=False, rtol=1e-12, atol=0.0)
+    except AssertionError:
+        return False
+    return True
 
 
 def _same_table(a: Path, b: Path) -> bool:
@@ -762,7 +828,6 @@ def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``summary.csv`` (bootstrap over seeds of every metric) and ``curves.csv``."""
     from replication.studies.analysis import curves_over_seeds
-    from replication.training.train import load_metrics
 
     summary_rows, curves = [], []
     for v in study.variants:
@@ -784,7 +849,7 @@ def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi,
                         f"{key}_n": int(np.isfinite(sub[key].to_numpy(dtype=float)).sum())})
         summary_rows.append(row)
-        metrics = [m for m in (load_metrics(r.run_dir) for r in vr if r.done) if len(m)]
+        metrics = [m for m in (verified_metrics(r.run_dir) for r in vr if r.done) if len(m)]
         if metrics:
             with warnings.catch_warnings():  # nan before the first episode ends
                 warnings.simplefilter("ignore", RuntimeWarning)

@@ -8,9 +8,13 @@
   progress and of every file of a finished run (config.json, metrics.csv, policy.pt,
   model_params.npz, done.json). It is checked when a run resumes (the checkpoint) and when a
   finished run is reused (every file); a mismatch raises :class:`ManifestMismatchError`
-  naming the file and what to do. A finished run without a manifest (the committed runs made
-  before manifests existed) is *legacy*: on its first reuse its files are checked to load
-  and its manifest is written from them.
+  naming the file and what to do. A finished run whose manifest is missing, damaged, empty
+  or incomplete is never adopted (there is no "legacy" path that re-hashes its files): the
+  error names the file and the command that restores or rebuilds the run. A study or a
+  notebook reads a finished run's files only through :func:`finished_bytes` (checked
+  against the manifest as they are read).
+- **Temporary files** of an interrupted write (a ``kill -9`` during a checkpoint) are
+  removed when the folder is next opened for training (:func:`run_lock`).
 - **Checkpoints** (:func:`save_checkpoint`, :func:`load_checkpoint`): torch files loaded with
   ``weights_only=True``, so a crafted file cannot execute code; numpy arrays are stored as
   tensors. A checkpoint is written in two phases (its new hash is added to the manifest
@@ -29,19 +33,29 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from replication.io import atomic_write_text, sha256_file
+from replication.io import (
+    ArtifactError,
+    atomic_write_text,
+    manifest_files,
+    read_verified,
+    remove_stale_temporaries,
+    sha256_file,
+)
+from replication.io import read_manifest as _read_manifest
 
 __all__ = ["RunFolderError", "RunLockedError", "ManifestMismatchError", "MANIFEST",
-           "FINISHED_FILES", "run_lock", "sha256_file", "read_manifest", "check_finished",
-           "check_unfinished",
+           "FINISHED_FILES", "REQUIRED_FILES", "run_lock", "sha256_file", "read_manifest",
+           "check_finished", "check_unfinished", "finished_bytes", "rebuild_hint",
            "record_finished", "save_checkpoint", "load_checkpoint"]
 
 MANIFEST = "manifest.json"
 FINISHED_FILES = ("config.json", "metrics.csv", "policy.pt", "model_params.npz", "done.json")
 """Files of a finished run that the manifest covers (model_params.npz only for Dyna-Q)."""
+REQUIRED_FILES = ("config.json", "metrics.csv", "policy.pt", "done.json")
+"""Files every finished run's manifest must list."""
 
 
-class RunFolderError(RuntimeError):
+class RunFolderError(ArtifactError):
     """A run folder that cannot be used as it is; the message names the file and the fix."""
 
 
@@ -71,7 +85,17 @@ def run_lock(run_dir: Path) -> Iterator[None]:
         yield
         return
     path = Path(run_dir) / ".lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        from replication.io import describe_os_error
+
+        msg = describe_os_error(exc, path)
+        if msg is None:
+            raise
+        from replication.io import StorageError
+
+        raise StorageError(msg, exc.errno) from exc
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -85,6 +109,7 @@ def run_lock(run_dir: Path) -> Iterator[None]:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}".encode(),
                   0)
+        remove_stale_temporaries(Path(run_dir), min_age_s=0.0)  # the lock is ours: no writer
         try:
             yield
         finally:
@@ -100,51 +125,67 @@ def run_lock(run_dir: Path) -> Iterator[None]:
 
 
 
+def rebuild_hint(run_dir: Path) -> str:
+    """What to do with a run folder whose files cannot be trusted: restore or retrain."""
+    run_dir = Path(run_dir)
+    return (f"restore the run (a committed one: git checkout -- {run_dir}) or delete the "
+            f"folder {run_dir} and train it again ({_RETRAIN})")
+
+
+_RETRAIN = ("python -m replication study NAME, reproduce or train, whichever made it, trains "
+            "what is missing")
+
+
+def _fix(run_dir: Path, name: str) -> str:
+    return (f"restore it (a committed run: git checkout -- {Path(run_dir) / name}) or delete "
+            f"the folder {run_dir} and train the run again ({_RETRAIN})")
+
+
 def read_manifest(run_dir: Path) -> dict[str, Any] | None:
     """The manifest of ``run_dir``, or None if it has none.
 
     Raises:
-        RunFolderError: the manifest is not valid JSON.
+        RunFolderError: the manifest is not a readable JSON object.
     """
-    path = Path(run_dir) / MANIFEST
-    if not path.exists():
-        return None
+    run_dir = Path(run_dir)
     try:
-        data = json.loads(path.read_text())
-        if not isinstance(data, dict):
-            raise ValueError("not a JSON object")
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise RunFolderError(f"{path} is damaged ({exc}); delete it (a finished run's "
-                             f"manifest is then rebuilt on its next use, an unfinished run "
-                             f"must also delete checkpoint.pt)") from None
-    return data
+        return _read_manifest(run_dir / MANIFEST, f"delete it only if the run is unfinished "
+                                                  f"(with checkpoint.pt); else "
+                                                  f"{rebuild_hint(run_dir)}")
+    except RunFolderError:
+        raise
+    except ArtifactError as exc:
+        raise RunFolderError(str(exc)) from None
 
 
 def _write_manifest(run_dir: Path, data: dict[str, Any]) -> None:
     atomic_write_text(Path(run_dir) / MANIFEST, json.dumps(data, indent=2, sort_keys=True))
 
 
-def _fix(run_dir: Path, name: str) -> str:
-    return (f"restore it (for a committed run: git checkout -- {Path(run_dir) / name}) or "
-            f"delete the folder {run_dir} to retrain the run")
+def _finished_files(run_dir: Path) -> dict[str, str]:
+    """The checked ``files`` of a finished run's manifest (every required file listed, and
+    every finished file present in the folder listed)."""
+    run_dir = Path(run_dir)
+    present = tuple(n for n in FINISHED_FILES if (run_dir / n).exists())
+    required = tuple(dict.fromkeys(REQUIRED_FILES + present))
+    try:
+        return manifest_files(run_dir / MANIFEST, rebuild_hint(run_dir), required)
+    except ArtifactError as exc:
+        raise ManifestMismatchError(str(exc)) from None
 
 
 def check_finished(run_dir: Path) -> bool:
     """Check every file of a finished run against its manifest.
 
     Returns:
-        True if checked, False for a legacy run without a manifest (see
-        :func:`record_finished`).
+        True (a run that cannot be checked raises).
 
     Raises:
-        ManifestMismatchError: a file is missing or differs (the message names it).
+        ManifestMismatchError: the manifest is missing, empty or incomplete, or a file is
+            missing or differs (the message names it and the command that rebuilds it).
     """
     run_dir = Path(run_dir)
-    manifest = read_manifest(run_dir)
-    files = (manifest or {}).get("files")
-    if not isinstance(files, dict):
-        return False
-    for name, digest in sorted(files.items()):
+    for name, digest in sorted(_finished_files(run_dir).items()):
         path = run_dir / name
         if not path.exists():
             raise ManifestMismatchError(f"{path} is missing (its manifest lists it); "
@@ -153,6 +194,25 @@ def check_finished(run_dir: Path) -> bool:
             raise ManifestMismatchError(f"{path} does not match the hash in {MANIFEST} (the "
                                         f"file is corrupt or was changed); {_fix(run_dir, name)}")
     return True
+
+
+def finished_bytes(run_dir: Path, name: str) -> bytes:
+    """The bytes of file ``name`` of a finished run, checked against its manifest as they
+    are read (the one way a study or a notebook reads a run's metrics or ``done.json``).
+
+    Raises:
+        ManifestMismatchError: the run's manifest cannot vouch for the file, or the file
+            differs from it.
+    """
+    run_dir = Path(run_dir)
+    files = _finished_files(run_dir)
+    if name not in files:
+        raise ManifestMismatchError(f"{run_dir / MANIFEST} does not list {name}; "
+                                    f"{rebuild_hint(run_dir)}")
+    try:
+        return read_verified(run_dir / name, files[name], _fix(run_dir, name))
+    except ArtifactError as exc:
+        raise ManifestMismatchError(str(exc)) from None
 
 
 def check_unfinished(run_dir: Path) -> None:

@@ -253,17 +253,10 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
 
 
 def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
-    """A finished run: check its files (or adopt a legacy run's), then its config."""
-    checked = check_finished(run_dir)
+    """A finished run: check its files against its manifest (never adopted without one),
+    then its config."""
+    check_finished(run_dir)
     _check_config(run_dir, cfg)
-    if not checked:  # legacy: no manifest yet; the files must load, then they are recorded
-        try:
-            json.loads((run_dir / "done.json").read_text())
-            load_policy(run_dir, check=False)
-        except Exception as exc:  # noqa: BLE001 - named below
-            raise RunFolderError(f"the finished run in {run_dir} has a damaged file ({exc}); "
-                                 f"delete the folder to retrain it") from None
-        record_finished(run_dir)
     return run_dir
 
 
@@ -409,8 +402,8 @@ def load_policy(run_dir: str | Path, check: bool = True) -> Callable[[np.ndarray
 
     Args:
         run_dir: the run folder.
-        check: check the run's files against its manifest first (a run without one is
-            checked and recorded as in :func:`run_training`'s reuse).
+        check: check the run's files against its manifest first (a finished run without
+            a complete manifest is refused, never adopted).
 
     Raises:
         FileNotFoundError: the run is not finished.
@@ -421,8 +414,6 @@ def load_policy(run_dir: str | Path, check: bool = True) -> Callable[[np.ndarray
     path = Path(run_dir) / "policy.pt"
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist: the run in {run_dir} is not finished")
-    if check and (Path(run_dir) / "done.json").exists() and not check_finished(Path(run_dir)):
-        policy = load_greedy_policy(path)
-        record_finished(Path(run_dir))  # legacy run: loads, so its files are recorded
-        return policy
+    if check and (Path(run_dir) / "done.json").exists():
+        check_finished(Path(run_dir))
     return load_greedy_policy(path)
