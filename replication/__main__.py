@@ -57,6 +57,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
                       agent=agent)
     if args.checkpoint_every:
         cfg = dataclasses.replace(cfg, checkpoint_every=args.checkpoint_every)
+    from replication.params import check_replay_memory
+
+    check_replay_memory(agent.buffer_size, 2 + 2 * env.scenario.n_cells, cfg.total_steps)
     run_dir = run_training(cfg, progress=not args.no_progress)
     print(run_dir)
     return 0
@@ -189,11 +192,10 @@ def _seed(text: str) -> int:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's to fix: reported in one line, exit status 2."""
+    from replication.io import ArtifactError
     from replication.sim.simslot import SimulationInUseError
     from replication.training.runfolder import RunFolderError
     from replication.training.train import ConfigMismatchError, TrainingDiverged
-
-    from replication.io import ArtifactError
 
     return (ConfigError, ConfigMismatchError, ArtifactError, RunFolderError,
             SimulationInUseError, TrainingDiverged)

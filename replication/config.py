@@ -749,6 +749,11 @@ class EvalConfig:
                               f"{self.references!r}")
         for name in self.references:
             _check_choice("references", name, REFERENCE_CONTROLLERS)
+        twice = sorted({n for n in self.references if self.references.count(n) > 1})
+        if twice:
+            raise ConfigError(f"references must name each controller once, got "
+                              f"{', '.join(map(repr, twice))} more than once in "
+                              f"{list(self.references)!r}")
         if "krauss" not in self.references:
             raise ConfigError("references must contain 'krauss' (the baseline of every "
                               f"comparison), got {self.references!r}")

@@ -25,6 +25,7 @@ from replication.config import (
     AgentConfig,
     ConfigError,
     EnvConfig,
+    EvalConfig,
     RewardConfig,
     ScenarioConfig,
     field_owner,
@@ -32,8 +33,9 @@ from replication.config import (
     normalise_field,
 )
 
-__all__ = ["parse_value", "parse_sets", "normalise_overrides", "env_config", "agent_config",
-           "NOTEBOOK_PARAMETERS", "check_notebook_parameters"]
+__all__ = ["parse_value", "parse_sets", "normalise_overrides", "split_evaluation",
+           "EVAL_NAMES", "env_config", "agent_config", "NOTEBOOK_PARAMETERS",
+           "check_notebook_parameters", "check_replay_memory"]
 
 
 def parse_value(text: str) -> Any:
@@ -97,6 +99,85 @@ def normalise_overrides(overrides: dict[str, Any] | None, kind: str) -> dict[str
                               f"(use --agent {key}=...)")
         out[key] = normalise_field(owner, key, value)
     return out
+
+
+EVAL_NAMES = frozenset(f for f in EvalConfig.__dataclass_fields__) | {"eval_states"}
+"""Names that travel with ``--set`` / ``env_overrides`` but set the evaluation: the fields of
+:class:`EvalConfig` and ``eval_states`` (the number of held-out states)."""
+
+
+def split_evaluation(overrides: dict[str, Any] | None
+                     ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``env_overrides`` split into environment fields and evaluation settings, the latter
+    checked and normalised (``window``, ``references``, ... as :class:`EvalConfig` fields;
+    ``eval_states`` an integer >= 2).
+
+    Raises:
+        ConfigError: an evaluation setting of the wrong type or out of range.
+    """
+    if not isinstance(overrides, dict):
+        return overrides, {}  # type: ignore[return-value]  (normalise_overrides names it)
+    env = {k: v for k, v in overrides.items() if k not in EVAL_NAMES}
+    ev: dict[str, Any] = {}
+    for key in sorted(set(overrides) & EVAL_NAMES):
+        value = overrides[key]
+        if key == "eval_states":
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or \
+                    not 2 <= int(value) <= 10_000:
+                raise ConfigError(f"eval_states (the number of held-out evaluation states) "
+                                  f"must be an integer in [2, 10000], got {value!r}")
+            ev[key] = int(value)
+        else:
+            ev[key] = normalise_field(EvalConfig, key, value)
+    if any(k != "eval_states" for k in ev):  # the fields together (references' own checks)
+        EvalConfig(**{k: v for k, v in ev.items() if k != "eval_states"})
+    return env, ev
+
+
+def check_replay_memory(buffer_size: int, obs_dim: int, total_steps: int | None = None
+                        ) -> None:
+    """Refuse a replay memory the machine cannot hold, before anything trains.
+
+    The memory is allocated for ``buffer_size`` transitions (lazily: untouched rows cost
+    nothing) and fills up to ``min(buffer_size, total_steps)`` of them; each takes
+    ``8 * obs_dim + 16`` bytes (:class:`replication.agents.dqn.ReplayBuffer`).
+
+    Raises:
+        ConfigError: the allocation exceeds the machine's memory and swap, or the rows it
+            fills exceed its memory (named with both sizes).
+    """
+    row = 8 * int(obs_dim) + 16
+    total, swap = _memory_bytes()
+    if total is None:
+        return
+    reserve = int(buffer_size) * row
+    fill = min(int(buffer_size), int(total_steps)) * row if total_steps else reserve
+    if reserve > total + (swap or 0) or fill > total:
+        raise ConfigError(f"buffer_size={buffer_size} needs {_gib(max(reserve, fill))} of "
+                          f"memory for the replay memory ({row} bytes per transition); this "
+                          f"machine has {_gib(total)} (and {_gib(swap or 0)} swap): choose "
+                          f"--agent buffer_size=... of at most "
+                          f"{max(1, total // row // 2)}")
+
+
+def _memory_bytes() -> tuple[int | None, int | None]:
+    """(physical memory, swap) in bytes, from /proc/meminfo (None where unknown)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh
+                    if line.split()[1:2] and line.split()[1].isdigit()}
+        return info.get("MemTotal"), info.get("SwapTotal")
+    except (OSError, ValueError, IndexError):
+        import os
+
+        try:
+            return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), None
+        except (ValueError, OSError, AttributeError):
+            return None, None
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:.3g} GiB"
 
 
 def env_config(variant: str = "calibrated", overrides: dict[str, Any] | None = None
@@ -184,4 +265,7 @@ def check_notebook_parameters(namespace: dict[str, Any], *declared: str) -> None
                               f"(type {type(value).__name__})")
     for kind in ("env", "agent"):
         if f"{kind}_overrides" in declared and f"{kind}_overrides" in namespace:
-            normalise_overrides(namespace[f"{kind}_overrides"], kind)
+            overrides = namespace[f"{kind}_overrides"]
+            if kind == "env":  # the evaluation's settings travel with them (--set window=900)
+                overrides = split_evaluation(overrides)[0]
+            normalise_overrides(overrides, kind)

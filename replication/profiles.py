@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from replication.config import ConfigError, EvalConfig, normalise_field
+from replication.config import ConfigError, EvalConfig
 
 __all__ = ["Profile", "PROFILES", "get_profile"]
 
@@ -114,7 +114,7 @@ def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = N
     """
     import dataclasses
 
-    from replication.params import agent_config, normalise_overrides
+    from replication.params import agent_config, normalise_overrides, split_evaluation
 
     if isinstance(name, Profile):
         if env_overrides or agent_overrides:
@@ -126,13 +126,8 @@ def get_profile(name: str | Profile, env_overrides: dict[str, object] | None = N
     base = PROFILES[name]
     # typed and normalised (3300 -> 3300.0), so that the study's key does not depend on
     # how its numbers are written
-    eval_over: dict[str, object] = {}
-    if isinstance(env_overrides, dict):  # the evaluation's fields travel with --set too
-        env_overrides = dict(env_overrides)
-        eval_over = {k: env_overrides.pop(k) for k in list(env_overrides)
-                     if k in _EVAL_NAMES or k == "eval_states"}
-        eval_over = {k: v if k == "eval_states" else normalise_field(EvalConfig, k, v)
-                     for k, v in eval_over.items()}
+    # the evaluation's fields travel with --set too (window, references, eval_states, ...)
+    env_overrides, eval_over = split_evaluation(env_overrides)
     env_overrides = normalise_overrides(env_overrides, "env")
     agent_overrides = normalise_overrides(agent_overrides, "agent")
     if not env_overrides and not agent_overrides and not eval_over:
@@ -154,4 +149,12 @@ def _check_evaluation(p: Profile) -> None:
     anything runs."""
     from replication.params import env_config
 
-    p.evaluation.check_env(env_config(p.variant, dict(p.env)), p.eval_states)
+    env = env_config(p.variant, dict(p.env))
+    p.evaluation.check_env(env, p.eval_states)
+    if p.eval_states > 10_000 or p.evaluation.sweep_states > 10_000:
+        raise ConfigError(f"eval_states must be an integer in [2, 10000] (held-out warm-up "
+                          f"states), got {p.eval_states}")
+    from replication.params import agent_config, check_replay_memory
+
+    check_replay_memory(agent_config(dict(p.agent)).buffer_size, 2 + 2 * env.scenario.n_cells,
+                        p.train_steps)

@@ -98,10 +98,11 @@ def test_damaged_scenario_cache_is_rebuilt() -> None:
     assert body(build_scenario(sc, 20).net) == net
     files.routes.unlink()  # missing
     assert build_scenario(sc, 20).routes.exists()
-    (files.folder / "hashes.json").unlink()  # a cache from before hashes.json: adopted
-    stamp = files.net.stat().st_mtime_ns
-    assert body(build_scenario(sc, 20).net) == net and files.net.stat().st_mtime_ns == stamp
-    assert (files.folder / "hashes.json").exists()
+    (files.folder / "hashes.json").unlink()  # no record: rebuilt, never adopted
+    files.routes.write_text(files.routes.read_text().replace('vehsPerHour="', 'vehsPerHour="1'))
+    routes = files.routes.read_bytes()
+    assert body(build_scenario(sc, 20).net) == net
+    assert (files.folder / "hashes.json").exists() and files.routes.read_bytes() != routes
     files.sumocfg.write_text(files.sumocfg.read_text() + "<")  # damaged, no hash to tell
     (files.folder / "hashes.json").unlink()
     build_scenario(sc, 20)
@@ -124,7 +125,7 @@ def test_damaged_warmup_state_is_simulated_again() -> None:
         e = PlatoonEnv(**KW)
         np.testing.assert_array_equal(_steps(e, 0), ref)
         e.close()
-        warmup_sidecar(path).unlink()  # an older cache without its hash: checked in full
+        warmup_sidecar(path).unlink()  # without its hash: simulated again, never adopted
         path.write_bytes(bytes(data[: len(data) // 3]))
         e = PlatoonEnv(**KW)
         np.testing.assert_array_equal(_steps(e, 0), ref)

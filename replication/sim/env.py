@@ -95,7 +95,8 @@ class PlatoonEnv(gym.Env):
 
     Args:
         config: the environment config; if given, keyword arguments override its fields.
-        variant: scenario variant name (default ``calibrated``); only without ``config``.
+        variant: scenario variant name (default ``calibrated``); only without ``config``
+            (both given: :class:`ConfigError`).
         **kwargs: any field of :class:`EnvConfig`, :class:`ScenarioConfig` or
             :class:`RewardConfig` by name, e.g. ``inflow=3000, time_limit=300``.
     """
@@ -108,6 +109,10 @@ class PlatoonEnv(gym.Env):
         if config is not None and not isinstance(config, EnvConfig):
             raise ConfigError(f"config must be an EnvConfig or None, got {config!r} (type "
                               f"{type(config).__name__}); pass fields by name instead")
+        if config is not None and variant is not None:
+            raise ConfigError(f"variant={variant!r} and config= both given: the scenario is "
+                              f"config's ({config.scenario.variant!r}); pass one of them, or "
+                              f"scenario keywords to change config's scenario")
         if config is None or kwargs:
             config = EnvConfig.from_kwargs(variant=variant, base=config, **kwargs)
         self.config = config
@@ -196,7 +201,9 @@ class PlatoonEnv(gym.Env):
         if self._needs_reset or self._obs is None:
             raise RuntimeError("call reset() before step() (and after an episode ends or a "
                                "SUMO error)")
-        if not ((isinstance(action, (int, np.integer)) and 0 <= action < self._n_actions)
+        if isinstance(action, (bool, np.bool_)) or (
+                isinstance(action, np.ndarray) and action.dtype == np.bool_) or not (
+                (isinstance(action, (int, np.integer)) and 0 <= action < self._n_actions)
                 or self.action_space.contains(action)):
             raise ValueError(f"action must be an integer in [0, {self.config.n_actions - 1}], "
                              f"got {action!r}")
