@@ -108,6 +108,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from replication.pipeline.reproduce import NotebookFailed, reproduce
 
     _check_ray(args)
+    from replication.io import read_paper_numbers
+
+    read_paper_numbers()  # the report's reference values, verified before any notebook
     try:
         reproduce(args.profile, only=args.only or None, n_workers=args.workers,
                   backend=args.backend, ray_address=args.ray_address,

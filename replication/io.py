@@ -34,7 +34,8 @@ if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
 __all__ = ["sha256_file", "sha256_bytes", "repo_root", "umask", "atomic_path",
            "atomic_write_text", "atomic_write_json", "atomic_to_csv", "ArtifactError",
            "MANIFEST", "read_manifest", "manifest_files", "write_manifest", "read_verified",
-           "verify_manifest", "remove_stale_temporaries", "describe_os_error",
+           "verify_manifest", "verified_bytes", "read_paper_numbers", "PAPER_NUMBERS",
+           "remove_stale_temporaries", "describe_os_error",
            "StorageError"]
 
 MANIFEST = "manifest.json"
@@ -266,6 +267,50 @@ def read_verified(path: Path, digest: str, fix: str) -> bytes:
         raise ArtifactError(f"{path} does not match the hash in its manifest (the file is "
                             f"damaged or was edited; an edit is never adopted); {fix}")
     return data
+
+
+def verified_bytes(path: Path, fix: str, manifest: str = MANIFEST) -> bytes:
+    """The bytes of ``path``, checked against its entry in the manifest beside it.
+
+    Raises:
+        ArtifactError: the manifest is missing, damaged or does not list the file, or the
+            file is missing or differs from its entry.
+    """
+    path = Path(path)
+    files = manifest_files(path.parent / manifest, fix, required=(path.name,))
+    return read_verified(path, files[path.name], fix)
+
+
+PAPER_NUMBERS = Path("data") / "paper" / "numbers.json"
+"""The paper's numbers (the repository's, relative to :func:`repo_root`), with
+``data/paper/manifest.json`` beside it."""
+
+_PAPER_FIX = ("restore it: git checkout -- data/paper/numbers.json data/paper/manifest.json "
+              "(a deliberate change of a paper value records it with python -c \"from "
+              "replication.io import write_manifest; write_manifest('data/paper', "
+              "['numbers.json'])\" and is reviewed in the diff of the report's text)")
+
+
+def read_paper_numbers(path: Path | None = None) -> dict[str, dict[str, Any]]:
+    """The paper's numbers by id, read through ``data/paper/manifest.json``.
+
+    A changed value does not silently rewrite the report's text: the file no longer matches
+    its manifest and the error names it.
+
+    Raises:
+        ArtifactError: the file is missing, damaged, edited or not a list of numbers with
+            ids (the message names it and the command that restores it).
+    """
+    path = Path(path) if path is not None else repo_root() / PAPER_NUMBERS
+    data = verified_bytes(path, _PAPER_FIX)
+    try:
+        numbers = json.loads(data)["numbers"]
+        out = {n["id"]: n for n in numbers}
+        if not all(isinstance(k, str) and isinstance(v, dict) for k, v in out.items()):
+            raise TypeError("an id that is not a string")
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path} is damaged ({_first_line(exc)}); {_PAPER_FIX}") from None
+    return out
 
 
 def verify_manifest(folder: Path, fix: str, manifest: str = MANIFEST,

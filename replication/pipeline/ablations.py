@@ -752,19 +752,30 @@ def stale_message(status: pd.DataFrame) -> str:
             f"python -m replication reproduce --profile paper --only 05")
 
 
+def _read_table(path: Path) -> pd.DataFrame | None:
+    """A CSV table, or None when its bytes are not one (damaged)."""
+    try:
+        return pd.read_csv(path)
+    except (ValueError, UnicodeDecodeError, OSError, pd.errors.ParserError,
+            pd.errors.EmptyDataError):
+        return None
+
+
 def _what_differs(out: Path, committed: Path) -> str:
     """Which runs' rows of ``runs.csv`` differ (by run folder name), else which tables."""
     a, b = out / "runs.csv", committed / "runs.csv"
     names: list[str] = []
-    if a.exists() and b.exists():
-        x, y = pd.read_csv(a), pd.read_csv(b)
+    x, y = _read_table(a), _read_table(b)
+    if x is not None and y is not None:
         if "run" in x.columns and "run" in y.columns:
             xs = {str(k): g for k, g in x.groupby("run")}
             ys = {str(k): g for k, g in y.groupby("run")}
             for run in sorted(set(xs) | set(ys)):
                 if run not in xs or run not in ys or not _same_rows(xs[run], ys[run]):
                     names.append(f"run {run}")
-    tables = [f for f in REGENERATED if not _same_table(out / f, committed / f)]
+    tables = [f + (" (unreadable)" if (committed / f).exists()
+                   and _read_table(committed / f) is None else "")
+              for f in REGENERATED if not _same_table(out / f, committed / f)]
     return ", ".join(names) if names else "tables " + ", ".join(tables)
 
 
@@ -784,7 +795,9 @@ def _same_table(a: Path, b: Path) -> bool:
     missing tables are the same (a study without an ``x`` has no ``trend.csv``)."""
     if not (a.exists() and b.exists()):
         return not (a.exists() or b.exists())
-    x, y = pd.read_csv(a), pd.read_csv(b)
+    x, y = _read_table(a), _read_table(b)
+    if x is None or y is None:  # an unreadable table differs (and is named as such)
+        return False
     if list(x.columns) != list(y.columns) or len(x) != len(y):
         return False
     try:

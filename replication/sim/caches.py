@@ -174,7 +174,8 @@ def warmup_ok(path: Path) -> bool:
     ok = False
     try:
         recorded = json.loads(side.read_text())
-        ok = isinstance(recorded, dict) and recorded == _binding(_sha256(path), path)
+        ok = (isinstance(recorded, dict) and recorded == _binding(_sha256(path), path)
+              and warmup_whole(path))  # a few ms, once per process and file version
     except (OSError, ValueError, UnicodeDecodeError):
         ok = False
     if ok:
