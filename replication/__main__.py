@@ -83,8 +83,9 @@ RAY_CONNECT_TIMEOUT_S = 10.0
 
 
 def probe_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
-    """Raise :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) accepts a
-    TCP connection within ``timeout_s`` (``auto`` and ``local`` are left to Ray)."""
+    """Raise :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) answers as a
+    gRPC server (Ray's GCS or client server) within ``timeout_s`` (``auto`` and ``local``
+    are left to Ray)."""
     import socket
 
     text = address.strip()
@@ -96,12 +97,32 @@ def probe_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) ->
         raise ConfigError(f"--ray-address must be HOST:PORT (or ray://HOST:PORT, auto), got "
                           f"{address!r}")
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
+            sock.settimeout(timeout_s)
+            sock.sendall(_H2_PREFACE)  # Ray's GCS and client server speak gRPC (HTTP/2)
+            head = _recv_exactly(sock, 9)
+        why = None if len(head) == 9 and head[3] == 0x04 else "no gRPC answer"
     except OSError as exc:
         why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
-        raise ConfigError(f"no Ray cluster answers at {address} ({why} after at most "
+    if why is not None:
+        raise ConfigError(f"no Ray cluster answers at {address} ({why}, waited at most "
                           f"{timeout_s:g} s); start it (ray start --head --port {port}) or "
-                          f"give the right --ray-address") from None
+                          f"give the right --ray-address")
+
+
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+"""HTTP/2's client preface and an empty SETTINGS frame: a gRPC server answers with its own
+SETTINGS frame (type 4)."""
+
+
+def _recv_exactly(sock: Any, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            break
+        data += chunk
+    return data
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

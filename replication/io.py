@@ -411,16 +411,32 @@ def describe_os_error(exc: BaseException, path: Path | str | None = None) -> str
             write, which wraps the OS error in text).
         path: the path written, when the exception does not carry it.
     """
+    if isinstance(exc, StorageError):
+        return exc.message
     if isinstance(exc, OSError) and exc.errno in _CAUSES:
         where = exc.filename if exc.filename is not None else path
         return (f"cannot write {where}: {_CAUSES[exc.errno]} ({os.strerror(exc.errno)}); "
                 f"free space, fix the folder's permissions or set REPLICATION_DATA to a "
                 f"writable folder, then run the command again (finished work is kept)")
     text = str(exc)
-    if "No space left on device" in text or "enforce fail" in text and "PytorchStream" in text:
+    # torch's writer hides the OS error ("[enforce fail at inline_container.cc] unexpected
+    # pos", "iostream error", "file write failed"): ask the file system itself
+    torch_write = any(w in text for w in ("enforce fail", "iostream error",
+                                          "file write failed", "PytorchStreamWriter"))
+    if "No space left on device" in text or (torch_write and path is not None
+                                             and _nearly_full(Path(path).parent)):
         return (f"cannot write {path}: the disk is full (No space left on device); free "
                 f"space, then run the command again (finished work is kept)")
     return None
+
+
+def _nearly_full(folder: Path, margin: int = 1 << 20) -> bool:
+    """Whether the file system of ``folder`` has less than ``margin`` bytes free."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < margin
 
 
 def _first_line(exc: BaseException) -> str:

@@ -94,13 +94,19 @@ def scenario_ok(folder: Path, config_json: str) -> bool:
         return False
 
 
-_VERIFIED: set[tuple[str, int, int]] = set()
+_VERIFIED: set[tuple[str, int, int, int, int]] = set()
 _SEED = re.compile(r"^state-seed(\d+)\.xml\.gz$")
 
 
-def _key(path: Path) -> tuple[str, int, int]:
+def _key(path: Path) -> tuple[str, int, int, int, int]:
+    """The state's and its ``.sha256``'s versions (a change of either is checked again)."""
     st = path.stat()
-    return (str(path), st.st_mtime_ns, st.st_size)
+    try:
+        side = warmup_sidecar(path).stat()
+        side_key = (side.st_mtime_ns, side.st_size)
+    except OSError:
+        side_key = (-1, -1)
+    return (str(path), st.st_mtime_ns, st.st_size, *side_key)
 
 
 def warmup_sidecar(path: Path) -> Path:
