@@ -100,6 +100,10 @@ def _fake_run(cfg, rewards, timed_out, wall=12.0) -> None:
     m.to_csv(d / "metrics.csv", index=False)
     (d / "done.json").write_text(json.dumps({"steps": int(steps[-1]), "episodes": len(m),
                                              "wall_time": wall}))
+    (d / "policy.pt").write_bytes(b"not read by the summary")
+    from replication.io import write_manifest  # a finished run is read through its manifest
+
+    write_manifest(d, ["config.json", "metrics.csv", "policy.pt", "done.json"])
 
 
 def test_finished_runs_are_reused_and_summarised(monkeypatch, tmp_path) -> None:
