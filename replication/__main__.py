@@ -369,6 +369,9 @@ def _check_data_folders() -> None:
         if value and Path(value).exists() and not Path(value).is_dir():
             raise StorageError(f"{var}={value} is a file, not a folder; point {var} at a "
                                f"folder (it is created if missing) or unset it")
+    import shutil
+    import time
+
     from replication.sim.scenario import data_dir
 
     root = data_dir()
@@ -376,6 +379,13 @@ def _check_data_folders() -> None:
         for sub in root.iterdir():
             if sub.is_dir() and sub.name != "runs":
                 remove_stale_temporaries(sub, min_age_s=600.0, recursive=True)
+        scenarios = root / "scenarios"  # build_scenario's half-built or set-aside folders
+        for tmp in scenarios.glob(".*") if scenarios.is_dir() else []:
+            try:
+                if tmp.is_dir() and time.time() - tmp.stat().st_mtime > 600.0:
+                    shutil.rmtree(tmp, ignore_errors=True)
+            except OSError:
+                continue
 
 
 if __name__ == "__main__":

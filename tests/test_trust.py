@@ -420,6 +420,22 @@ def test_read_only_data_folder_is_one_line(tmp_path, monkeypatch, capsys) -> Non
         _umount(ro)
 
 
+def test_temporaries_in_the_data_folder_are_removed_by_the_next_command(
+        tmp_path, monkeypatch) -> None:
+    data = tmp_path / "data"
+    half = data / "scenarios" / ".calibrated-0123456789ab-abcd_123"  # build_scenario's
+    half.mkdir(parents=True)
+    (half / "road.nod.xml").write_text("<nod")
+    rec = data / "evaluation" / "x" / ".krauss-w600-ep0.csv.abcd_123.tmp.csv"  # atomic_path's
+    rec.parent.mkdir(parents=True)
+    rec.write_text("step,")
+    for p in (half, rec):
+        os.utime(p, (1, 1))
+    monkeypatch.setenv("REPLICATION_DATA", str(data))
+    assert main(["scenario", "--variant", "paper"]) == 0
+    assert not half.exists() and not rec.exists()
+
+
 def test_temporary_files_of_an_interrupted_write_are_removed_on_the_next_start(
         tmp_path) -> None:
     """As a kill -9 during a checkpoint write leaves them (simulated: the files are made as
