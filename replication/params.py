@@ -125,7 +125,8 @@ def split_evaluation(overrides: dict[str, Any] | None
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or \
                     not 2 <= int(value) <= 10_000:
                 raise ConfigError(f"eval_states (the number of held-out evaluation states) "
-                                  f"must be an integer in [2, 10000], got {value!r}")
+                                  f"must be >= 2 for paired intervals and <= 10000 (the "
+                                  f"warm-up states' range), an integer, got {value!r}")
             ev[key] = int(value)
         else:
             ev[key] = normalise_field(EvalConfig, key, value)

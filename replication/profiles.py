@@ -152,8 +152,9 @@ def _check_evaluation(p: Profile) -> None:
     env = env_config(p.variant, dict(p.env))
     p.evaluation.check_env(env, p.eval_states)
     if p.eval_states > 10_000 or p.evaluation.sweep_states > 10_000:
-        raise ConfigError(f"eval_states must be an integer in [2, 10000] (held-out warm-up "
-                          f"states), got {p.eval_states}")
+        raise ConfigError(f"eval_states (the number of held-out evaluation states) must be "
+                          f">= 2 and <= 10000 (the warm-up states' range), got "
+                          f"{p.eval_states}")
     from replication.params import agent_config, check_replay_memory
 
     check_replay_memory(agent_config(dict(p.agent)).buffer_size, 2 + 2 * env.scenario.n_cells,

@@ -261,7 +261,7 @@ def test_every_readme_evaluation_override_passes_every_notebook_and_takes_effect
 
 
 @pytest.mark.parametrize("sets, words", [
-    (["eval_states=20000"], ["eval_states", "[2, 10000]"]),
+    (["eval_states=20000"], ["eval_states", "<= 10000"]),
     (["eval_states=1"], ["eval_states"]),
     (['references=["krauss","random","random"]'], ["references", "once"]),
     (["window=10"], ["window"]),

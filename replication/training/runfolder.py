@@ -35,7 +35,9 @@ from typing import Any
 
 from replication.io import (
     ArtifactError,
+    StorageError,
     atomic_write_text,
+    describe_os_error,
     manifest_files,
     read_verified,
     remove_stale_temporaries,
@@ -87,14 +89,10 @@ def run_lock(run_dir: Path) -> Iterator[None]:
     path = Path(run_dir) / ".lock"
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError as exc:
-        from replication.io import describe_os_error
-
+    except OSError as exc:  # a read-only or full data folder, named in one line
         msg = describe_os_error(exc, path)
         if msg is None:
             raise
-        from replication.io import StorageError
-
         raise StorageError(msg, exc.errno) from exc
     try:
         try:
@@ -149,8 +147,9 @@ def read_manifest(run_dir: Path) -> dict[str, Any] | None:
     """
     run_dir = Path(run_dir)
     try:
-        return _read_manifest(run_dir / MANIFEST, f"delete it only if the run is unfinished "
-                                                  f"(with checkpoint.pt); else "
+        return _read_manifest(run_dir / MANIFEST, f"an unfinished run (with checkpoint.pt) "
+                                                  f"restarts once it and checkpoint.pt are "
+                                                  f"deleted; a finished one: "
                                                   f"{rebuild_hint(run_dir)}")
     except RunFolderError:
         raise
