@@ -16,13 +16,16 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from replication.pipeline import style as st
+
 __all__ = ["plot_speed_error", "plot_multistep", "plot_road", "plot_capacity",
            "plot_density_heatmaps", "plot_learning_curves", "plot_fuel_rate",
            "plot_fuel_rate_all", "plot_trajectories", "plot_network_sweep"]
 
 _PARAM_STYLE = {
-    "kalman": {"label": "Kalman-updated parameters", "color": "tab:blue"},
-    "untrained": {"label": "untrained parameters", "color": "tab:red"},
+    "kalman": {"label": "Kalman-updated parameters", "color": st.PREDICTORS["kalman"]["color"]},
+    "untrained": {"label": "untrained parameters",
+                  "color": st.PREDICTORS["untrained"]["color"]},
 }
 _DPI = 150
 
@@ -151,8 +154,9 @@ def plot_road(cfg, path: str | Path) -> Path:
         ax.plot([x, x], [-1.5, 0], color="k", lw=0.6)
         if i < cfg.n_cells:
             ax.text(x + cfg.dx / 2, -3.5, str(i + 1), ha="center", fontsize=6)
-    ax.axvline(cfg.bottleneck_position, color="tab:red", lw=1.2, ls="--")
-    ax.text(cfg.bottleneck_position + 5, -7.5, "lane drop (bottleneck)", color="tab:red",
+    drop = {k: v for k, v in st.LANE_DROP.items() if k != "label"}
+    ax.axvline(cfg.bottleneck_position, **drop)
+    ax.text(cfg.bottleneck_position + 5, -7.5, "lane drop (bottleneck)", color=drop["color"],
             ha="left", fontsize=8)
     ax.set_xlim(-10, cfg.road_length + 10)
     ax.set_ylim(-9, cfg.main_lanes * w + 5)
@@ -189,50 +193,108 @@ def plot_capacity(sweep: pd.DataFrame | str | Path, path: str | Path) -> Path:
     return _save(fig, path)
 
 
+def _density_panel(ax, rho: np.ndarray, threshold: float, lane_drop_cell: float | None):
+    """One density heat map (cell x step) on the common colour scale, with the congestion
+    contour and the lane drop; returns the image (for the colour bar)."""
+    im = ax.imshow(rho.T, aspect="auto", origin="lower", cmap=st.DENSITY_CMAP, vmin=0,
+                   vmax=st.DENSITY_VMAX, extent=(0, rho.shape[0], 0.5, rho.shape[1] + 0.5),
+                   interpolation="nearest")
+    if np.nanmax(rho) > threshold:
+        ax.contour(np.arange(rho.shape[0]) + 0.5, np.arange(1, rho.shape[1] + 1), rho.T,
+                   levels=[threshold], **st.CONGESTION_CONTOUR)
+    if lane_drop_cell is not None:
+        ax.axhline(lane_drop_cell, **st.LANE_DROP)
+    return im
+
+
+def _density_legend(fig: Figure, axes, im, threshold: float, lane_drop: bool,
+                    extra: Sequence = ()) -> None:
+    """The colour bar and one legend naming the contour, the lane drop and ``extra``."""
+    from matplotlib.lines import Line2D
+
+    fig.colorbar(im, ax=list(axes), label="density (veh/cell)", extend="max")
+    handles = [Line2D([], [], color=st.CONGESTION_CONTOUR["colors"], lw=1.2,
+                      label=f"{threshold:g} veh/cell (the paper's congestion threshold)")]
+    if lane_drop:
+        handles.append(Line2D([], [], **st.LANE_DROP))
+    handles += list(extra)
+    leg = axes[0].legend(handles=handles, fontsize=6, loc="lower right", facecolor="0.8")
+    leg.get_frame().set_alpha(0.9)
+
+
+def lane_drop_cell(x0: float, dx: float, bottleneck_position: float) -> float:
+    """Where the lane drop lies on a heat map's cell axis (cell i drawn from i - 0.5 to
+    i + 0.5): the boundary after cell (bottleneck - x0) / dx.
+
+    Args:
+        x0: position of the first cell's upstream boundary, m.
+        dx: cell length, m.
+        bottleneck_position: position of the lane drop, m.
+    """
+    return (bottleneck_position - x0) / dx + 0.5
+
+
 def plot_density_heatmaps(panels: Mapping[str, np.ndarray], path: str | Path,
-                          threshold: float = 10.0, vmax: float | None = None) -> Path:
-    """Fig. 6: density heat maps (cell x time step), side by side on one colour scale.
+                          threshold: float = 10.0, lane_drop_cell: float | None = None,
+                          paper: str = "") -> Path:
+    """Fig. 6: density heat maps (cell x time step), side by side on the common colour scale
+    (:data:`replication.pipeline.style.DENSITY_VMAX`), with the 10 veh/cell contour and
+    the lane drop.
 
     Args:
         panels: title -> densities of shape (T, n_cells), veh/cell.
         path: PNG file to write.
         threshold: congestion threshold drawn as a contour, veh/cell.
-        vmax: top of the colour scale (default: the largest density of all panels).
+        lane_drop_cell: the lane drop on the cell axis (:func:`lane_drop_cell`); None: not
+            drawn.
+        paper: the paper's statement for these panels, shown below them (e.g. Fig. 6's
+            congested shares).
     """
-    vmax = vmax or max(float(np.nanmax(r)) for r in panels.values())
-    fig = _new_figure(4.2 * len(panels) + 0.8, 3.8)
+    fig = _new_figure(4.2 * len(panels) + 0.8, 3.8 + (0.3 if paper else 0.0))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     im = None
     for ax, (title, rho) in zip(axes, panels.items(), strict=True):
-        rho = np.asarray(rho, dtype=float)
-        im = ax.imshow(rho.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=vmax,
-                       extent=(0, rho.shape[0], 0.5, rho.shape[1] + 0.5),
-                       interpolation="nearest")
-        if np.nanmax(rho) > threshold:
-            ax.contour(np.arange(rho.shape[0]) + 0.5, np.arange(1, rho.shape[1] + 1), rho.T,
-                       levels=[threshold], colors="w", linewidths=0.8)
+        im = _density_panel(ax, np.asarray(rho, dtype=float), threshold, lane_drop_cell)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("time step (s)")
         ax.set_ylabel("cell")
-    fig.colorbar(im, ax=list(axes), label="density (veh/cell)")
+    _density_legend(fig, axes, im, threshold, lane_drop_cell is not None)
+    if paper:
+        fig.supxlabel(f"paper: {paper}", fontsize=8, color=st.PAPER_MARK["color"])
     return _save(fig, path)
 
 
 def plot_learning_curves(curves: Mapping[str, pd.DataFrame], path: str | Path,
-                         timeout_line: float = -3000.0) -> Path:
-    """Fig. 4: episode reward against training steps, mean over seeds with a min-max band.
+                         timeout_line: float = -3000.0,
+                         paper_marks: Mapping[str, float] | None = None) -> Path:
+    """Fig. 4: episode reward against training steps, mean over seeds with a min-max band,
+    and the steps the paper states (Dyna-Q stops timing out by ~20k, DQN not within 100k).
 
     Args:
-        curves: method -> table of :func:`replication.studies.analysis.curves_over_seeds`.
+        curves: method (``dyna``, ``dqn`` or their display names) -> table of
+            :func:`replication.studies.analysis.curves_over_seeds`.
         path: PNG file to write.
         timeout_line: rewards below this mean a timeout (Sec. 4.4).
+        paper_marks: label -> training step of the paper's statements (default: Fig. 4's
+            ~20k for Dyna-Q and 100k for DQN); drawn where inside the curves' range.
     """
+    marks = ({"paper: Dyna-Q timeout-free by ~20k": 20_000.0,
+              "paper: DQN not stable within 100k": 100_000.0}
+             if paper_marks is None else paper_marks)
     fig = _new_figure(6.4, 4.0)
     ax = fig.add_subplot()
+    last = 0.0
     for name, c in curves.items():
-        line = ax.plot(c["step"], c["mean"], label=name)[0]
-        ax.fill_between(c["step"], c["min"], c["max"], color=line.get_color(), alpha=0.2)
-    ax.axhline(timeout_line, color="k", ls="--", lw=0.8, label="timeout (-3000)")
+        s = st.method_style(name)
+        ax.plot(c["step"], c["mean"], color=s.colour, label=f"{s.name} (mean over seeds)")
+        ax.fill_between(c["step"], c["min"], c["max"], color=s.colour, alpha=0.2,
+                        label=f"{s.name}: min-max over seeds")
+        last = max(last, float(c["step"].max()) if len(c) else 0.0)
+    ax.axhline(timeout_line, color="k", ls="--", lw=0.8,
+               label=f"timeout line ({timeout_line:g})")
+    for (label, x), ls in zip(marks.items(), (":", "-."), strict=False):
+        if x <= last:
+            ax.axvline(x, **{**st.PAPER_MARK, "ls": ls}, label=label)
     ax.set_xlabel("training steps")
     ax.set_ylabel("episode reward (rolling mean)")
     ax.legend(fontsize=8)
@@ -257,7 +319,9 @@ def plot_fuel_rate(series: Mapping[str, Sequence[pd.DataFrame]], path: str | Pat
         both = pd.concat([f[f["step"] > 0][["step", "fuel"]] for f in frames])
         g = both.groupby("step")["fuel"].agg(["mean", "count"])
         g = g[g["count"] >= min_share * len(frames)]
-        ax.plot(g.index, g["mean"].to_numpy(), label=f"{name} ({len(frames)} episodes)")
+        s = st.method_style(name)
+        ax.plot(g.index, g["mean"].to_numpy(), color=s.colour,
+                label=f"{s.name} ({len(frames)} episodes)")
     ax.set_xlabel(f"time step (s); each curve while >= {100 * min_share:.0f} % of its "
                   "episodes run")
     ax.set_ylabel("fuel consumption rate (L/s)")
@@ -266,15 +330,9 @@ def plot_fuel_rate(series: Mapping[str, Sequence[pd.DataFrame]], path: str | Pat
     return _save(fig, path)
 
 
-_METHOD_STYLE = {
-    "krauss": ("Krauss", "k"), "dyna": ("Dyna-Q", "tab:blue"), "dqn": ("DQN", "tab:orange"),
-    "random": ("random", "tab:gray"), "no_platoon": ("no platoon", "tab:green"),
-    "max_accel": ("max. acceleration", "tab:red"), "speed_hold": ("speed hold", "tab:purple"),
-}
-
-
-def _method_label(method: str) -> tuple[str, str | None]:
-    return _METHOD_STYLE.get(method, (method, None))
+def _method_label(method: str) -> tuple[str, str]:
+    s = st.method_style(method)
+    return s.name, s.colour
 
 
 def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
@@ -303,7 +361,8 @@ def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
         ep = ep[ep["count"] >= min_share * n]
         half = 1.96 * ep["std"] / np.sqrt(ep["count"])
         ax1.plot(ep["step"], ep["mean"], color=color, label=f"{label} ({n:.0f} episodes)")
-        ax1.fill_between(ep["step"], ep["mean"] - half, ep["mean"] + half, color=color, alpha=0.2)
+        ax1.fill_between(ep["step"], ep["mean"] - half, ep["mean"] + half, color=color, alpha=0.2,
+                         label=f"{label}: 95 % interval of the mean")
         ax2.plot(g["step"], g["hdv_mean"], color=color, label=label)
     ax1.set_xlabel(f"episode step (s), while >= {100 * min_share:.0f} % of the episodes run")
     ax1.set_ylabel("k(v) fuel rate (L/s)")
@@ -318,7 +377,8 @@ def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
 
 
 def plot_trajectories(panels: Mapping[str, pd.DataFrame], path: str | Path, x0: float,
-                      dx: float, threshold: float = 10.0) -> Path:
+                      dx: float, threshold: float = 10.0,
+                      bottleneck_position: float | None = None) -> Path:
     """The platoon's trajectory over the density heat map of one window, side by side.
 
     Args:
@@ -328,33 +388,35 @@ def plot_trajectories(panels: Mapping[str, pd.DataFrame], path: str | Path, x0: 
         x0: position of the first cell's upstream boundary, m.
         dx: cell length, m.
         threshold: congestion threshold drawn as a contour, veh/cell.
+        bottleneck_position: the lane drop's position, m (None: the default scenario's).
     """
-    rhos = {t: df[[c for c in df.columns if c.startswith("rho_")]].to_numpy(dtype=float)
-            for t, df in panels.items()}
-    vmax = max(float(np.nanmax(r)) for r in rhos.values())
+    from matplotlib.lines import Line2D
+
+    if bottleneck_position is None:
+        from replication.config import ScenarioConfig
+
+        bottleneck_position = ScenarioConfig().bottleneck_position
+    drop = lane_drop_cell(x0, dx, bottleneck_position)
     fig = _new_figure(4.2 * len(panels) + 0.8, 3.8)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     im = None
     for ax, (title, df) in zip(axes, panels.items(), strict=True):
-        rho = rhos[title]
-        im = ax.imshow(rho.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=vmax,
-                       extent=(0, rho.shape[0], 0.5, rho.shape[1] + 0.5),
-                       interpolation="nearest")
-        if np.nanmax(rho) > threshold:
-            ax.contour(np.arange(rho.shape[0]) + 0.5, np.arange(1, rho.shape[1] + 1), rho.T,
-                       levels=[threshold], colors="w", linewidths=0.6)
+        rho = df[[c for c in df.columns if c.startswith("rho_")]].to_numpy(dtype=float)
+        im = _density_panel(ax, rho, threshold, drop)
         ep = df[(df["step"] == 0) | df["in_episode"].astype(bool)]
         cell = (ep["x_p"].to_numpy(dtype=float) - x0) / dx + 0.5
-        ax.plot(ep["step"], cell, color="r", lw=1.4, label="platoon front")
+        ax.plot(ep["step"], cell, color="w", lw=2.6)  # a halo, so the line shows on any colour
+        ax.plot(ep["step"], cell, color="tab:pink", lw=1.4)
         stand = ep["v_p"].to_numpy(dtype=float) < 0.5
-        ax.plot(ep["step"][stand], cell[stand], "o", ms=2, color="orange",
-                label="platoon standing")
+        ax.plot(ep["step"][stand], cell[stand], "o", ms=2, color="orange")
         ax.set_ylim(0.5, rho.shape[1] + 0.5)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("time since the platoon's entry (s)")
         ax.set_ylabel("cell")
-        ax.legend(fontsize=6, loc="lower right")
-    fig.colorbar(im, ax=list(axes), label="density (veh/cell)")
+    extra = [Line2D([], [], color="tab:pink", lw=1.4, label="platoon front"),
+             Line2D([], [], ls="", marker="o", ms=3, color="orange",
+                    label="platoon standing (< 0.5 m/s)")]
+    _density_legend(fig, axes, im, threshold, True, extra)
     return _save(fig, path)
 
 
@@ -369,23 +431,32 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
         measure: the reduction column drawn (``<measure>_ci_low/high`` give the bars).
     """
     sweep = _read(sweep)
-    methods = [m for m in sweep["method"].unique() if m != "krauss"]
-    fig = _new_figure(6.4, 3.8)
+    present = set(sweep["method"]) - {"krauss"}
+    methods = [m for m in st.METHOD_ORDER if m in present] + sorted(
+        present - set(st.METHOD_ORDER))
+    demands = sorted(sweep["inflow"].unique())
+    fig = _new_figure(6.8, 3.8)
     ax = fig.add_subplot()
-    width = 40.0
+    # one slot per demand; the controllers side by side inside it, never past its edges
+    width = 0.8 / max(len(methods), 1)
     for k, method in enumerate(methods):
         g = sweep[sweep["method"] == method].sort_values("inflow")
-        label, color = _method_label(method)
-        x = g["inflow"].to_numpy() + (k - (len(methods) - 1) / 2) * width
+        s = st.method_style(method)
+        x = np.searchsorted(demands, g["inflow"].to_numpy()) - 0.4 + (k + 0.5) * width
         y = g[measure].to_numpy()
         err = np.vstack([y - g[f"{measure}_ci_low"].to_numpy(),
                          g[f"{measure}_ci_high"].to_numpy() - y])
-        ax.errorbar(x, y, yerr=err, fmt="o", ms=3, capsize=2, color=color, label=label)
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("demand (veh/h)")
+        ax.errorbar(x, y, yerr=err, fmt=s.marker, ms=4, capsize=2, color=s.colour,
+                    label=s.name)
+    for b in np.arange(len(demands) - 1) + 0.5:
+        ax.axvline(b, color="0.85", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.8, label="Krauss (0)")
+    ax.set_xticks(np.arange(len(demands)), [f"{q:.0f}" for q in demands])
+    ax.set_xlim(-0.5, len(demands) - 0.5)
+    ax.set_xlabel("demand (veh/h); bars: 95 % paired bootstrap interval")
     ax.set_ylabel("total time spent: reduction vs Krauss (%)")
     ax.legend(fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)
 
 
@@ -395,13 +466,7 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
 
 __all__ += ["plot_speed_error_predictors", "plot_predictor_horizons"]
 
-_PREDICTOR_STYLE = {
-    "kalman": {"label": "model, Kalman-updated online", "color": "tab:blue"},
-    "kalman_final": {"label": "model, Kalman parameters at the episode's end (in-sample)",
-                     "color": "tab:cyan"},
-    "untrained": {"label": "model, untrained parameters", "color": "tab:red"},
-    "persistence": {"label": "persistence: nothing changes", "color": "0.3"},
-}
+_PREDICTOR_STYLE = st.PREDICTORS
 
 
 def plot_speed_error_predictors(errors_df: pd.DataFrame | str | Path, path: str | Path
@@ -550,3 +615,140 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# The headline figures of the report, drawn from the result tables alone (issue 18)
+# --------------------------------------------------------------------------------------
+
+__all__ += ["FOREST_MEASURES", "plot_forest", "plot_fuel_decomposition", "copy_study_figures",
+            "lane_drop_cell"]
+
+FOREST_MEASURES: tuple[tuple[str, str, bool], ...] = (
+    ("fuel_reduction_of_means_pct", "(a) the paper's episode fuel, k(v)\nchange vs Krauss (%)",
+     True),
+    ("fuel_all_L_reduction_pct", "(b) SUMO's fuel of all vehicles, window\nchange vs Krauss (%)",
+     True),
+    ("tts_vehh_reduction_pct", "(c) total time spent, window\nchange vs Krauss (%)", True),
+    ("discharged_diff", "(d) vehicles past the lane drop, window\ndifference from Krauss",
+     False),
+)
+"""The forest plot's panels: (summary column, axis label, whether the column is a
+reduction, drawn as its negative so that every panel reads "change against Krauss")."""
+
+
+def _forest_rows(summary: pd.DataFrame) -> list[str]:
+    present = set(summary["method"]) - {"krauss"}
+    return [m for m in st.METHOD_ORDER if m in present] + sorted(present - set(st.METHOD_ORDER))
+
+
+def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
+                paper_fuel_pct: float | None = None) -> Path:
+    """The headline: every controller's change against Krauss, with its 95 % paired
+    bootstrap interval, on the paper's episode fuel, SUMO's fuel of the road, the road's
+    total time spent and the discharge past the lane drop.
+
+    Args:
+        summary: ``evaluation_summary.csv`` (columns ``method`` and, for every measure of
+            :data:`FOREST_MEASURES`, ``<m>``, ``<m>_ci_low``, ``<m>_ci_high``), or the table.
+        path: PNG file to write.
+        paper_fuel_pct: the paper's fuel reduction (10.11 %), drawn on panel (a) as a change
+            of its negative; None: not drawn.
+    """
+    df = _read(summary).copy().set_index("method")
+    methods = _forest_rows(df.reset_index())
+    measures = [m for m in FOREST_MEASURES if m[0] in df.columns]
+    fig = _new_figure(3.0 * max(len(measures), 1) + 1.2, 0.45 * len(methods) + 1.6)
+    axes = fig.subplots(1, max(len(measures), 1), sharey=True, squeeze=False)[0]
+    y = np.arange(len(methods))[::-1]
+    for ax, (col, label, reduction) in zip(axes, measures, strict=False):
+        sign = -1.0 if reduction else 1.0
+        for yi, m in zip(y, methods, strict=True):
+            if m not in df.index or not np.isfinite(df.loc[m, col]):
+                continue
+            s = st.method_style(m)
+            mid = sign * df.loc[m, col]
+            a, b = sign * df.loc[m, f"{col}_ci_low"], sign * df.loc[m, f"{col}_ci_high"]
+            lo, hi = min(a, b), max(a, b)
+            ax.errorbar([mid], [yi], xerr=[[mid - lo], [hi - mid]] if np.isfinite(lo) else None,
+                        fmt=s.marker, color=s.colour, ms=6, capsize=3, lw=1.4)
+        ax.axvline(0.0, color="k", lw=0.8)
+        if reduction and paper_fuel_pct is not None and col == "fuel_reduction_of_means_pct":
+            ax.axvline(-paper_fuel_pct, **st.PAPER_MARK,
+                       label=f"paper: Dyna-Q {paper_fuel_pct:.2f} % less")
+            ax.legend(fontsize=7, loc="lower right")
+        ax.set_xlabel(label, fontsize=8)
+        ax.grid(alpha=0.3, axis="x")
+    axes[0].set_yticks(y, [st.method_style(m).name for m in methods])
+    axes[0].set_ylim(-0.7, len(methods) - 0.3)
+    n = int(df["n"].max()) if "n" in df.columns else 0
+    fig.suptitle("Every controller against Krauss: mean change with its 95 % paired bootstrap "
+                 "interval" + (f" (up to {n} episodes per controller)" if n else ""),
+                 fontsize=10)
+    return _save(fig, path)
+
+
+def plot_fuel_decomposition(summary: pd.DataFrame | str | Path, path: str | Path) -> Path:
+    """R-fuel decomposed: each controller's episode fuel difference from Krauss, split into
+    the part of the episode's length, (S - S_K) r_K, and the part of the rate,
+    S (r - r_K), with their 95 % paired intervals.
+
+    Args:
+        summary: ``evaluation_summary.csv`` (columns ``method``, ``dfuel_mean``,
+            ``dfuel_length_mean``, ``dfuel_rate_mean`` and their ``_ci_low/_ci_high``), or
+            the table.
+        path: PNG file to write.
+    """
+    df = _read(summary)
+    df = df[df["method"].isin(_forest_rows(df)) & np.isfinite(df["dfuel_length_mean"])]
+    methods = [m for m in _forest_rows(df) if m in set(df["method"])]
+    df = df.set_index("method")
+    fig = _new_figure(7.0, 0.5 * len(methods) + 1.8)
+    ax = fig.add_subplot()
+    y = np.arange(len(methods))[::-1]
+    for key, label, off, colour in (("dfuel_length", "length: (S - S_K) r_K", 0.17, "0.35"),
+                                    ("dfuel_rate", "rate: S (r - r_K)", -0.17, "tab:olive")):
+        mid = df.loc[methods, f"{key}_mean"].to_numpy(dtype=float)
+        lo = mid - df.loc[methods, f"{key}_ci_low"].to_numpy(dtype=float)
+        hi = df.loc[methods, f"{key}_ci_high"].to_numpy(dtype=float) - mid
+        ax.barh(y + off, mid, height=0.32, color=colour, label=label)
+        ax.errorbar(mid, y + off, xerr=np.vstack([lo, hi]), fmt="none", ecolor="k",
+                    capsize=2, lw=0.8)
+    for yi, m in zip(y, methods, strict=True):
+        s = st.method_style(m)
+        ax.plot(df.loc[m, "dfuel_mean"], yi, marker=s.marker, color=s.colour, ms=7, ls="",
+                markeredgecolor="k")
+    ax.plot([], [], "ko", ms=5, label="total F - F_K (controller's marker)")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_yticks(y, [st.method_style(m).name for m in methods])
+    ax.set_xlabel("episode fuel minus Krauss's on the same state (L, the paper's k(v))\n"
+                  "black bars: 95 % paired bootstrap intervals", fontsize=8)
+    ax.set_title("Where the episode fuel difference comes from: the episode's length or the "
+                 "rate", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3, axis="x")
+    return _save(fig, path)
+
+
+def copy_study_figures(studies: Path, figures: Path) -> list[Path]:
+    """Copy every study's ``fig_<study>.png`` into ``figures/`` as ``study_<study>.png``,
+    so the report links them from the figures folder; a copy that is already the same is
+    left alone.
+
+    Args:
+        studies: the studies folder (``data/results/studies``).
+        figures: the figures folder of the profile.
+
+    Returns:
+        The copies, by study name in sorted order.
+    """
+    import shutil
+
+    out = []
+    for src in sorted(Path(studies).glob("*/fig_*.png")):
+        dst = Path(figures) / f"study_{src.parent.name}.png"
+        if not dst.exists() or dst.read_bytes() != src.read_bytes():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        out.append(dst)
+    return out

@@ -1,0 +1,85 @@
+"""One style for every figure: each controller's colour, marker and display name, the
+predictors' and parameter sets' colours, the lane drop's mark and the density colour scale.
+
+Every function of :mod:`replication.pipeline.plots` takes its colours from here, so a
+controller looks the same in every figure (Fig. 4's DQN is Fig. 5's DQN) and the report's
+text uses the same names (:data:`METHODS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["MethodStyle", "METHODS", "METHOD_ORDER", "method_style", "PREDICTORS",
+           "LANE_DROP", "DENSITY_CMAP", "DENSITY_VMAX", "CONGESTION_CONTOUR", "PAPER_MARK"]
+
+
+@dataclass(frozen=True)
+class MethodStyle:
+    """How one controller is drawn and named.
+
+    Attributes:
+        name: the display name (legends, the report's tables).
+        colour: a matplotlib colour.
+        marker: a matplotlib marker.
+    """
+
+    name: str
+    colour: str
+    marker: str
+
+
+METHODS: dict[str, MethodStyle] = {
+    "krauss": MethodStyle("Krauss", "black", "s"),
+    "dyna": MethodStyle("Dyna-Q", "tab:blue", "o"),
+    "dqn": MethodStyle("DQN", "tab:orange", "^"),
+    "no_platoon": MethodStyle("no platoon", "tab:green", "D"),
+    "max_accel": MethodStyle("max. acceleration", "tab:red", "v"),
+    "speed_hold": MethodStyle("speed hold", "tab:purple", "P"),
+    "random": MethodStyle("random", "tab:gray", "X"),
+    "sb3 dqn": MethodStyle("Stable-Baselines3 DQN", "tab:brown", "<"),
+}
+"""Every controller by its key in the result tables (``method`` column)."""
+
+METHOD_ORDER: tuple[str, ...] = ("dyna", "dqn", "no_platoon", "max_accel", "speed_hold",
+                                 "random")
+"""The controllers compared with Krauss, in the order of every figure and table."""
+
+
+def method_style(method: str) -> MethodStyle:
+    """The style of ``method``: a key of :data:`METHODS` or its display name; an unknown
+    method gets its own name, a grey line and a dot."""
+    if method in METHODS:
+        return METHODS[method]
+    for s in METHODS.values():
+        if s.name == method:
+            return s
+    return MethodStyle(str(method), "0.5", ".")
+
+
+PREDICTORS: dict[str, dict[str, str]] = {
+    "kalman": {"label": "model, Kalman-updated online", "color": "tab:blue"},
+    "kalman_final": {"label": "model, Kalman parameters at the episode's end (in-sample)",
+                     "color": "tab:cyan"},
+    "untrained": {"label": "model, untrained parameters", "color": "tab:red"},
+    "persistence": {"label": "persistence: nothing changes", "color": "0.3"},
+}
+"""The one-step and multi-step predictors of the model validation."""
+
+LANE_DROP: dict[str, object] = {"color": "tab:red", "ls": "--", "lw": 1.2,
+                                "label": "lane drop (3 -> 2 lanes)"}
+"""How the lane drop is marked on every road figure, heat map and trajectory."""
+
+DENSITY_CMAP = "viridis"
+"""The colour map of every density panel."""
+
+DENSITY_VMAX = 20.0
+"""The top of every density panel's colour scale, veh/cell: about the jam density of a
+50 m cell of three lanes (7.5 m per standing vehicle), so that panels of different figures
+compare; a denser cell is drawn in the top colour (the colour bar says so)."""
+
+CONGESTION_CONTOUR: dict[str, object] = {"colors": "w", "linewidths": 0.8}
+"""The 10 veh/cell contour (the paper's congestion threshold, Fig. 6)."""
+
+PAPER_MARK: dict[str, object] = {"color": "0.25", "ls": ":", "lw": 1.2}
+"""A value the paper states (Fig. 4's ~20k and > 100k steps, Fig. 6's shares)."""
