@@ -97,6 +97,10 @@ FIGURES: dict[str, Artifact] = {
                              "the platoon's trajectory over the density, three controllers"),
     "network_sweep": Artifact("fig_network_sweep.png", "04_evaluation",
                               "total time spent vs Krauss at every demand"),
+    "forest": Artifact("fig_forest.png", "06_report",
+                       "every controller's change against Krauss, with intervals"),
+    "fuel_decomposition": Artifact("fig_fuel_decomposition.png", "06_report",
+                                   "episode fuel difference: length against rate"),
 }
 """The figures of ``figures/`` (``figures/<profile key>/`` for any profile but ``paper``)."""
 

@@ -25,7 +25,8 @@ from replication.pipeline.artifacts import Artifacts
 from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
-           "report_rows"]
+           "report_rows", "summary_lines", "readme_summary", "update_readme", "verdict_class",
+           "CLAIMS", "FINDINGS", "VERDICTS", "DECIDING", "clip", "anchor"]
 
 # -- the rules' constants: each feeds the check and the rule's text -------------------------
 T1_TOLERANCE = 0.5
@@ -79,6 +80,9 @@ class Row:
         figure: the figure's link, if any.
         why_key: which interpretation of :data:`_WHY` applies (default: by the verdict).
         why: a measured interpretation, used instead of :data:`_WHY` when given.
+        headline: the table's short "ours": the headline number with its interval (empty:
+            ``ours`` clipped at a clause, :func:`clip`).
+        short: the findings table's short verdict (empty: ``verdict`` clipped).
     """
 
     id: str
@@ -90,6 +94,8 @@ class Row:
     figure: str = ""
     why_key: str = ""
     why: str = ""
+    headline: str = ""
+    short: str = ""
 
 
 @dataclass
@@ -101,12 +107,15 @@ class Context:
         art: where its tables and figures are.
         tables: tables already read (or given, in tests), by name.
         standing: the studies' standing tables by study, once read (:func:`study_standing`).
+        link_base: the folder of the report being written: figure links are relative to it
+            (None: the repository's root).
     """
 
     profile: Profile
     art: Artifacts
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     standing: dict[str, pd.DataFrame] | None = None
+    link_base: Path | None = None
 
     def read(self, name: str, **fmt: str) -> pd.DataFrame:
         """Table ``name`` (raises :class:`MissingArtifact` naming it if it does not exist)."""
@@ -126,8 +135,19 @@ class Context:
         return None if rows.empty else rows.iloc[0].to_dict()
 
     def figure(self, name: str) -> str:
-        """The link of figure ``name``."""
-        return self.art.figure_ref(name)
+        """The link of figure ``name`` (a key of :data:`FIGURES` or ``study_<study>``),
+        relative to :attr:`link_base`."""
+        from replication.pipeline.artifacts import FIGURES
+
+        file = FIGURES[name].file if name in FIGURES else f"{name}.png"
+        return self.link(self.art.figures / file)
+
+    def link(self, path: Path) -> str:
+        """``path`` as a link from the report's folder (POSIX separators)."""
+        import os
+
+        base = self.link_base if self.link_base is not None else repo_root()
+        return Path(os.path.relpath(Path(path).resolve(), Path(base).resolve())).as_posix()
 
     @property
     def literal(self) -> bool:
@@ -289,6 +309,7 @@ def _t1(ctx: Context, qid: str, quantity: str) -> Row:
                ours=f"{ours:.3f} {unit} ({100 * r['kalman_rel_max']:.1f} % of R0/V0; "
                     f"untrained {r['untrained_abs']:.3f}), on {src}",
                verdict=verdict,
+               headline=f"{ours:.3f} {unit} (untrained parameters {r['untrained_abs']:.3f})",
                rule=f"agree if within ±{100 * T1_TOLERANCE:.0f} % of the paper's value",
                why_key="" if verdict == "agree" or qid != "T1-speed"
                else ("lower" if ours < paper else "higher"),
@@ -363,6 +384,9 @@ def row_t1_persistence(ctx: Context) -> Row | None:
                     f"persistence's by open-loop horizon: {ratios}{unt_txt}",
                verdict=f"the model beats persistence on density {when('density')}, on speed "
                        f"{when('speed')}",
+               headline=f"model error / persistence error one step ahead: density "
+                        f"{h1['density_vs_persistence']:.2f}, speed "
+                        f"{h1['speed_vs_persistence']:.2f} (below 1: the model is better)",
                rule="the first horizon at which the Kalman-updated model's mean absolute "
                     "error is below persistence's",
                rests_on="M4-M7, docs/validation.md", figure=ctx.figure("multistep_predictors"),
@@ -392,6 +416,8 @@ def row_f3_first_step(ctx: Context) -> Row | None:
                         if allk["speed_max"] >= thr > rest["speed_max"] else
                         "no step is above the threshold" if allk["speed_max"] < thr else
                         "steps after the first are above the threshold too"),
+               headline=f"Kalman max {allk['speed_max']:.2f} m/s at step "
+                        f"{int(allk['speed_max_step'])}; {rest['speed_max']:.2f} m/s from step 2",
                rule=f"the Kalman curve's maximum with and without step 1, against {thr:g} m/s",
                rests_on="M5", figure=ctx.figure("speed_error_predictors"),
                why="step 1 is predicted with the initial V and R, before the first update")
@@ -432,6 +458,27 @@ def _f4_verdict(train_steps: int, free: dict[str, np.ndarray]) -> str:
     return "differ"
 
 
+def _f4_headline(tr: pd.DataFrame, free: dict[str, np.ndarray]) -> str:
+    """``timeout-free from: Dyna-Q 1.1k-2.6k, DQN 2.3k-3.7k steps (range over 3 seeds)``."""
+    parts = []
+    for algo in ("dyna", "dqn"):
+        if algo not in free:
+            continue
+        g = tr[tr["algo"] == algo]
+        marks = (g["timeout_line_marks"].astype(bool).to_numpy() if "timeout_line_marks" in g
+                 else np.ones(len(g), dtype=bool))
+        steps = free[algo][marks]
+        name = _LABELS[algo]
+        if not marks.any():
+            parts.append(f"{name} n/a")
+        elif np.isnan(steps).any():
+            parts.append(f"{name} never ({int(np.isnan(steps).sum())} of {len(steps)} seeds)")
+        else:
+            parts.append(f"{name} {steps.min() / 1000:.1f}k-{steps.max() / 1000:.1f}k")
+    n = max((len(v) for v in free.values()), default=0)
+    return f"timeout-free from: {', '.join(parts)} steps (range over {n} seeds)"
+
+
 def row_f4(ctx: Context) -> Row:
     """F4: how soon each algorithm stops timing out."""
     p = ctx.profile
@@ -451,7 +498,7 @@ def row_f4(ctx: Context) -> Row:
                      f"episodes (mean reward {rnd['reward_mean']:.0f})")
     budget = f"budget {p.train_steps / 1000:.0f}k steps x {len(p.seeds)} seeds"
     return Row(id="F4", paper=_paper("F4"), ours="; ".join(parts) + f" ({budget})",
-               verdict=verdict, why_key=why_key,
+               verdict=verdict, why_key=why_key, headline=_f4_headline(tr, free),
                rule=f"agree if every Dyna-Q seed is timeout-free by {_k(F4_DYNA_BY)} and some "
                     f"DQN seed is not by {_k(F4_DQN_BY)} (needs a budget >= {_k(F4_DQN_BY)})",
                rests_on="A4, A5, docs/assumptions.md (agents)",
@@ -542,15 +589,21 @@ def row_f4_studies(ctx: Context) -> Row | None:
         verdict += "; slower with " + ", ".join(_grouped(slower))
     if holds and fails:
         verdict += "; not distinguishable with " + ", ".join(_grouped(fails))
+    n_cmp = len(holds) + len(slower) + len(fails)
     return Row(id="F4 explained", paper=_paper("F4"),
                ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
                     + budget + ": " + "; ".join(facts),
                verdict=verdict,
+               headline=f"of {n_cmp} comparisons{budget}: {len(holds)} faster with the "
+                        f"ingredient, {len(slower)} slower, {len(fails)} not distinguishable "
+                        f"(95 % intervals over seeds)",
+               short=clip(verdict, 200),
                rule="an ingredient makes learning faster (slower) if the variant with it ends "
                     "its last timeout earlier (later) than the one without, the 95 % intervals "
                     "over seeds not overlapping; more updates do if the 95 % interval of the "
                     "rank correlation of the last timeout with N is below (above) 0",
-               rests_on="A4, A5, A21, A24, A25, docs/studies.md", figure="",
+               rests_on="A4, A5, A21, A24, A25, docs/studies.md",
+               figure=ctx.figure("study_planning_steps"),
                why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
 
 
@@ -779,6 +832,9 @@ def row_standing_studies(ctx: Context) -> Row | None:
                     f"replay_control: planning_steps N=0; for peer_dqn: our DQN) and the means "
                     f"differ by at least {100 * STANDING_MIN_DIFF:g} percentage point(s)",
                rests_on="A19, docs/studies.md",
+               headline=f"most: {top[0]} {_share(top[1])} of the steps past the drop",
+               short=(f"{len(more)} variant(s) stand more, {len(fewer)} less than their "
+                      f"study's reference"),
                why=_standing_why(ctx, top, tables))
 
 
@@ -831,6 +887,9 @@ def row_r_reward(ctx: Context) -> Row | None:
                verdict=("differ" if not better else
                         "agree by the mean, not by the median" if mean_only else "agree"),
                why_key="mean_only" if mean_only else "",
+               headline=f"Dyna-Q {dy['reward_mean']:.0f} vs Krauss {kr['reward_mean']:.0f} "
+                        f"(means; medians {dy.get('reward_median', float('nan')):.0f} vs "
+                        f"{kr.get('reward_median', float('nan')):.0f})",
                rule="agree if Dyna-Q's mean reward is above Krauss's (the constants "
                     "of the reward are not the paper's, so magnitudes differ)",
                rests_on="A3, A4")
@@ -899,7 +958,9 @@ def row_r_fuel(ctx: Context) -> Row | None:
                  f"that times out in {100 * kr.get('timed_out_mean', 0.0):.0f} % of the states "
                  f"(R-fuel decomposed, R-fuel vs references)")
     return Row(id="R-fuel", paper=_paper("R-fuel"), ours=txt, verdict=verdict, why_key=key,
-               why=why,
+               why=why, figure=ctx.figure("forest"),
+               headline=f"Dyna-Q {_less(red)}{_ci(dy, 'fuel_reduction_of_means_pct')} "
+                        f"({dy['fuel_mean']:.1f} L vs {kr['fuel_mean']:.1f} L)",
                rule=f"reduction of the mean fuel (the paper's arithmetic, A16); agree if within "
                     f"±{FUEL_TOLERANCE_PP:g} percentage points of {paper:.2f} % and its 95 % "
                     f"paired bootstrap interval excludes 0",
@@ -924,7 +985,8 @@ def row_r_fuel_convention(ctx: Context) -> Row | None:
                    + " % (per-episode mean " + _fmt(dy[f"reduction_pct_{m}_mean"],
                                                      dy[f"reduction_pct_{m}_std"], 1)
                    + " %)" for m in modes if f"fuel_{m}_mean" in dy),
-               verdict="see A3", rule="the same episodes, fuel summed under each fuel_mode; "
+               verdict="see A3", short="depends on the convention (A3)",
+               rule="the same episodes, fuel summed under each fuel_mode; "
                                       "reduction of the mean fuel (A16)",
                rests_on="A3")
 
@@ -944,7 +1006,9 @@ def row_r_fuel_trainstates(ctx: Context) -> Row | None:
                     + _fmt(dy_t["fuel_reduction_pct_mean"], dy_t["fuel_reduction_pct_std"], 1)
                     + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
                       f"{_fmt(kr_t['reward_mean'])}",
-               verdict="see A13", rule="the same policies on the warm-up states they trained on",
+               verdict="see A13", short="see A13",
+               headline="Dyna-Q " + _change(dy_t, "fuel_reduction_of_means_pct"),
+               rule="the same policies on the warm-up states they trained on",
                rests_on="A13")
 
 
@@ -981,6 +1045,11 @@ def row_f5(ctx: Context) -> Row | None:
                ours=f"below at {100 * share:.0f} % of the steps at which at least {half} "
                     f"of the episodes of both still run{extra}",
                verdict="agree" if share >= F5_SHARE else "differ",
+               headline=f"Dyna-Q's rate below Krauss's at {100 * share:.0f} % of the steps"
+                        + (f"; mean rate {dy['fuel_rate_mean_diff']:+.4f} L/s [95 % CI "
+                           f"{dy['fuel_rate_mean_diff_ci_low']:+.4f}, "
+                           f"{dy['fuel_rate_mean_diff_ci_high']:+.4f}]"
+                           if _finite(dy, "fuel_rate_mean_diff") else ""),
                rule=f"agree if below at >= {100 * F5_SHARE:.0f} % of the common steps",
                rests_on="A3", figure=ctx.figure("fuel_rate"))
 
@@ -1023,7 +1092,13 @@ def row_f6(ctx: Context) -> Row:
                f"{100 * nop['window_share_congested_mean']:.0f} % of the window, and removing "
                f"the platoon lowers the road's total time spent by only "
                f"{nop['tts_vehh_reduction_pct']:.1f} % (N-TTS); one platoon cannot dissolve it")
-    return Row(id="F6", paper=_paper("F6"), ours=ours, why=why,
+    headline = (f"congested share Krauss {100 * k['share_congested'].mean():.0f} %, Dyna-Q "
+                f"{100 * d['share_congested'].mean():.0f} %" if len(k) and len(d) else "n/a")
+    if _finite(dy, "share_congested_diff"):
+        headline += (f"; Dyna-Q - Krauss {100 * dy['share_congested_diff']:+.1f} pp [95 % CI "
+                     f"{100 * dy['share_congested_diff_ci_low']:+.1f}, "
+                     f"{100 * dy['share_congested_diff_ci_high']:+.1f}]")
+    return Row(id="F6", paper=_paper("F6"), ours=ours, why=why, headline=headline,
                verdict="agree" if ok else "differ", rule=rule,
                rests_on="A2, A11", figure=ctx.figure("density"))
 
@@ -1115,7 +1190,11 @@ def row_n_tts(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="reduction of the mean total time spent against Krauss; agree if Dyna-Q's "
                     "95 % paired bootstrap interval is above 0",
-               rests_on="A17, A18, A19", figure=ctx.figure("trajectories"), why="; ".join(why))
+               rests_on="A17, A18, A19", figure=ctx.figure("forest"), why="; ".join(why),
+               headline=f"Dyna-Q {_change(dy, 'tts_vehh_reduction_pct')} than Krauss's "
+                        f"{kr['tts_vehh_mean']:.1f} veh h"
+                        + (f"; no platoon at all {_change(nop, 'tts_vehh_reduction_pct')}"
+                           if _finite(nop, "tts_vehh_reduction_pct") else ""))
 
 
 def row_n_fuel(ctx: Context) -> Row | None:
@@ -1135,7 +1214,9 @@ def row_n_fuel(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="reduction of the mean fuel of all vehicles against Krauss; agree if "
                     "Dyna-Q's 95 % paired bootstrap interval is above 0",
-               rests_on="A17 (emission class), A18", figure=ctx.figure("fuel_rate"),
+               rests_on="A17 (emission class), A18", figure=ctx.figure("forest"),
+               headline=f"Dyna-Q {_change(dy, 'fuel_all_L_reduction_pct')} than Krauss's "
+                        f"{kr['fuel_all_L_mean']:.1f} L",
                why=_n_fuel_why(ctx, kr))
 
 
@@ -1173,7 +1254,9 @@ def row_n_discharge(ctx: Context) -> Row | None:
                verdict=verdict,
                rule="mean paired difference from Krauss; agree if Dyna-Q's 95 % interval is "
                     "above 0 (more vehicles through the bottleneck)",
-               rests_on="A18",
+               rests_on="A18", figure=ctx.figure("forest"),
+               headline=f"Dyna-Q {diff(dy)} vehicles against Krauss's "
+                        f"{kr['discharged_mean']:.1f}",
                why=(f"platoon steps standing past the lane drop per episode: {_standing(ctx)}"
                     if _standing(ctx) else ""))
 
@@ -1200,7 +1283,13 @@ def row_n_sweep(ctx: Context) -> Row | None:
                "differ (only removing the platoon lowers it)" if only_removal else
                "differ (only controllers that need no learning lower it)")
     n = int(kr_n.iloc[0]) if len(kr_n) else 0
-    return Row(id="N-sweep", paper=_paper("N-road") + " (at any demand)",
+    dy_sw = sw[sw["method"] == "dyna"]
+    best_dy = (f"Dyna-Q at best {_change(dy_sw.loc[dy_sw[key].idxmax()].to_dict(), key)} "
+               f"({dy_sw.loc[dy_sw[key].idxmax(), 'inflow']:.0f} veh/h); "
+               if len(dy_sw) else "")
+    headline = (best_dy + f"{len(wins)} of {len(sw)} controller-demand pairs lower the time "
+                f"({sw['inflow'].nunique()} demands, {n} states each)")
+    return Row(id="N-sweep", headline=headline, paper=_paper("N-road") + " (at any demand)",
                ours=f"total time spent against Krauss, {n} states per demand: "
                     + "; ".join(parts) + ("; intervals above 0: " + ", ".join(wins) if wins
                                           else "; no interval above 0"),
@@ -1242,7 +1331,9 @@ def row_r_fuel_references(ctx: Context) -> Row | None:
                else "Dyna-Q saves more than every reference")
     return Row(id="R-fuel vs references", paper=_paper("R-fuel") + " (against Krauss only)",
                ours="the paper's episode fuel against Krauss, the same states: " + "; ".join(parts),
-               verdict=verdict,
+               verdict=verdict, figure=ctx.figure("forest"),
+               headline=f"Dyna-Q {_change(dy, key)}"
+                        + "".join(f"; {_LABELS[m]} {_less(r[key])}" for m, r in refs),
                rule="reduction of the mean episode fuel against Krauss (A16), each with its 95 % "
                     "paired interval; compared with the controllers that need no learning",
                rests_on="A3, A16, A19",
@@ -1273,6 +1364,8 @@ def row_r_fuel_decomposed(ctx: Context) -> Row | None:
                     "S (r - r_K), with 95 % intervals: " + "; ".join(parts)
                     + f"; Krauss times out in {100 * kr['timed_out_mean']:.0f} % of the states",
                verdict=("mostly the episode's length" if length_led else "mostly the rate"),
+               figure=ctx.figure("fuel_decomposition"),
+               headline=f"Dyna-Q {split(dy)} L",
                rule="the larger in size of the two parts of Dyna-Q's difference",
                rests_on="A3, A16",
                why="the rate k(v) moves little between controllers; the length (and every "
@@ -1293,7 +1386,12 @@ def row_behaviour(ctx: Context) -> Row | None:
     return Row(id="B-standing", paper="(not in the paper)",
                ours=f"steps per episode with the platoon below {sp:g} m/s, front before / past "
                     "the lane drop: " + "; ".join(parts),
-               verdict="see N-TTS", rule="mean over the held-out states (and seeds)",
+               verdict="see N-TTS", short="blocks a lane: its cost is in N-TTS",
+               headline="steps per episode standing past the drop: " + ", ".join(
+                   f"{_LABELS[m]} {ctx.method('evaluation_summary', m)['stand_two_mean']:.1f}"
+                   for m in ("dyna", "dqn", "krauss")
+                   if _finite(ctx.method("evaluation_summary", m), "stand_two_mean")),
+               rule="mean over the held-out states (and seeds)",
                rests_on="A19", figure=ctx.figure("trajectories"),
                why="a platoon standing past the drop blocks one of the two remaining lanes; "
                    "its cost to the road is in N-TTS and N-sweep")
@@ -1328,34 +1426,237 @@ def _provenance(ctx: Context, wall_time_s: float | None) -> dict[str, str]:
     return prov
 
 
-def _header(p: Profile, prov: dict[str, str]) -> list[str]:
+CLAIMS: dict[str, str] = {
+    "T1-density": "the model's one-step density error",
+    "T1-speed": "the model's one-step speed error",
+    "F3": "speed error over time, Kalman vs untrained",
+    "F4": "Dyna-Q stops timing out long before DQN",
+    "R-reward": "Dyna-Q's reward above Krauss's",
+    "R-fuel": "Dyna-Q saves about 10 % fuel against Krauss",
+    "F5": "Dyna-Q's fuel rate below Krauss's",
+    "F6": "Dyna-Q shortens and lightens the jam",
+}
+"""The paper's claims (rows of the first table), in a few words, by row id."""
+
+FINDINGS: dict[str, str] = {
+    "T1 vs persistence": "the model against \"nothing changes\"",
+    "F3 first step": "where Fig. 3's peak comes from",
+    "F4 explained": "which ingredient speeds up learning",
+    "R-fuel vs references": "the saving of controllers that need no learning",
+    "R-fuel decomposed": "fuel difference: episode length or rate",
+    "R-fuel by convention": "the saving under each way of summing fuel",
+    "R-fuel on training states": "the saving on the states trained on",
+    "N-TTS": "the road's total time spent",
+    "N-fuel": "the road's fuel (SUMO's emission model)",
+    "N-discharge": "vehicles through the lane drop",
+    "N-sweep": "the road's time at other demands",
+    "B-standing": "where the platoon stands",
+    "B-standing in the studies": "standing of the ablations' policies",
+}
+"""Findings that are not claims of the paper (rows of the second table), by row id."""
+
+VERDICTS = ("agree", "differ", "not testable")
+"""The closed vocabulary of the claims table."""
+
+DECIDING = ("R-fuel", "R-fuel decomposed", "N-TTS", "F4", "F4 explained")
+"""The rows whose findings decide the summary's verdict, in the summary's order: the
+headline saving, what it is made of, what it does to the road, and the learning claim with
+its ablations."""
+
+CELL_MAX = 300
+"""No cell of the two tables is longer than this many characters (a test checks it)."""
+
+
+def verdict_class(verdict: str) -> str:
+    """A claim's verdict in the closed vocabulary :data:`VERDICTS`: ``agree ...`` is
+    agree, ``differ ...`` differ, ``not ...`` (not run, not testable) not testable.
+
+    Raises:
+        ValueError: a verdict outside the vocabulary (a row that must say which it is).
+    """
+    for prefix, cls in (("agree", "agree"), ("differ", "differ"), ("not ", "not testable")):
+        if verdict.startswith(prefix):
+            return cls
+    raise ValueError(f"verdict {verdict!r} is not one of {', '.join(VERDICTS)} (or a "
+                     f"qualified form of one)")
+
+
+def clip(text: str, limit: int = 240) -> str:
+    """``text`` if it is at most ``limit`` characters, else its first clauses (split at
+    ``; ``) that fit, with `` ...`` (the whole text is in the row's section)."""
+    if len(text) <= limit:
+        return text
+    out = ""
+    for part in text.split("; "):
+        cand = f"{out}; {part}" if out else part
+        if len(cand) > limit - 4:
+            break
+        out = cand
+    return (out or text[:limit - 4].rsplit(" ", 1)[0]) + " ..."
+
+
+def anchor(row_id: str) -> str:
+    """The GitHub anchor of the section ``### <row_id>`` (lower case, punctuation dropped,
+    spaces to hyphens)."""
+    keep = "".join(c for c in row_id.lower() if c.isalnum() or c in " -_")
+    return keep.replace(" ", "-")
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _headline_cell(row: Row) -> str:
+    return clip(row.headline or row.ours, CELL_MAX - 20)
+
+
+def _figure_cell(row: Row, base: Path) -> str:
+    if not row.figure:
+        return ""
+    name = Path(row.figure).stem
+    return f"[{name}]({row.figure})" if (base / row.figure).exists() else f"{name} (not drawn)"
+
+
+def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
+    """The report's summary, from the rows alone: the overall verdict with its counts, the
+    deciding findings (:data:`DECIDING`) one sentence each, and the headline figure.
+
+    Args:
+        rows: the report's rows (:func:`report_rows`).
+        base: the report's folder (figure links are relative to it).
+        forest: the headline figure's link (empty: none).
+    """
+    claims = [r for r in rows if r.id in CLAIMS]
+    counts = {v: sum(verdict_class(r.verdict) == v for r in claims) for v in VERDICTS}
+    found = sum(r.id not in CLAIMS for r in rows)
+    tested = counts["agree"] + counts["differ"]
+    overall = ("the paper's results are not testable on this run" if not tested else
+               "the paper's results replicate" if counts["agree"] == tested else
+               "the paper's results do not replicate" if counts["agree"] == 0 else
+               "the paper's results replicate in part" if 2 * counts["agree"] >= tested else
+               "the paper's results mostly do not replicate")
+    lines = ["## Summary", "",
+             f"**Verdict: {overall}.** Of the paper's {len(claims)} claims compared here, "
+             f"{counts['agree']} agree, {counts['differ']} differ and {counts['not testable']} "
+             f"are not testable on this run; {found} further findings, which are not claims of "
+             f"the paper, say why.", "", "What decides it:", ""]
+    by_id = {r.id: r for r in rows}
+    for rid in DECIDING:
+        r = by_id.get(rid)
+        if r is None:
+            continue
+        words = CLAIMS.get(rid) or FINDINGS.get(rid, rid)
+        verdict = verdict_class(r.verdict) if rid in CLAIMS else (r.short or r.verdict)
+        fig = _figure_cell(r, base)
+        lines.append(f"- **[{rid}](#{anchor(rid)})** ({words}): {_headline_cell(r)}; "
+                     f"**{clip(verdict, 160)}**" + (f" ({fig})." if fig else "."))
+    if forest and (base / forest).exists():
+        lines += ["", f"![Every controller's change against Krauss, with 95 % paired "
+                      f"intervals]({forest})"]
+    return lines
+
+
+def readme_summary(rows: list[Row], link: str = "REPORT.md") -> list[str]:
+    """The three-line version of the summary for README.md, linking to the report."""
+    claims = [r for r in rows if r.id in CLAIMS]
+    counts = {v: sum(verdict_class(r.verdict) == v for r in claims) for v in VERDICTS}
+    by_id = {r.id: r for r in rows}
+    fuel = by_id.get("R-fuel")
+    line2 = (f"The headline claim, {CLAIMS['R-fuel']} (paper: {fuel.paper}): "
+             f"{_headline_cell(fuel)}, **{verdict_class(fuel.verdict)}**." if fuel else "")
+    return [f"**Verdict ([{link}]({link})):** of the paper's {len(claims)} claims, "
+            f"{counts['agree']} agree, {counts['differ']} differ, {counts['not testable']} "
+            f"not testable; {sum(r.id not in CLAIMS for r in rows)} further findings explain "
+            f"why.", line2,
+            f"The deciding rows: {', '.join(d for d in DECIDING if d in by_id)} "
+            f"([summary]({link}#summary))."]
+
+
+def _tables(rows: list[Row], base: Path, literal: bool) -> list[str]:
+    """The two scannable tables: the paper's claims, then the other findings."""
+    head = "| id | {what} | paper | this run | {verdict} | figure |"
+    claims = [r for r in rows if r.id in CLAIMS]
+    others = [r for r in rows if r.id not in CLAIMS]
+    lines = ["", "## The paper's claims", "",
+             "One line per claim; the verdict is agree, differ or not testable, by the rule in "
+             "the row's section (click its id).", "",
+             head.format(what="claim", verdict="verdict"), "|---|---|---|---|---|---|"]
+    for r in claims:
+        lines.append(f"| [{r.id}](#{anchor(r.id)}) | {CLAIMS[r.id]} | {_cell(r.paper)} | "
+                     f"{_cell(_headline_cell(r))} | **{verdict_class(r.verdict)}** | "
+                     f"{_figure_cell(r, base)} |")
+    lines += ["", "## Findings beyond the paper's claims", "",
+              "What this replication measured to explain the verdicts: naive predictors, the "
+              "fuel's decomposition, the whole road, where the platoon stands, the ablations.",
+              "", head.format(what="finding", verdict="result"), "|---|---|---|---|---|---|"]
+    for r in others:
+        lines.append(f"| [{r.id}](#{anchor(r.id)}) | {FINDINGS.get(r.id, r.id)} | "
+                     f"{_cell(clip(r.paper, 120))} | {_cell(_headline_cell(r))} | "
+                     f"{_cell(clip(r.short or r.verdict, 200))} | {_figure_cell(r, base)} |")
+    return lines
+
+
+def _list(text: str) -> list[str]:
+    """A long ``a; b; c`` as a list, a short one as it is."""
+    parts = text.split("; ")
+    if len(parts) < 4:
+        return [text]
+    return [""] + [f"  - {p}" for p in parts]
+
+
+def _sections(rows: list[Row], base: Path, literal: bool, seen: tuple[str, ...] = ()
+              ) -> list[str]:
+    """One section per row: the full numbers, the verdict, its rule, why, what it rests on
+    and the figure, embedded where it first appears (``seen``: links embedded before)."""
+    lines = ["", "## Every row in detail"]
+    shown = set(seen)
+    for r in rows:
+        words = CLAIMS.get(r.id) or FINDINGS.get(r.id, "")
+        lines += ["", f"### {r.id}", "", f"*{words}*" if words else "", "",
+                  f"- **paper**: {r.paper}"]
+        ours = _list(r.ours)
+        lines += [f"- **this run**: {ours[0]}"] + ours[1:]
+        lines += [f"- **verdict**: {r.verdict}", f"- **rule**: {r.rule}"]
+        why = _why(r, literal)
+        if why:
+            lines += [f"- **why (interpretation)**: {why}"]
+        lines += [f"- **rests on**: {r.rests_on}"]
+        if r.figure:
+            if (base / r.figure).exists() and r.figure in shown:
+                lines += [f"- **figure**: [{Path(r.figure).stem}]({r.figure}) (shown above)"]
+            elif (base / r.figure).exists():
+                shown.add(r.figure)
+                lines += ["", f"![{r.id}: {words}]({r.figure})"]
+            else:
+                lines += [f"- **figure**: `{r.figure}` (not drawn in this run)"]
+    return lines
+
+
+def _header(p: Profile) -> list[str]:
     lines = ["# Replication report", "",
              "Zou, Jin, Xiong, *Dyna-Style Learning with A Macroscopic Model for Vehicle "
-             "Platooning in Mixed-Autonomy Traffic*: each number of the paper against this "
-             "run. Regenerated by `notebooks/06_report.ipynb`; every value below was computed "
-             "in the run described here. Assumptions: [docs/assumptions.md](docs/assumptions.md).",
-             ""]
+             "Platooning in Mixed-Autonomy Traffic*: each claim of the paper against this "
+             "run. Regenerated by `notebooks/06_report.ipynb` from the result tables; every "
+             "value below was computed in the run described under Provenance. Assumptions: "
+             "[docs/assumptions.md](docs/assumptions.md).", ""]
     if p.name != "paper":
         paper = get_profile("paper")
         lines += [f"**This run used the `{p.name}` profile**: {p.train_steps:,} training steps x "
                   f"{len(p.seeds)} seeds per algorithm, {len(p.eval_episodes)} evaluation "
                   f"episodes, against the paper's {paper.train_steps:,} x {len(paper.seeds)}. "
                   "`make reproduce` runs the `paper` profile and rewrites this file.", ""]
-    return lines + ["## Provenance", ""] + [f"- **{k}**: {v}" for k, v in prov.items()]
-
-
-def _table(rows: list[Row], literal: bool) -> list[str]:
-    lines = ["", "## Results", "",
-             "| id | paper | this run | verdict | rule | why (interpretation) | rests on | "
-             "figure |",
-             "|---|---|---|---|---|---|---|---|"]
-    return lines + [f"| {r.id} | {r.paper} | {r.ours} | **{r.verdict}** | {r.rule} | "
-                    f"{_why(r, literal)} | {r.rests_on} | {r.figure} |" for r in rows]
+    return lines
 
 
 def build_report(profile: Profile | str, results: Path, out: Path | None = None,
                  wall_time_s: float | None = None) -> str:
     """Render the report as markdown from ``results`` (``data/results/<profile>``).
+
+    The report opens with its summary (:func:`summary_lines`), then the table of the paper's
+    claims and the table of the other findings (short cells, linked to their sections), one
+    section per row with its figure embedded, the studies with overrides, the ablations and
+    the provenance. Figure links are relative to the folder of ``out`` (the repository's
+    root if ``out`` is not given), so they resolve wherever the report is written.
 
     Args:
         profile: the profile the results come from.
@@ -1372,11 +1673,16 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     from replication.io import atomic_write_json, atomic_write_text
 
     p = get_profile(profile)
-    ctx = Context(p, Artifacts.of(p.key, Path(results)))
+    base = Path(out).parent if out is not None else repo_root()
+    ctx = Context(p, Artifacts.of(p.key, Path(results)), link_base=base)
     prov = _provenance(ctx, wall_time_s)
-    lines = _header(p, prov) + _table(report_rows(ctx), ctx.literal)
+    rows = report_rows(ctx)
+    lines = _header(p) + summary_lines(rows, base, ctx.figure("forest"))
+    lines += _tables(rows, base, ctx.literal) + _sections(rows, base, ctx.literal,
+                                                          (ctx.figure("forest"),))
     lines += _studies_section(Path(results))
-    lines += _ablations_section(ctx.art.studies, study_standing(ctx))
+    lines += _ablations_section(ctx.art.studies, study_standing(ctx), ctx)
+    lines += ["", "## Provenance", ""] + [f"- **{k}**: {v}" for k, v in prov.items()]
     notes = Path(results) / "notes.json"
     if notes.exists():
         lines += ["", "## Notes", ""] + [f"- {n}" for n in json.loads(notes.read_text())]
@@ -1385,6 +1691,35 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
         atomic_write_text(Path(out), text)
         atomic_write_json(Path(results) / "provenance.json", prov)
     return text
+
+
+README_BEGIN = "<!-- summary: written by notebooks/06_report.ipynb from REPORT.md's rows -->"
+README_END = "<!-- end of summary -->"
+
+
+def update_readme(profile: Profile | str, results: Path, readme: Path,
+                  link: str = "REPORT.md") -> bool:
+    """Rewrite the summary block of ``readme`` (between :data:`README_BEGIN` and
+    :data:`README_END`) with :func:`readme_summary` of the profile's rows.
+
+    Returns:
+        Whether the file has the block (and so was rewritten where it changed).
+    """
+    from replication.io import atomic_write_text
+
+    if not Path(readme).exists():
+        return False
+    text = Path(readme).read_text()
+    if README_BEGIN not in text or README_END not in text:
+        return False
+    p = get_profile(profile)
+    ctx = Context(p, Artifacts.of(p.key, Path(results)), link_base=Path(readme).parent)
+    block = "\n".join([README_BEGIN, *readme_summary(report_rows(ctx), link), README_END])
+    head, rest = text.split(README_BEGIN, 1)
+    new = head + block + rest.split(README_END, 1)[1]
+    if new != text:
+        atomic_write_text(Path(readme), new)
+    return True
 
 
 def _studies(results: Path) -> list[tuple[Path, dict[str, Any], pd.DataFrame]]:
@@ -1465,13 +1800,16 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f}" if np.isfinite(seconds) else "n/a"
 
 
-def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame]) -> list[str]:
+def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
+                       ctx: Context | None = None) -> list[str]:
     """The training studies of issue 13 (``data/results/studies/<study>/``), one table row
-    per variant: what each study asks, its budget and commit, and the learning speed.
+    per variant: what each study asks, its budget and commit, and the learning speed; then
+    every study's figure (``figures/study_<study>.png``, where drawn).
 
     Args:
         folder: the studies folder.
         standing: each study's standing table (:func:`study_standing`), by study name.
+        ctx: the report's context, for the figures' links (None: no figures).
     """
     found = sorted(folder.glob("*/summary.csv")) if folder.exists() else []
     if not found:
@@ -1508,4 +1846,12 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame]) -> list[
                          f"{_share(st.loc[r['variant']]) if r['variant'] in st.index else 'n/a'}"
                          f" | {_minutes(r.get('wall_time_s_mean', np.nan))} | "
                          f"{budget} | {run} |")
+    if ctx is not None:
+        for path in found:
+            name = path.parent.name
+            link = ctx.figure(f"study_{name}")
+            base = ctx.link_base if ctx.link_base is not None else repo_root()
+            if (base / link).exists():
+                lines += ["", f"![study {name}: reward against real steps, and the steps to "
+                              f"timeout-free with 95 % intervals over seeds]({link})"]
     return lines
