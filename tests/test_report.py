@@ -329,3 +329,96 @@ def test_largest_gap_between_dyna_and_dqn() -> None:
                              "dyna alone"])
     assert report._largest_gap(rd) == "2.6k vs 3.7k (default)"  # DQN faster when sparse
     assert report._largest_gap(rd.drop(["dyna default"])) == ""
+
+
+def _rows(fuel_verdict: str = "differ (no reduction distinguishable from 0)") -> list:
+    def row(rid: str, verdict: str, **kw) -> report.Row:
+        return report.Row(id=rid, paper="p", ours=f"{rid} ours", verdict=verdict, rule="r",
+                          rests_on="A1", **kw)
+
+    return [row("T1-density", "differ"), row("T1-speed", "agree"),
+            row("F4", "not testable at this budget"),
+            row("R-fuel", fuel_verdict, headline="Dyna-Q 2.1 % less [95 % CI -3.8, 7.6]"),
+            row("R-fuel decomposed", "mostly the episode's length", headline="length -3.1 L"),
+            row("N-TTS", "differ (the road spends more time under Dyna-Q than under Krauss)",
+                headline="Dyna-Q 4.7 % more [95 % CI 4.4, 5.0]")]
+
+
+def test_the_summary_follows_the_rows(tmp_path) -> None:
+    text = "\n".join(report.summary_lines(_rows(), tmp_path))
+    assert ("Of the paper's 4 claims compared here, 1 agree, 2 differ and 1 are not testable on "
+            "this run; 2 further findings") in text
+    assert "does not replicate" not in text and "mostly do not replicate" in text
+    assert "**[R-fuel](#r-fuel)** (Dyna-Q saves about 10 % fuel against Krauss): Dyna-Q 2.1 % " \
+           "less [95 % CI -3.8, 7.6]; **differ**" in text
+    # one row changes its verdict: the counts, the overall verdict and its sentence follow
+    changed = "\n".join(report.summary_lines(_rows("agree"), tmp_path))
+    assert "2 agree, 1 differ and 1 are not testable" in changed
+    assert "replicate in part" in changed and "7.6]; **agree**" in changed
+    readme = report.readme_summary(_rows("agree"))
+    assert len(readme) == 3 and "2 agree, 1 differ, 1 not testable" in readme[0]
+    assert "[REPORT.md](REPORT.md)" in readme[0]
+
+
+def test_verdicts_of_claims_are_a_closed_vocabulary() -> None:
+    assert report.verdict_class("agree by the mean, not by the median") == "agree"
+    assert report.verdict_class("differ in size (the paper's value is inside our 95 % "
+                                "interval)") == "differ"
+    assert report.verdict_class("not testable: under this reward ...") == "not testable"
+    with pytest.raises(ValueError, match="agree, differ, not testable"):
+        report.verdict_class("see A3")
+    assert report.clip("a; b; c", 5) == "a ..."
+    assert report.anchor("B-standing in the studies") == "b-standing-in-the-studies"
+
+
+def _table(text: str, heading: str) -> list[list[str]]:
+    """The cells of the markdown table under ``heading`` (header and rule left out)."""
+    body = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in body.splitlines() if line.startswith("| ")]
+    return [[c.strip() for c in line.strip("|").split(" | ")] for line in rows[1:]]
+
+
+def _check_report(text: str, folder) -> None:
+    import re
+
+    claims = _table(text, "## The paper's claims")
+    findings = _table(text, "## Findings beyond the paper's claims")
+    assert claims and findings
+    assert {r[0].split("]")[0].strip("[") for r in claims} <= set(report.CLAIMS)
+    for r in claims:
+        assert r[4].strip("*") in report.VERDICTS, r
+    for r in claims + findings:
+        assert len(r) == 6 and max(map(len, r)) <= report.CELL_MAX, r
+        anchor = re.search(r"\]\(#([^)]+)\)", r[0]).group(1)
+        assert f"\n### {r[0].split(']')[0].strip('[')}\n" in text
+        assert report.anchor(r[0].split("]")[0].strip("[")) == anchor
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert images
+    for link in images + re.findall(r"\[[^\]]*\]\(([^)#]+\.png)\)", text):
+        assert (folder / link).is_file(), link
+    head = text.split("## The paper's claims")[0]
+    assert "**Verdict:" in head and "What decides it" in head
+
+
+def test_the_committed_report_can_be_scanned() -> None:
+    from replication.io import repo_root
+
+    _check_report((repo_root() / "REPORT.md").read_text(), repo_root())
+
+
+def test_the_report_of_the_committed_tables_links_from_where_it_is_written(tmp_path,
+                                                                         monkeypatch) -> None:
+    import shutil
+
+    from replication.io import repo_root
+
+    for name in ("paper", "studies"):  # a copy: build_report writes provenance.json beside
+        shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
+    # the figures under REPLICATION_FIGURES, the report elsewhere again
+    shutil.copytree(repo_root() / "figures", tmp_path / "figs")
+    monkeypatch.setenv("REPLICATION_FIGURES", str(tmp_path / "figs"))
+    out = tmp_path / "elsewhere" / "report.md"
+    out.parent.mkdir()
+    text = build_report("paper", tmp_path / "results" / "paper", out=out)
+    assert out.read_text() == text
+    _check_report(text, out.parent)  # the links lead to the figures from where it is

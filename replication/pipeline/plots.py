@@ -420,6 +420,25 @@ def plot_trajectories(panels: Mapping[str, pd.DataFrame], path: str | Path, x0: 
     return _save(fig, path)
 
 
+def sweep_positions(inflows: np.ndarray, demands: Sequence[float], k: int, n: int
+                    ) -> np.ndarray:
+    """Where controller ``k`` of ``n`` is drawn at each of its demands: one slot of width 1
+    per demand (slot i centred on i), the controllers side by side inside 80 % of it, so no
+    point strays towards a neighbouring demand.
+
+    Args:
+        inflows: the controller's demands, veh/h, shape (m,).
+        demands: every demand of the sweep, sorted.
+        k: the controller's index.
+        n: the number of controllers.
+
+    Returns:
+        The x positions, shape (m,).
+    """
+    width = 0.8 / max(n, 1)
+    return np.searchsorted(np.asarray(demands), inflows) - 0.4 + (k + 0.5) * width
+
+
 def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
                        measure: str = "tts_vehh_reduction_pct") -> Path:
     """The controllability sweep: each controller's reduction of the road's total time spent
@@ -437,12 +456,10 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     demands = sorted(sweep["inflow"].unique())
     fig = _new_figure(6.8, 3.8)
     ax = fig.add_subplot()
-    # one slot per demand; the controllers side by side inside it, never past its edges
-    width = 0.8 / max(len(methods), 1)
     for k, method in enumerate(methods):
         g = sweep[sweep["method"] == method].sort_values("inflow")
         s = st.method_style(method)
-        x = np.searchsorted(demands, g["inflow"].to_numpy()) - 0.4 + (k + 0.5) * width
+        x = sweep_positions(g["inflow"].to_numpy(), demands, k, len(methods))
         y = g[measure].to_numpy()
         err = np.vstack([y - g[f"{measure}_ci_low"].to_numpy(),
                          g[f"{measure}_ci_high"].to_numpy() - y])
@@ -622,7 +639,7 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
 # --------------------------------------------------------------------------------------
 
 __all__ += ["FOREST_MEASURES", "plot_forest", "plot_fuel_decomposition", "copy_study_figures",
-            "lane_drop_cell"]
+            "lane_drop_cell", "sweep_positions"]
 
 FOREST_MEASURES: tuple[tuple[str, str, bool], ...] = (
     ("fuel_reduction_of_means_pct", "(a) the paper's episode fuel, k(v)\nchange vs Krauss (%)",
