@@ -1,4 +1,6 @@
-"""Command line: ``python -m replication {scenario,baseline,train,reproduce} ...``."""
+"""Command line: ``python -m replication {scenario,baseline,train,reproduce,study} ...``.
+
+Every subcommand has its own --help (python -m replication reproduce --help)."""
 
 from __future__ import annotations
 
@@ -99,11 +101,50 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (``error: ...``, exit status 2) and defaults in --help."""
+    """argparse with one-line errors (``error: ...``, exit status 2) and defaults in --help;
+    ``epilog_fn`` computes the epilog only when the help is shown (it may import)."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+    def __init__(self, *args: Any, epilog_fn: Any = None, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
         super().__init__(*args, **kwargs)
+        self.epilog_fn = epilog_fn
+
+    def format_help(self) -> str:
+        if self.epilog_fn is not None:
+            self.epilog = self.epilog_fn()
+        return super().format_help()
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
+                     argparse.RawDescriptionHelpFormatter):
+    """Defaults in the help, and the description and epilog as written (line breaks kept)."""
+
+
+_EXAMPLES = """examples:
+  python -m replication reproduce --profile quick            # CI-sized, a few minutes
+  python -m replication reproduce                            # the paper profile (as make reproduce)
+  python -m replication reproduce --profile paper --only 06  # only REPORT.md, from the tables
+  python -m replication reproduce --profile short --set inflow=3300 --agent planning_steps=10
+  python -m replication study planning_steps --dry-run
+  python -m replication train --algo dyna --seed 0 --steps 20000
+
+--set takes any field of ScenarioConfig, EnvConfig, RewardConfig or EvalConfig (and eval_states),
+--agent any field of AgentConfig: each is documented, with its allowed range, in
+replication/config.py (docs/assumptions.md says which choice of the paper each one is)."""
+
+
+def _reproduce_epilog() -> str:
+    from replication.pipeline.reproduce import list_notebooks
+
+    names = ", ".join(nb.stem for nb in list_notebooks())
+    return f"notebooks (run in this order; --only NN selects): {names}\n\n{_EXAMPLES}"
+
+
+def _study_epilog() -> str:
+    from replication.pipeline.ablations import STUDIES
+
+    return (f"studies: {', '.join(STUDIES)} (docs/studies.md)\n\n"
+            "example: python -m replication study planning_steps --dry-run")
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
@@ -135,7 +176,10 @@ _SETS = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeata
 
 def _build_parser() -> argparse.ArgumentParser:
     """The ``python -m replication`` parser: one subcommand per ``_add_<name>``."""
-    parser = _Parser(prog="python -m replication", description=__doc__)
+    from replication import __version__
+
+    parser = _Parser(prog="python -m replication", description=__doc__, epilog=_EXAMPLES)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
     _add_scenario(sub)
     _add_baseline(sub)
@@ -177,9 +221,10 @@ def _add_train(sub: Any) -> None:
 
 
 def _add_reproduce(sub: Any) -> None:
-    p = sub.add_parser("reproduce", help="run every notebook with papermill")
-    p.add_argument("--profile", choices=("quick", "short", "paper"), default="quick",
-                   help="budget of the reproduction")
+    p = sub.add_parser("reproduce", help="run every notebook with papermill",
+                       epilog_fn=_reproduce_epilog)
+    p.add_argument("--profile", choices=("quick", "short", "paper"), default="paper",
+                   help="budget of the reproduction (the default is make reproduce's)")
     p.add_argument("--only", action="append", default=[], metavar="NN",
                    help="run only notebooks starting with this prefix (repeatable)")
     p.add_argument("--workers", type=_count, default=1, help="parallel training processes")
@@ -194,7 +239,8 @@ def _add_reproduce(sub: Any) -> None:
 
 
 def _add_study(sub: Any) -> None:
-    p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary")
+    p = sub.add_parser("study", help="train (or reuse) a study's runs and write its summary",
+                       epilog_fn=_study_epilog)
     p.add_argument("name", help="study name (replication.pipeline.ablations.STUDIES), "
                                 "e.g. planning_steps")
     p.add_argument("--workers", type=int, default=1, help="parallel training processes")

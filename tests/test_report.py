@@ -346,14 +346,14 @@ def _rows(fuel_verdict: str = "differ (no reduction distinguishable from 0)") ->
 
 def test_the_summary_follows_the_rows(tmp_path) -> None:
     text = "\n".join(report.summary_lines(_rows(), tmp_path))
-    assert ("Of the paper's 4 claims compared here, 1 agree, 2 differ and 1 are not testable on "
+    assert ("Of the paper's 4 claims compared here, 1 agree, 2 differ and 1 is not testable on "
             "this run; 2 further findings") in text
     assert "does not replicate" not in text and "mostly do not replicate" in text
     assert "**[R-fuel](#r-fuel)** (Dyna-Q saves about 10 % fuel against Krauss): Dyna-Q 2.1 % " \
            "less [95 % CI -3.8, 7.6]; **differ**" in text
     # one row changes its verdict: the counts, the overall verdict and its sentence follow
     changed = "\n".join(report.summary_lines(_rows("agree"), tmp_path))
-    assert "2 agree, 1 differ and 1 are not testable" in changed
+    assert "2 agree, 1 differ and 1 is not testable" in changed
     assert "replicate in part" in changed and "7.6]; **agree**" in changed
     readme = report.readme_summary(_rows("agree"))
     assert len(readme) == 3 and "2 agree, 1 differ, 1 not testable" in readme[0]
@@ -422,3 +422,23 @@ def test_the_report_of_the_committed_tables_links_from_where_it_is_written(tmp_p
     text = build_report("paper", tmp_path / "results" / "paper", out=out)
     assert out.read_text() == text
     _check_report(text, out.parent)  # the links lead to the figures from where it is
+
+
+def test_the_index_of_results_folders_and_where_things_went(tmp_path, monkeypatch) -> None:
+    from replication.pipeline import experiments
+    from replication.pipeline.reproduce import where_things_went, write_index
+
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
+    study = get_profile("quick", {"inflow": 3300.0})
+    folder = experiments.results_dir(study)  # writes profile.json
+    experiments.results_dir("quick")
+    (folder / "report.md").write_text("# r\n")
+    (folder / "provenance.json").write_text(json.dumps({"date": "2026-12-16 06:00 UTC"}))
+    index = write_index(tmp_path / "results")
+    rows = [line for line in index.read_text().splitlines() if line.startswith("| quick")]
+    assert rows[0].startswith("| quick | quick | (none) | ? | not written yet |")
+    assert rows[1] == (f"| {study.key} | quick | inflow=3300.0 | 2026-12-16 06:00 UTC | "
+                       f"[report.md]({study.key}/report.md) |")
+    lines = where_things_went(study, tmp_path / "executed", index)
+    assert lines[0] == "overrides: inflow=3300.0" and f"report: {folder / 'report.md'}" in lines
+    assert lines[-1].endswith(str(index))

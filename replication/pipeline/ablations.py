@@ -699,6 +699,7 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
         out = Path(out_root) / study.name if out_root is not None else None
         with data_root(source):
             runs = study_runs(study)
+            done = sum(r.done for r in runs)  # inside: a run is done in the folder read
             committed = study_dir(study)
             out = out or committed
             summarise_study(study, out_dir=out)
@@ -708,7 +709,7 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
         if out_root is not None:
             same = all(_same_table(out / f, committed / f) for f in REGENERATED)
         rows.append({"study": study.name, "variants": len(study.variants), "runs": len(runs),
-                     "done": sum(r.done for r in runs), "budget": study.budget,
+                     "done": done, "budget": study.budget,
                      "evaluated": evaluate, "same_as_committed": same})
     return pd.DataFrame(rows)
 

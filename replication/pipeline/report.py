@@ -9,6 +9,7 @@ text. :func:`build_report` renders the rows as markdown. The paper's values come
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import platform
 from collections.abc import Callable
@@ -26,7 +27,8 @@ from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
            "report_rows", "summary_lines", "readme_summary", "update_readme", "verdict_class",
-           "CLAIMS", "FINDINGS", "VERDICTS", "DECIDING", "clip", "anchor"]
+           "CLAIMS", "FINDINGS", "VERDICTS", "DECIDING", "clip", "anchor", "refresh_parent",
+           "user_overrides"]
 
 # -- the rules' constants: each feeds the check and the rule's text -------------------------
 T1_TOLERANCE = 0.5
@@ -473,10 +475,13 @@ def _f4_headline(tr: pd.DataFrame, free: dict[str, np.ndarray]) -> str:
             parts.append(f"{name} n/a")
         elif np.isnan(steps).any():
             parts.append(f"{name} never ({int(np.isnan(steps).sum())} of {len(steps)} seeds)")
+        elif len(steps) == 1:
+            parts.append(f"{name} {steps[0] / 1000:.1f}k")
         else:
             parts.append(f"{name} {steps.min() / 1000:.1f}k-{steps.max() / 1000:.1f}k")
     n = max((len(v) for v in free.values()), default=0)
-    return f"timeout-free from: {', '.join(parts)} steps (range over {n} seeds)"
+    return (f"timeout-free from: {', '.join(parts)} steps "
+            + (f"(range over {n} seeds)" if n > 1 else "(one seed)"))
 
 
 def row_f4(ctx: Context) -> Row:
@@ -1417,7 +1422,7 @@ def _provenance(ctx: Context, wall_time_s: float | None) -> dict[str, str]:
     p = ctx.profile
     prov = provenance(p.key, wall_time_s)
     if p.custom:
-        prov["overrides"] = ", ".join(f"{k}={v}" for k, v in (*p.env, *p.agent))
+        prov["overrides"] = user_overrides(p)
     tr = ctx.read("training_summary") if ctx.has("training_summary") else None
     if tr is not None and "wall_time_s" in tr:
         prov["training compute"] = (f"{tr['wall_time_s'].sum() / 60:.1f} min over "
@@ -1538,8 +1543,9 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
     lines = ["## Summary", "",
              f"**Verdict: {overall}.** Of the paper's {len(claims)} claims compared here, "
              f"{counts['agree']} agree, {counts['differ']} differ and {counts['not testable']} "
-             f"are not testable on this run; {found} further findings, which are not claims of "
-             f"the paper, say why.", "", "What decides it:", ""]
+             f"{'is' if counts['not testable'] == 1 else 'are'} not testable on this run; "
+             f"{found} further findings, which are not claims of the paper, say why.", "",
+             "What decides it:", ""]
     by_id = {r.id: r for r in rows}
     for rid in DECIDING:
         r = by_id.get(rid)
@@ -1680,7 +1686,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     lines = _header(p) + summary_lines(rows, base, ctx.figure("forest"))
     lines += _tables(rows, base, ctx.literal) + _sections(rows, base, ctx.literal,
                                                           (ctx.figure("forest"),))
-    lines += _studies_section(Path(results))
+    lines += _studies_section(Path(results), base)
     lines += _ablations_section(ctx.art.studies, study_standing(ctx), ctx)
     lines += ["", "## Provenance", ""] + [f"- **{k}**: {v}" for k, v in prov.items()]
     notes = Path(results) / "notes.json"
@@ -1691,6 +1697,36 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
         atomic_write_text(Path(out), text)
         atomic_write_json(Path(results) / "provenance.json", prov)
     return text
+
+
+def refresh_parent(p: Profile, readme: bool = True) -> list[Path]:
+    """After a study with overrides (``p.custom``), rewrite its parent profile's reports so
+    that their section "Under other choices" lists it: ``data/results/<parent>/report.md``
+    and, for the ``paper`` profile of the repository's own data folder, ``REPORT.md`` (and
+    README.md's summary). A parent whose tables are missing (never run here) is left alone.
+
+    Returns:
+        The reports rewritten.
+    """
+    from replication.pipeline.artifacts import MissingArtifact
+    from replication.pipeline.experiments import results_dir
+
+    if not p.custom:
+        return []
+    parent = get_profile(p.name)
+    results = results_dir(parent)
+    timings = results / "timings.json"
+    wall = sum(json.loads(timings.read_text()).values()) if timings.exists() else None
+    committed = results.resolve() == (repo_root() / "data" / "results" / "paper").resolve()
+    outs = [results / "report.md"] + ([repo_root() / "REPORT.md"] if committed else [])
+    try:
+        for out in outs:
+            build_report(parent, results, out=out, wall_time_s=wall)
+    except MissingArtifact:
+        return []
+    if readme and committed:
+        update_readme(parent, results, repo_root() / "README.md")
+    return outs
 
 
 README_BEGIN = "<!-- summary: written by notebooks/06_report.ipynb from REPORT.md's rows -->"
@@ -1735,7 +1771,30 @@ def _studies(results: Path) -> list[tuple[Path, dict[str, Any], pd.DataFrame]]:
     return found
 
 
-def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame) -> str:
+def user_overrides(desc: dict[str, Any] | Profile) -> str:
+    """``inflow=3300, window=900``: the fields a study changed against its named profile
+    (its ``profile.json`` or the :class:`Profile`), leaving out the profile's own settings
+    (the quick profile's agent fields, ...); empty for a named profile."""
+    if isinstance(desc, Profile):
+        desc = json.loads(json.dumps({**dataclasses.asdict(desc), "key": desc.key},
+                                     default=str))
+    if not desc.get("custom"):
+        return ""
+    base = json.loads(json.dumps(dataclasses.asdict(get_profile(desc["name"])), default=str))
+    parts = []
+    for group in ("env", "agent"):
+        own = {k: v for k, v in base.get(group, [])}
+        parts += [f"{k}={v}" for k, v in desc.get(group, []) if own.get(k, object()) != v]
+    for k, v in (desc.get("evaluation") or {}).items():
+        if base["evaluation"].get(k) != v:
+            parts.append(f"{k}={v}")
+    if desc.get("eval_states", base["eval_states"]) != base["eval_states"]:
+        parts.append(f"eval_states={desc['eval_states']}")
+    return ", ".join(parts)
+
+
+def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame,
+                base: Path | None = None) -> str:
     def row(method: str) -> dict[str, Any] | None:
         r = summ[summ["method"] == method]
         return None if r.empty else r.iloc[0].to_dict()
@@ -1745,21 +1804,33 @@ def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame) -> str:
             return "n/a"
         return _less(r["fuel_reduction_of_means_pct"]) + _ci(r, "fuel_reduction_of_means_pct")
 
-    changes = ", ".join(f"{k}={v}" for k, v in (*desc.get("env", []), *desc.get("agent", [])))
+    changes = user_overrides(desc)
+    krauss = row("krauss")
+    states = int(krauss["n"]) if krauss and "n" in krauss else desc.get("eval_states")
     budget = (f"{desc['train_steps'] / 1000:.0f}k x {len(desc['seeds'])} seeds, "
-              f"{len(desc['eval_episodes'])} episodes")
+              f"{states} held-out states")
     kr, dy, dq = row("krauss"), row("dyna"), row("dqn")
     reward = f"{_fmt(dy['reward_mean'])} / {_fmt(kr['reward_mean'])}" if dy and kr else "n/a"
     cong = (f"{100 * kr['share_congested_mean']:.0f} % / {100 * dy['share_congested_mean']:.0f} %"
             if dy and kr and "share_congested_mean" in dy else "n/a")
+    tts = (_change(dy, "tts_vehh_reduction_pct") if _finite(dy, "tts_vehh_reduction_pct")
+           else "n/a")
+    dis = (f"{dy['discharged_diff']:+.1f} [{dy['discharged_diff_ci_low']:+.1f}, "
+           f"{dy['discharged_diff_ci_high']:+.1f}]" if _finite(dy, "discharged_diff_ci_low")
+           else "n/a")
     prov_path = folder / "provenance.json"
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
     run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
+    import os
+
+    link = Path(os.path.relpath((folder / "report.md").resolve(),
+                                Path(base if base is not None else repo_root()).resolve()))
+    report = f"[report]({link.as_posix()})"
     return (f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | {reward} | "
-            f"{cong} | {run} |")
+            f"{cong} | {tts} | {dis} | {run}, {report} |")
 
 
-def _studies_section(results: Path) -> list[str]:
+def _studies_section(results: Path, base: Path | None = None) -> list[str]:
     """Headline numbers of the studies with overrides found beside ``results``.
 
     A study is a ``data/results/<profile>-<hash>/`` folder that a run with ``--set`` or
@@ -1775,10 +1846,11 @@ def _studies_section(results: Path) -> list[str]:
              "--set ...`), each from its own run (its commit and date below). They give the "
              "headline numbers under another choice of an assumption; their full reports are "
              "`data/results/<study>/report.md`.", "",
-             "| study | changes | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
-             "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | run |",
-             "|---|---|---|---|---|---|---|---|"]
-    return lines + [_study_line(*s) for s in studies]
+             "| study | overrides | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
+             "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | Dyna-Q total time "
+             "spent vs Krauss | Dyna-Q discharge - Krauss (veh) | run |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    return lines + [_study_line(*s, base=base) for s in studies]
 
 
 def _mean_ci(r: pd.Series, metric: str, digits: int = 0, scale: float = 1.0) -> str:

@@ -13,7 +13,7 @@ from replication.profiles import Profile, get_profile
 from replication.sim.scenario import data_dir
 
 __all__ = ["notebooks_dir", "list_notebooks", "reproduce", "resolve_data_paths",
-           "NotebookFailed"]
+           "NotebookFailed", "where_things_went", "write_index"]
 
 
 class NotebookFailed(RuntimeError):
@@ -136,4 +136,62 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
         atomic_write_json(timings_path, timings)
         print(f"[reproduce] {nb.name} done in {timings[nb.name]:.0f} s", flush=True)
         done.append(out)
+    index = write_index(data_dir() / "results")
+    for line in where_things_went(p, out_dir, index):
+        print(f"[reproduce] {line}", flush=True)
     return done
+
+
+def where_things_went(p: Profile, executed: Path, index: Path | None = None) -> list[str]:
+    """The lines ``reproduce`` ends with: the report, the tables, the figures and the
+    executed notebooks of profile ``p`` (and, for a study with overrides, its overrides)."""
+    from replication.pipeline.artifacts import Artifacts
+    from replication.pipeline.report import user_overrides
+
+    art = Artifacts.of(p.key)
+    lines = []
+    if p.custom:
+        lines.append(f"overrides: {user_overrides(p)}")
+        parent = Artifacts.of(get_profile(p.name).key).results / "report.md"
+        if parent.exists():
+            lines.append(f"listed under \"Under other choices\" in: {parent}")
+    if p.name == "paper" and not p.custom:
+        lines.append(f"report: {repo_root() / 'REPORT.md'} (and {art.results / 'report.md'})")
+    else:
+        lines.append(f"report: {art.results / 'report.md'}")
+    lines += [f"tables: {art.results}", f"figures: {art.figures}",
+              f"executed notebooks: {executed}"]
+    if index is not None:
+        lines.append(f"every profile's and study's results: {index}")
+    return lines
+
+
+def write_index(results: Path) -> Path | None:
+    """Write ``<results>/index.md``: one line per results folder that has a ``profile.json``
+    (the profiles and every ``<profile>-<hash>`` study): its key, overrides, the date of its
+    report and the report's link. None if there is no such folder."""
+    from replication.pipeline.report import user_overrides
+
+    rows = []
+    for folder in sorted(results.iterdir()) if results.exists() else []:
+        desc_path = folder / "profile.json"
+        if not desc_path.exists():
+            continue
+        desc = json.loads(desc_path.read_text())
+        prov_path = folder / "provenance.json"
+        prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
+        over = user_overrides(desc)
+        report = (f"[report.md]({folder.name}/report.md)" if (folder / "report.md").exists()
+                  else "not written yet")
+        rows.append(f"| {folder.name} | {desc.get('name', '?')} | {over or '(none)'} | "
+                    f"{prov.get('date', '?')} | {report} |")
+    if not rows:
+        return None
+    text = "\n".join(["# Results folders", "",
+                       "Written by `python -m replication reproduce` after every run: one line "
+                       "per profile and per study with overrides (`--set`, `--agent`).", "",
+                       "| folder | profile | overrides | report date | report |",
+                       "|---|---|---|---|---|", *rows]) + "\n"
+    from replication.io import atomic_write_text
+
+    return atomic_write_text(results / "index.md", text)
