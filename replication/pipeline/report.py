@@ -23,12 +23,13 @@ import pandas as pd
 
 from replication.io import repo_root
 from replication.pipeline.artifacts import Artifacts
+from replication.pipeline.style import METHOD_ORDER, METHODS
 from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
            "report_rows", "summary_lines", "readme_summary", "update_readme", "verdict_class",
            "CLAIMS", "FINDINGS", "VERDICTS", "DECIDING", "clip", "anchor", "refresh_parent",
-           "user_overrides"]
+           "user_overrides", "readable", "COLUMNS"]
 
 # -- the rules' constants: each feeds the check and the rule's text -------------------------
 T1_TOLERANCE = 0.5
@@ -1108,10 +1109,9 @@ def row_f6(ctx: Context) -> Row:
                rests_on="A2, A11", figure=ctx.figure("density"))
 
 
-_LABELS = {"dyna": "Dyna-Q", "dqn": "DQN", "no_platoon": "no platoon",
-           "max_accel": "max. acceleration", "speed_hold": "speed hold", "random": "random",
-           "krauss": "Krauss"}
-_ORDER = ("dyna", "dqn", "no_platoon", "max_accel", "speed_hold", "random")
+_LABELS = {k: v.name for k, v in METHODS.items()}
+"""The controllers' display names, as every figure names them (pipeline/style.py)."""
+_ORDER = METHOD_ORDER
 
 
 def _methods(ctx: Context) -> list[tuple[str, dict[str, Any]]]:
@@ -1727,6 +1727,41 @@ def refresh_parent(p: Profile, readme: bool = True) -> list[Path]:
     if readme and committed:
         update_readme(parent, results, repo_root() / "README.md")
     return outs
+
+
+COLUMNS: dict[str, str] = {
+    "method": "controller", "n": "episodes", "run": "run", "episodes": "episodes",
+    "reward_mean": "reward (mean)", "fuel_mean": "episode fuel (L, mean)",
+    "fuel_reduction_of_means_pct": "fuel saved vs Krauss (%)",
+    "fuel_reduction_of_means_pct_ci_low": "fuel saved: 95 % CI low",
+    "fuel_reduction_of_means_pct_ci_high": "fuel saved: 95 % CI high",
+    "fuel_reduction_pct_mean": "per-episode fuel saved (%, mean)",
+    "steps_mean": "episode steps (mean)", "timed_out_mean": "timed-out share",
+    "dfuel_mean": "fuel - Krauss (L)", "dfuel_length_mean": "of which length (L)",
+    "dfuel_rate_mean": "of which rate (L)", "stand_three_mean": "standing before drop (steps)",
+    "stand_two_mean": "standing past drop (steps)", "tts_vehh_mean": "total time spent (veh h)",
+    "tts_vehh_reduction_pct": "time saved vs Krauss (%)",
+    "tts_vehh_reduction_pct_ci_low": "time saved: 95 % CI low",
+    "tts_vehh_reduction_pct_ci_high": "time saved: 95 % CI high",
+    "fuel_all_L_reduction_pct": "road fuel saved (%)",
+    "fuel_all_L_reduction_pct_ci_low": "road fuel saved: CI low",
+    "fuel_all_L_reduction_pct_ci_high": "road fuel saved: CI high",
+    "kv_window_L_reduction_pct": "road k(v) fuel saved (%)",
+    "discharged_diff": "discharged - Krauss (veh)",
+    "discharged_diff_ci_low": "discharged: CI low",
+    "discharged_diff_ci_high": "discharged: CI high",
+    "inflow": "demand (veh/h)", "timeout_free_step": "timeout-free from (step)",
+    "final_timeout_share": "timed-out share, last tenth",
+}
+"""Readable names (with units) of the result tables' columns, for the notebooks' tables."""
+
+
+def readable(df: pd.DataFrame, digits: int = 2) -> pd.DataFrame:
+    """``df`` rounded, with :data:`COLUMNS`' names and the controllers' display names."""
+    out = df.round(digits)
+    if "method" in out:
+        out = out.assign(method=[_LABELS.get(m, m) for m in out["method"]])
+    return out.rename(columns=COLUMNS)
 
 
 README_BEGIN = "<!-- summary: written by notebooks/06_report.ipynb from REPORT.md's rows -->"

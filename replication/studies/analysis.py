@@ -49,7 +49,11 @@ def curves_over_seeds(runs: Sequence[pd.DataFrame], total_steps: int, points: in
     """
     grid = np.linspace(total_steps / points, total_steps, points)
     curves = np.vstack([learning_curve(m, grid, window) for m in runs])
-    with np.errstate(all="ignore"):
+    import warnings
+
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        # a grid point no seed has reached yet is NaN, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
         return pd.DataFrame({"step": grid, "mean": np.nanmean(curves, axis=0),
                              "std": np.nanstd(curves, axis=0),
                              "min": np.nanmin(curves, axis=0),
