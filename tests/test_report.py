@@ -442,3 +442,28 @@ def test_the_index_of_results_folders_and_where_things_went(tmp_path, monkeypatc
     lines = where_things_went(study, tmp_path / "executed", index)
     assert lines[0] == "overrides: inflow=3300.0" and f"report: {folder / 'report.md'}" in lines
     assert lines[-1].endswith(str(index))
+
+
+def test_a_study_refreshes_its_parents_report(tmp_path, monkeypatch) -> None:
+    import shutil
+
+    from replication.io import repo_root
+    from replication.pipeline import experiments
+
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
+    for name in ("paper", "studies"):
+        shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
+    study = get_profile("paper", {"inflow": 3300.0, "window": 900.0})
+    s = _summary(12.0)
+    s["tts_vehh_reduction_pct"], s["tts_vehh_reduction_pct_ci_low"] = [0.0, -2.0], [0.0, -3.0]
+    s["tts_vehh_reduction_pct_ci_high"] = [0.0, -1.0]
+    s.to_csv(experiments.results_dir(study) / "evaluation_summary.csv", index=False)
+    before = (repo_root() / "REPORT.md").read_bytes()
+    outs = report.refresh_parent(study)
+    assert outs == [tmp_path / "results" / "paper" / "report.md"]  # not the committed REPORT.md
+    assert (repo_root() / "REPORT.md").read_bytes() == before
+    line = next(x for x in outs[0].read_text().splitlines() if x.startswith(f"| {study.key} |"))
+    # only the user's overrides, the states evaluated, the road's time
+    assert "| inflow=3300.0, window=900.0 | 200k x 3 seeds, 8 held-out states |" in line
+    assert "| 2.0 % more [95 % CI 1.0, 3.0] |" in line
+    assert report.refresh_parent(get_profile("paper")) == []  # no overrides: nothing to do

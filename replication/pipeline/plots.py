@@ -572,7 +572,7 @@ def _study_curves(ax, c: pd.DataFrame) -> None:
         ax.fill_between(sub["step"], sub["min"], sub["max"], color=line.get_color(), alpha=0.12)
     ax.axhline(-3000.0, color="k", ls="--", lw=0.8, label="timeout (-3000)")
     ax.set_xlabel("real steps")
-    ax.set_ylabel("episode reward (rolling mean of 10)")
+    ax.set_ylabel("episode reward (rolling mean of 10)\nline: mean, band: min-max over seeds")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
 

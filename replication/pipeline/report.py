@@ -603,7 +603,7 @@ def row_f4_studies(ctx: Context) -> Row | None:
                headline=f"of {n_cmp} comparisons{budget}: {len(holds)} faster with the "
                         f"ingredient, {len(slower)} slower, {len(fails)} not distinguishable "
                         f"(95 % intervals over seeds)",
-               short=clip(verdict, 200),
+               short=clip("faster with " + ", ".join(_grouped(holds)) if holds else verdict, 200),
                rule="an ingredient makes learning faster (slower) if the variant with it ends "
                     "its last timeout earlier (later) than the one without, the 95 % intervals "
                     "over seeds not overlapping; more updates do if the 95 % interval of the "
@@ -1555,7 +1555,7 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
         verdict = verdict_class(r.verdict) if rid in CLAIMS else (r.short or r.verdict)
         fig = _figure_cell(r, base)
         lines.append(f"- **[{rid}](#{anchor(rid)})** ({words}): {_headline_cell(r)}; "
-                     f"**{clip(verdict, 160)}**" + (f" ({fig})." if fig else "."))
+                     f"**{clip(verdict, 220)}**" + (f" ({fig})." if fig else "."))
     if forest and (base / forest).exists():
         lines += ["", f"![Every controller's change against Krauss, with 95 % paired "
                       f"intervals]({forest})"]
