@@ -230,3 +230,15 @@ def test_rank_trend() -> None:
     assert math.isnan(flat["rho"])  # no trend is defined on a constant metric
     two = ablations.rank_trend(per[per["N"] < 5], "N", "m")
     assert two["levels"] == 2 and math.isnan(two["rho"]) and math.isnan(two["ci_low"])
+
+
+def test_regenerating_counts_the_runs_of_the_folder_it_reads(tmp_path, monkeypatch) -> None:
+    """Under another REPLICATION_DATA the committed runs are read from ``source``, and counted
+    there too (notebook 05 showed "0 of 96 done" beside "same as committed", issue 18)."""
+    from replication.io import repo_root
+
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path / "elsewhere"))
+    status = ablations.regenerate_studies(tmp_path / "out", evaluate=False,
+                                          source=repo_root() / "data", names=["planning_steps"])
+    row = status.iloc[0]
+    assert row["runs"] == 18 and row["done"] == 18 and row["same_as_committed"]

@@ -1463,10 +1463,10 @@ FINDINGS: dict[str, str] = {
 VERDICTS = ("agree", "differ", "not testable")
 """The closed vocabulary of the claims table."""
 
-DECIDING = ("R-fuel", "R-fuel decomposed", "N-TTS", "F4", "F4 explained")
+DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", "F4")
 """The rows whose findings decide the summary's verdict, in the summary's order: the
-headline saving, what it is made of, what it does to the road, and the learning claim with
-its ablations."""
+headline saving, what controllers that need no learning save, what the saving is made of,
+what the controllers do to the road, and the learning claim (its ablations: F4 explained)."""
 
 CELL_MAX = 300
 """No cell of the two tables is longer than this many characters (a test checks it)."""
