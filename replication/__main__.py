@@ -114,6 +114,9 @@ class _Parser(argparse.ArgumentParser):
             self.epilog = self.epilog_fn()
         return super().format_help()
 
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter,
                      argparse.RawDescriptionHelpFormatter):
@@ -145,9 +148,6 @@ def _study_epilog() -> str:
 
     return (f"studies: {', '.join(STUDIES)} (docs/studies.md)\n\n"
             "example: python -m replication study planning_steps --dry-run")
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
 def _count(text: str) -> int:

@@ -81,3 +81,17 @@ def test_profile_overrides_are_validated_and_keyed() -> None:
         get_profile("quick", {"inflow": -1.0})
     with pytest.raises(ConfigError, match="unknown agent parameter"):
         get_profile("quick", None, {"planing": 3})
+
+
+def test_help_lists_the_notebooks_the_studies_and_examples(capsys) -> None:
+    from replication import __version__
+    from replication.pipeline.ablations import STUDIES
+
+    for argv, words in ((["reproduce", "--help"], ["06_report", "examples:",
+                                                   "replication/config.py", "default: paper"]),
+                        (["study", "--help"], list(STUDIES)),
+                        (["--version"], [__version__])):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        out = capsys.readouterr().out
+        assert exc.value.code == 0 and all(w in out for w in words), (argv, out)

@@ -1338,7 +1338,7 @@ def row_r_fuel_references(ctx: Context) -> Row | None:
                ours="the paper's episode fuel against Krauss, the same states: " + "; ".join(parts),
                verdict=verdict, figure=ctx.figure("forest"),
                headline=f"Dyna-Q {_change(dy, key)}"
-                        + "".join(f"; {_LABELS[m]} {_less(r[key])}" for m, r in refs),
+                        + "".join(f"; {_LABELS[m]} {_change(r, key)}" for m, r in refs),
                rule="reduction of the mean episode fuel against Krauss (A16), each with its 95 % "
                     "paired interval; compared with the controllers that need no learning",
                rests_on="A3, A16, A19",
