@@ -9,6 +9,7 @@ dependencies:
   - numpy>=1.26
   - pandas>=2.1
   - scipy>=1.15
+  - statsmodels>=0.14
   - matplotlib>=3.8
   - jupyter
   - ipykernel

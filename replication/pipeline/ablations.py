@@ -66,6 +66,7 @@ __all__ = [
     "standing_share",
     "evaluate_study",
     "EVAL_COLUMNS",
+    "IQM_METRICS",
 ]
 
 PENDING_FIELDS: dict[str, Any] = {"planning_model": "kalman"}
@@ -510,14 +511,20 @@ def bootstrap_ci(values: Sequence[float], level: float = 0.95, n_boot: int = 10_
 
 RUN_COLUMNS = ["variant", "algo", "seed", "run", "planning_steps", "episodes", "steps",
                "timeout_free_step", "timeout_line_marks", "last_timeout_step", "timeouts",
-               "early_reward", "early_timeout_share", "final_reward", "final_timeout_share",
-               "final_fuel", "final_length", "wall_time_s"]
+               "timeout_auc", "early_reward", "early_timeout_share", "final_reward",
+               "final_timeout_share", "final_fuel", "final_length", "wall_time_s"]
 """Columns of a study's ``runs.csv`` (see :func:`run_metrics`)."""
 
 SUMMARY_METRICS = ("timeout_free_step", "last_timeout_step", "early_reward",
                    "early_timeout_share", "final_reward", "final_timeout_share", "final_length",
-                   "wall_time_s")
-"""Run metrics summarised per variant in ``summary.csv``."""
+                   "wall_time_s", "timeouts", "timeout_auc")
+"""Run metrics summarised per variant in ``summary.csv`` (the last two, issue 20, at the end
+so that the earlier columns keep their places)."""
+
+IQM_METRICS = ("last_timeout_step", "timeouts", "timeout_auc")
+"""Run metrics whose interquartile mean (:func:`replication.studies.stats.iqm_ci`, with a
+95 % bootstrap interval over seeds) ``summary.csv`` carries too: the metrics of the verdicts
+(:data:`replication.pipeline.verdicts.VERDICT_METRICS`)."""
 
 
 def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any]:
@@ -531,12 +538,21 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
       it does;
     - ``last_timeout_step``: the real step at the end of the last episode that timed out
       (0 if none did): from there on every episode arrives, whatever the reward;
-    - ``timeouts``: number of timed-out episodes;
+    - ``timeouts``: :func:`replication.studies.analysis.timeout_count`, the number of
+      timed-out training episodes;
+    - ``timeout_auc``: :func:`replication.studies.analysis.timeout_share_auc`, the area under
+      the 10-episode timed-out share over the run's real steps, divided by them (the mean
+      timed-out share over training);
     - ``early_*``: episodes ending within ``early_steps`` real steps; ``final_*``: the last
       tenth of the episodes (reward, timeout share, fuel, length in steps);
     - ``wall_time_s``: the run's training wall time (``done.json``).
     """
-    from replication.studies.analysis import marked_timeout_free_step
+    from replication.studies.analysis import (
+        last_timeout_step,
+        marked_timeout_free_step,
+        timeout_count,
+        timeout_share_auc,
+    )
     from replication.training.train import load_metrics
 
     run_dir = Path(run_dir)
@@ -544,13 +560,11 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
     done = json.loads((run_dir / "done.json").read_text())
     tail = m.tail(max(1, len(m) // 10))
     early = m[m["step"] <= early_steps]
-    timed_out = m["timed_out"].astype(bool)
     free, marks = marked_timeout_free_step(m)
     return {"run": run_dir.name, "episodes": len(m), "steps": int(done["steps"]),
             "timeout_free_step": free, "timeout_line_marks": marks,
-            "last_timeout_step": float(m.loc[timed_out, "step"].max()) if timed_out.any()
-            else 0.0,
-            "timeouts": int(timed_out.sum()),
+            "last_timeout_step": last_timeout_step(m), "timeouts": timeout_count(m),
+            "timeout_auc": timeout_share_auc(m, int(done["steps"])) if len(m) else math.nan,
             "early_reward": float(early["reward"].mean()) if len(early) else math.nan,
             "early_timeout_share": float(early["timed_out"].astype(float).mean())
             if len(early) else math.nan,
@@ -562,7 +576,7 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
 
 
 def summarise_study(name: str | Study, only: Iterable[str] | None = None,
-                    out_dir: str | Path | None = None) -> pd.DataFrame:
+                    out_dir: str | Path | None = None, verdicts: bool = True) -> pd.DataFrame:
     """Write a study's tables and figure from its finished runs (nothing is trained).
 
     Writes into ``out_dir`` (default :func:`study_dir`), each file atomically:
@@ -581,7 +595,11 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     - ``trend.csv`` (studies with an ``x`` field): :func:`rank_trend` of the last timeout
       against ``x`` over the finished runs;
     - ``fig_<study>.png``: :func:`replication.pipeline.plots.plot_study` (reward against real steps
-      per variant; steps to timeout-free against the x field or the variant).
+      per variant; steps to timeout-free against the x field or the variant);
+    - with ``verdicts``: every study's ``verdicts.csv`` beside it
+      (:func:`replication.pipeline.verdicts.write_verdicts`: the report's family of
+      comparisons is corrected over all studies, so one study's new runs can move another's
+      corrected p).
 
     Returns:
         The summary table.
@@ -605,6 +623,11 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
         plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
                    title=f"study {study.name}: {study.budget} real steps, seeds "
                          f"{', '.join(map(str, study.seeds))}")
+    if verdicts:
+        from replication.pipeline.verdicts import write_verdicts
+
+        committed = data_dir() / "results" / "studies"
+        write_verdicts(out.parent, fallback=committed if out.parent != committed else None)
     return summary
 
 
@@ -664,7 +687,7 @@ def rank_trend(per_run: pd.DataFrame, x: str, metric: str = "last_timeout_step",
     return row
 
 
-REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv")
+REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv", "verdicts.csv")
 """The tables :func:`regenerate_studies` compares with the committed ones (``study.json``
 carries the commit and date of its writing, the figure's bytes depend on the renderer)."""
 
@@ -701,15 +724,23 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
             runs = study_runs(study)
             committed = study_dir(study)
             out = out or committed
-            summarise_study(study, out_dir=out)
+            summarise_study(study, out_dir=out, verdicts=False)
             if evaluate:
                 evaluate_study(study, out_dir=out)
-        same = None
-        if out_root is not None:
-            same = all(_same_table(out / f, committed / f) for f in REGENERATED)
         rows.append({"study": study.name, "variants": len(study.variants), "runs": len(runs),
                      "done": sum(r.done for r in runs), "budget": study.budget,
-                     "evaluated": evaluate, "same_as_committed": same})
+                     "evaluated": evaluate, "out": out, "committed": committed})
+    if rows:  # the family spans the studies: corrected once all are summarised
+        from replication.pipeline.verdicts import write_verdicts
+
+        root = rows[0]["committed"].parent
+        out_parent = Path(out_root) if out_root is not None else root
+        write_verdicts(out_parent, fallback=root if out_root is not None else None)
+    for row in rows:
+        out, committed = row.pop("out"), row.pop("committed")
+        row["same_as_committed"] = (
+            all(_same_table(out / f, committed / f) for f in REGENERATED)
+            if out_root is not None else None)
     return pd.DataFrame(rows)
 
 
@@ -762,6 +793,7 @@ def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """``summary.csv`` (bootstrap over seeds of every metric) and ``curves.csv``."""
     from replication.studies.analysis import curves_over_seeds
+    from replication.studies.stats import iqm_ci
     from replication.training.train import load_metrics
 
     summary_rows, curves = [], []
@@ -783,6 +815,9 @@ def _per_variant(study: Study, runs: list, per_run: pd.DataFrame
             mean, lo, hi = bootstrap_ci(sub[key].to_list())
             row.update({f"{key}_mean": mean, f"{key}_ci_low": lo, f"{key}_ci_high": hi,
                         f"{key}_n": int(np.isfinite(sub[key].to_numpy(dtype=float)).sum())})
+        for key in IQM_METRICS:
+            mid, lo, hi = iqm_ci(sub[key].to_numpy(dtype=float))
+            row.update({f"{key}_iqm": mid, f"{key}_iqm_ci_low": lo, f"{key}_iqm_ci_high": hi})
         summary_rows.append(row)
         metrics = [m for m in (load_metrics(r.run_dir) for r in vr if r.done) if len(m)]
         if metrics:

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["learning_curve", "curves_over_seeds", "timeout_free_step", "line_marks_timeouts",
-           "marked_timeout_free_step", "TIMEOUT_LINE"]
+           "marked_timeout_free_step", "TIMEOUT_LINE", "last_timeout_step", "timeout_count",
+           "timeout_share_curve", "timeout_share_auc"]
 
 TIMEOUT_LINE = -3000.0
 """Sec. 4.4: episode rewards below -3000 mean the platoon timed out."""
@@ -104,3 +105,78 @@ def marked_timeout_free_step(metrics: pd.DataFrame, window: int = 10,
     """
     marks = line_marks_timeouts(metrics, line)
     return (timeout_free_step(metrics, window, line) if marks else float("nan")), marks
+
+
+def last_timeout_step(metrics: pd.DataFrame) -> float:
+    """The real step at the end of the last timed-out episode (0 if none timed out): from
+    there on every training episode arrives, whatever the reward.
+
+    Args:
+        metrics: one row per episode with columns ``step`` and ``timed_out``.
+    """
+    timed_out = metrics["timed_out"].astype(bool)
+    return float(metrics.loc[timed_out, "step"].max()) if timed_out.any() else 0.0
+
+
+def timeout_count(metrics: pd.DataFrame) -> int:
+    """The number of timed-out training episodes of a run.
+
+    Args:
+        metrics: one row per episode with a column ``timed_out``.
+    """
+    return int(metrics["timed_out"].astype(bool).sum())
+
+
+def _rolling_share(metrics: pd.DataFrame, window: int) -> tuple[np.ndarray, np.ndarray]:
+    m = metrics.sort_values("step")
+    share = m["timed_out"].astype(float).rolling(window, min_periods=1).mean().to_numpy()
+    return m["step"].to_numpy(dtype=np.float64), share
+
+
+def timeout_share_curve(metrics: pd.DataFrame, grid: np.ndarray, window: int = 10
+                        ) -> np.ndarray:
+    """The timed-out share of the last ``window`` training episodes against real steps.
+
+    Args:
+        metrics: one run's per-episode metrics (columns ``step``, ``timed_out``).
+        grid: real steps to sample at, shape (G,).
+        window: episodes in the trailing share.
+
+    Returns:
+        The share after the last episode finished at or before each grid step, shape (G,);
+        nan before the first episode ends.
+    """
+    steps, share = _rolling_share(metrics, window)
+    idx = np.searchsorted(steps, grid, side="right") - 1
+    return np.where(idx >= 0, share[np.clip(idx, 0, None)], np.nan).astype(np.float64)
+
+
+def timeout_share_auc(metrics: pd.DataFrame, budget: float, window: int = 10) -> float:
+    """Area under the timed-out-share curve over the budget, divided by the budget.
+
+    The curve is :func:`timeout_share_curve` (the share of the last ``window`` episodes that
+    timed out, a step function of real steps that changes at each episode end), integrated
+    exactly from step 0 to ``budget``; before the first episode ends it takes the first
+    episode's value. Divided by the budget it is the mean timed-out share over training: 0
+    for a run that never times out, 1 for one that always does; unlike the last timeout it
+    counts every timeout and how long the share stays up (a relapse raises it).
+
+    Args:
+        metrics: one run's per-episode metrics (columns ``step``, ``timed_out``).
+        budget: the run's real steps (the integral's upper end), > 0.
+        window: episodes in the trailing share.
+
+    Returns:
+        The normalised area in [0, 1]; nan for a run without episodes.
+    """
+    if budget <= 0:
+        raise ValueError(f"budget must be > 0, got {budget!r}")
+    steps, share = _rolling_share(metrics, window)
+    keep = steps <= budget
+    steps, share = steps[keep], share[keep]
+    if steps.size == 0:
+        return float("nan")
+    # share[i] holds from episode i's end to the next one's (the last one's to the budget)
+    held = np.diff(np.concatenate([steps, [float(budget)]]))
+    area = share[0] * steps[0] + float(np.sum(share * held))
+    return float(area / budget)
