@@ -144,8 +144,6 @@ def _arm(runs: Mapping[str, pd.DataFrame], arm: tuple[str, str], metric: str) ->
 def _family_rows(runs: Mapping[str, pd.DataFrame], metric: str,
                  family: Iterable[Pair | Trend]) -> list[dict[str, object]]:
     """The comparisons of ``family`` whose arms have runs, tested and Holm-corrected."""
-    from replication.pipeline.ablations import rank_trend
-
     done, samples, meta = [], [], []
     for spec in family:
         if isinstance(spec, Trend):
@@ -155,12 +153,11 @@ def _family_rows(runs: Mapping[str, pd.DataFrame], metric: str,
             c = stats.trend(df[spec.x], df[metric])
             if not np.isfinite(c.p):
                 continue
-            t = rank_trend(df, spec.x, metric)  # trend.csv's interval: seeds within each N
-            c.ci_low, c.ci_high = t["ci_low"], t["ci_high"]
+            levels = df.loc[np.isfinite(df[metric].to_numpy(dtype=float)), spec.x].nunique()
             done.append(c)
             samples.append(None)
             meta.append({"comparison": spec.label, "claim": spec.claim,
-                         "where": f"{t['levels']} values of N", "a": f"{spec.home} {spec.x}",
+                         "where": f"{levels} values of N", "a": f"{spec.home} {spec.x}",
                          "b": "", "mean_a": math.nan, "mean_b": math.nan})
             continue
         a, b = _arm(runs, spec.a, metric), _arm(runs, spec.b, metric)
