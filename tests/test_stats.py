@@ -211,6 +211,15 @@ def test_write_verdicts_puts_each_comparison_in_its_study(tmp_path) -> None:
     assert rc["b"].iloc[0] == "replay_control replay N=5"
 
 
+def test_f4_text_tests_the_profiles_own_runs() -> None:
+    tr = pd.DataFrame({"algo": ["dyna"] * 3 + ["dqn"] * 3,
+                       "timeout_free_step": [1100.0, 2600.0, 2300.0, 2300.0, 2700.0, np.nan]})
+    t = V.f4_text(tr)
+    assert t.headline == "Dyna-Q against DQN: not distinguishable at n = 3 vs 2"
+    assert "1 runs of dqn never timeout-free" in t.body[0] and "over 1 comparison:" in t.body[0]
+    assert V.f4_text(tr[tr["algo"] == "dyna"]) is None
+
+
 def test_committed_verdicts_follow_the_rule() -> None:
     """No committed verdict claims a difference at a corrected p of 0.05 or more."""
     t = V.read_verdicts(repo_root() / "data" / "results" / "studies", None)

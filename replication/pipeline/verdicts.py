@@ -27,8 +27,8 @@ from replication.studies import stats
 
 __all__ = ["VERDICT_METRICS", "PRIMARY_METRIC", "VERDICT_COLUMNS", "Pair", "Trend",
            "ReportText", "f4_family", "verdict_table", "write_verdicts", "read_verdicts",
-           "f4_explained_text", "ablations_text", "MODEL_VS_REPLAY", "PERSISTENCE_VS_REPLAY",
-           "KALMAN_VS_PERSISTENCE"]
+           "f4_explained_text", "ablations_text", "f4_text", "MODEL_VS_REPLAY",
+           "PERSISTENCE_VS_REPLAY", "KALMAN_VS_PERSISTENCE"]
 
 PRIMARY_METRIC = "last_timeout_step"
 """The run metric of the report's verdicts: the real step at which the last timed-out
@@ -246,6 +246,7 @@ def read_verdicts(root: str | Path, metric: str | None = PRIMARY_METRIC) -> pd.D
 # --------------------------------------------------------------------------------------
 
 _UNIT = {"last_timeout_step": ("last timeout", 1000.0, "k", 1),
+         "timeout_free_step": ("timeout-free from", 1000.0, "k", 1),
          "timeouts": ("timed-out episodes", 1.0, "", 1),
          "timeout_auc": ("mean timed-out share", 0.01, " %", 1)}
 
@@ -292,8 +293,9 @@ def _sentence(r: pd.Series) -> str:
         head = (f"{r['comparison']} ({name}): {_num(m, r['mean_a'])} vs {_num(m, r['mean_b'])} "
                 f"({_n(r)}), difference {_num(m, r['effect'], True)} [95 % CI "
                 f"{_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}]")
+    m_fam = int(r["family"])
     return (f"{head}, {r['test']} p = {_p(r['p'])}, Holm p = {_p(r['p_holm'])} over "
-            f"{int(r['family'])} comparisons: {r['verdict']}{_detectable(r)}")
+            f"{m_fam} comparison{'s' if m_fam != 1 else ''}: {r['verdict']}{_detectable(r)}")
 
 
 def _grouped(rows: pd.DataFrame) -> list[str]:
@@ -392,3 +394,37 @@ def ablations_text(source: str | Path | pd.DataFrame,
                     f"{r['test']} | {_p(r['p'])} | {_p(r['p_holm'])} ({int(r['family'])}) | "
                     f"{diff} | {poi} | {mde} | {r['verdict']} |")
     return ReportText(headline, body)
+
+
+def f4_text(training_summary: pd.DataFrame, metric: str = "timeout_free_step"
+            ) -> ReportText | None:
+    """The test behind REPORT.md's row "F4" (the profile's own runs): Dyna-Q against DQN on
+    the step from which each run is timeout-free, a family of one (the row's single claim).
+
+    Args:
+        training_summary: the profile's ``training_summary.csv`` (columns ``algo`` and
+            ``metric``; a run that never gets there, nan, is left out of the test and
+            counted in the text).
+        metric: the run metric.
+
+    Returns:
+        ``headline``: :func:`replication.studies.stats.verdict` of Dyna-Q against DQN;
+        ``body``: one sentence with n, the test, the p and the effect with its interval.
+        None without runs of both algorithms.
+    """
+    arms = {}
+    for algo in ("dyna", "dqn"):
+        v = training_summary.loc[training_summary["algo"] == algo, metric].to_numpy(dtype=float)
+        arms[algo] = v
+    if not all(np.isfinite(v).any() for v in arms.values()):
+        return None
+    c = stats.apply_holm([stats.compare(arms["dyna"], arms["dqn"])],
+                         samples=[(arms["dyna"], arms["dqn"])])[0]
+    never = {a: int((~np.isfinite(v)).sum()) for a, v in arms.items()}
+    left = "; ".join(f"{k} runs of {a} never timeout-free, left out" for a, k in never.items()
+                     if k)
+    row = pd.Series({**c.as_dict(), "comparison": "Dyna-Q against DQN", "metric": metric,
+                     "mean_a": float(np.nanmean(arms["dyna"])),
+                     "mean_b": float(np.nanmean(arms["dqn"]))})
+    body = [_sentence(row) + (f" ({left})" if left else "")]
+    return ReportText(f"Dyna-Q against DQN: {c.verdict}", body)
