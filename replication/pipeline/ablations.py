@@ -67,6 +67,8 @@ __all__ = [
     "evaluate_study",
     "EVAL_COLUMNS",
     "IQM_METRICS",
+    "policy_curves",
+    "POLICY_CURVE_COLUMNS",
 ]
 
 PENDING_FIELDS: dict[str, Any] = {"planning_model": "kalman"}
@@ -596,6 +598,9 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
       against ``x`` over the finished runs;
     - ``fig_<study>.png``: :func:`replication.pipeline.plots.plot_study` (reward against real steps
       per variant; steps to timeout-free against the x field or the variant);
+    - ``policy_curves.csv`` and ``fig_<study>_policy.png``, where runs have held-out
+      policy evaluations (:func:`policy_curves`,
+      :func:`replication.pipeline.plots.plot_policy_curves`);
     - with ``verdicts``: every study's ``verdicts.csv`` beside it
       (:func:`replication.pipeline.verdicts.write_verdicts`: the report's family of
       comparisons is corrected over all studies, so one study's new runs can move another's
@@ -617,6 +622,7 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     if study.x in per_run.columns:
         atomic_to_csv(pd.DataFrame([rank_trend(per_run, study.x)], columns=TREND_COLUMNS),
                       out / "trend.csv")
+    _write_policy_curves(study, runs, out)
     if len(per_run):
         from replication.pipeline.plots import plot_study
 
@@ -629,6 +635,57 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
         committed = data_dir() / "results" / "studies"
         write_verdicts(out.parent, fallback=committed if out.parent != committed else None)
     return summary
+
+
+POLICY_CURVE_COLUMNS = ["variant", "eval", "step", "seeds",
+                        "timeout_share_mean", "timeout_share_ci_low", "timeout_share_ci_high",
+                        "reward_mean", "reward_ci_low", "reward_ci_high"]
+"""Columns of ``policy_curves.csv``: per variant and evaluation point (``eval`` k: the first
+episode end after k x every real steps; ``step``: the mean real step of the snapshots), the
+seeds evaluated there, and the mean over seeds of each run's held-out timed-out share and
+mean reward, with 95 % bootstrap intervals (:func:`bootstrap_ci`)."""
+
+
+def policy_curves(study: Study, runs: list) -> pd.DataFrame:
+    """The greedy policies' held-out learning curves of a study's finished runs that have
+    them (``policy_eval.csv``, :mod:`replication.training.policy_eval`), per variant."""
+    from replication.training.policy_eval import load_policy_eval
+
+    rows = []
+    for v in study.variants:
+        per = []
+        for r in runs:
+            if r.variant != v.name or not r.done:
+                continue
+            ev = load_policy_eval(r.run_dir)
+            if ev is not None and len(ev):
+                per.append(ev.assign(timed_out=ev["timed_out"].astype(float), seed=r.seed)
+                           .groupby("eval")[["step", "timed_out", "reward"]].mean()
+                           .reset_index().assign(seed=r.seed))
+        if not per:
+            continue
+        d = pd.concat(per, ignore_index=True)
+        for k, g in d.groupby("eval"):
+            share, reward = bootstrap_ci(g["timed_out"].to_list()), bootstrap_ci(
+                g["reward"].to_list())
+            rows.append({"variant": v.name, "eval": int(k), "step": float(g["step"].mean()),
+                         "seeds": len(g), "timeout_share_mean": share[0],
+                         "timeout_share_ci_low": share[1], "timeout_share_ci_high": share[2],
+                         "reward_mean": reward[0], "reward_ci_low": reward[1],
+                         "reward_ci_high": reward[2]})
+    return pd.DataFrame(rows, columns=POLICY_CURVE_COLUMNS)
+
+
+def _write_policy_curves(study: Study, runs: list, out: Path) -> None:
+    """``policy_curves.csv`` and ``fig_<study>_policy.png`` where any run has a curve."""
+    curves = policy_curves(study, runs)
+    if curves.empty:
+        return
+    from replication.pipeline.plots import plot_policy_curves
+
+    atomic_to_csv(curves, out / "policy_curves.csv")
+    plot_policy_curves(curves, out / f"fig_{study.name}_policy.png",
+                       title=f"study {study.name}: the greedy policy on held-out states")
 
 
 TREND_COLUMNS = ["x", "metric", "runs", "levels", "rho", "ci_low", "ci_high"]
@@ -687,7 +744,8 @@ def rank_trend(per_run: pd.DataFrame, x: str, metric: str = "last_timeout_step",
     return row
 
 
-REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv", "verdicts.csv")
+REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv", "verdicts.csv",
+               "policy_curves.csv")
 """The tables :func:`regenerate_studies` compares with the committed ones (``study.json``
 carries the commit and date of its writing, the figure's bytes depend on the renderer)."""
 

@@ -550,3 +550,36 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_policy_curves(curves: pd.DataFrame | str | Path, path: str | Path,
+                       title: str = "") -> Path:
+    """The greedy policy's held-out timed-out share against real steps, in Fig. 4's style.
+
+    One line per variant: the mean over seeds of each run's share of held-out episodes that
+    time out at each evaluation point, with its 95 % bootstrap band over seeds.
+
+    Args:
+        curves: a study's ``policy_curves.csv`` (columns ``variant``, ``step``,
+            ``timeout_share_mean``, ``timeout_share_ci_low``, ``timeout_share_ci_high``) or the
+            table.
+        path: PNG file to write.
+        title: figure title.
+    """
+    c = _read(curves)
+    fig = _new_figure(6.5, 4.0)
+    ax = fig.subplots()
+    for variant, g in c.groupby("variant", sort=False):
+        g = g.sort_values("step")
+        line, = ax.plot(g["step"], 100 * g["timeout_share_mean"], lw=1.2, label=str(variant))
+        ax.fill_between(g["step"], 100 * g["timeout_share_ci_low"],
+                        100 * g["timeout_share_ci_high"], color=line.get_color(), alpha=0.2,
+                        lw=0)
+    ax.set_xlabel("real training steps")
+    ax.set_ylabel("held-out episodes timed out, %\n(greedy policy, mean and 95 % CI over seeds)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)

@@ -37,7 +37,8 @@ __all__ = ["RunFolderError", "RunLockedError", "ManifestMismatchError", "MANIFES
            "record_finished", "save_checkpoint", "load_checkpoint"]
 
 MANIFEST = "manifest.json"
-FINISHED_FILES = ("config.json", "metrics.csv", "policy.pt", "model_params.npz", "done.json")
+FINISHED_FILES = ("config.json", "metrics.csv", "policy.pt", "model_params.npz", "done.json",
+                  "policy_eval.csv")
 """Files of a finished run that the manifest covers (model_params.npz only for Dyna-Q)."""
 
 

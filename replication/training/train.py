@@ -43,6 +43,7 @@ import pandas as pd
 
 from replication.config import TrainConfig, config_hash, to_dict, to_json
 from replication.io import atomic_path, atomic_write_text
+from replication.training.policy_eval import PolicyEval, PolicyEvaluator
 from replication.training.runfolder import (
     RunFolderError,
     check_finished,
@@ -213,7 +214,7 @@ def _make_agent(cfg: TrainConfig, env: Any, model_fn: Callable | None):
 def run_training(cfg: TrainConfig, run_dir: Path | None = None,
                  env_fn: Callable[[Any], Any] | None = None,
                  model_fn: Callable[[Any, Any], Any] | None = None,
-                 progress: bool = True) -> Path:
+                 progress: bool = True, policy_eval: PolicyEval | None = None) -> Path:
     """Train ``cfg.algo`` for ``cfg.total_steps`` real steps, resuming a checkpoint if any.
 
     Args:
@@ -226,6 +227,10 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
             ``cfg.agent.planning_model`` ``kalman`` and ``untrained`` (wrapped in
             ``FrozenModel``); ``persistence`` and ``replay`` do not use it.
         progress: show a tqdm progress bar.
+        policy_eval: evaluate the greedy policy on held-out states during training
+            (:mod:`replication.training.policy_eval`: a worker process, ``policy_eval.csv``);
+            it only observes, so it is not part of ``cfg`` or of the folder's name. Not for
+            ``sb3_dqn``. Default: off.
 
     Returns:
         The run folder. If it already holds a finished run of ``cfg`` (``done.json``),
@@ -249,7 +254,7 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
             from replication.training.peer import train_peer
 
             return train_peer(cfg, run_dir, env_fn, progress)
-        return _train(cfg, run_dir, env_fn, model_fn, progress)
+        return _train(cfg, run_dir, env_fn, model_fn, progress, policy_eval)
 
 
 def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
@@ -268,7 +273,7 @@ def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
 
 
 def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: Callable | None,
-           progress: bool) -> Path:
+           progress: bool, policy_eval: PolicyEval | None = None) -> Path:
     """The training loop: resume, run episodes until the budget, checkpoint, finish."""
     from tqdm.auto import tqdm
 
@@ -285,8 +290,9 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
     seed_torch(cfg.seed)
     env = env_fn(cfg.env)
     metrics_path, ckpt_path = run_dir / "metrics.csv", run_dir / "checkpoint.pt"
-    bar = None
+    bar = evaluator = None
     try:
+        evaluator = PolicyEvaluator.start(policy_eval, cfg, run_dir)  # observes only
         agent = _make_agent(cfg, env, model_fn)
         rows, step, episode, elapsed_before = _resume(cfg, agent, ckpt_path, run_dir)
         _write_metrics(metrics_path, rows)  # drops rows written after the checkpoint
@@ -304,15 +310,23 @@ def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: C
             _append_metrics(metrics_path, row)
             episode += 1
             bar.set_postfix(ep=episode, reward=f"{row['reward']:.1f}", refresh=False)
+            if evaluator is not None:
+                evaluator.after_episode(agent, step)
             if step >= next_ckpt and step < cfg.total_steps:
+                if evaluator is not None:
+                    evaluator.sync()  # evaluations up to here are in the file first
                 save_checkpoint({"version": CHECKPOINT_VERSION, "config": to_json(cfg),
                                  "agent": agent.state_dict(), "metrics": rows, "step": step,
                                  "episode": episode, "wall_time": row["wall_time"]},
                                 ckpt_path)
                 next_ckpt = (step // every + 1) * every
+        if evaluator is not None:
+            evaluator.finish(agent, step)  # policy_eval.csv complete before the manifest
     finally:
         if bar is not None:
             bar.close()
+        if evaluator is not None:
+            evaluator.close()
         env.close()
     _finish(cfg, agent, run_dir, step, episode, elapsed_before + time.perf_counter() - t0)
     return run_dir
