@@ -11,6 +11,7 @@ import pytest
 
 from replication.config import AgentConfig, ConfigError, EnvConfig, TrainConfig, config_hash
 from replication.pipeline.experiments import EVAL_SEED_OFFSET
+from replication.sim.env import PlatoonEnv
 from replication.training.policy_eval import (
     EVAL_COLUMNS,
     HELD_OUT_SEED_OFFSET,
@@ -18,7 +19,6 @@ from replication.training.policy_eval import (
     load_policy_eval,
 )
 from replication.training.runfolder import check_finished, read_manifest
-from replication.sim.env import PlatoonEnv
 from replication.training.train import default_run_dir, load_metrics, run_training
 
 AGENT = AgentConfig(hidden=(32, 32), buffer_size=5_000, batch_size=32, learning_starts=100,

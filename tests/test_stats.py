@@ -187,7 +187,7 @@ def test_the_verdict_table_uses_the_one_verdict_rule(monkeypatch) -> None:
     assert "over 4 comparisons: not distinguishable at n = 3" in text.body[1]
 
     # the tables' verdicts are those of stats.verdict, whatever it says
-    monkeypatch.setattr(S, "verdict", lambda p, e, n_a, n_b=None, alpha=S.ALPHA: S.FASTER)
+    monkeypatch.setattr(S, "verdict", lambda *args, **kwargs: S.FASTER)
     t = V.verdict_table(runs)
     assert (t["verdict"] == S.FASTER).all()
     text = V.f4_explained_text(t)
@@ -220,13 +220,41 @@ def test_f4_text_tests_the_profiles_own_runs() -> None:
     assert V.f4_text(tr[tr["algo"] == "dyna"]) is None
 
 
+def test_standing_is_compared_with_each_studys_reference() -> None:
+    def ev(study_variants: list[tuple[str, str]], shares: list[list[float]]) -> pd.DataFrame:
+        rows = [{"variant": v, "algo": a, "seed": s, "episode": e, "standing_share": x}
+                for (v, a), xs in zip(study_variants, shares, strict=True)
+                for s, x in enumerate(xs) for e in range(2)]
+        return pd.DataFrame(rows)
+
+    evals = {"planning_steps": ev([("N=0", "dyna"), ("N=5", "dyna")],
+                                  [[0.0] * 10, [0.2 + 0.01 * i for i in range(10)]]),
+             "replay_control": ev([("replay N=5", "dyna")], [[0.0, 0.01, 0.0]]),
+             "peer_dqn": ev([("dqn", "dqn"), ("sb3 dqn", "dqn")], [[0.0] * 3, [0.005] * 3])}
+    t = V.verdict_table({}, evaluations=evals)
+    assert t["comparison"].tolist() == ["planning_steps N=5 against planning_steps N=0",
+                                        "replay_control replay N=5 against planning_steps N=0",
+                                        "peer_dqn sb3 dqn against peer_dqn dqn"]
+    assert (t["metric"] == V.STANDING_METRIC).all() and (t["family"] == 3).all()
+    assert t["verdict"].tolist() == [S.MORE_STANDING, "not distinguishable at n = 3 vs 10",
+                                     "not distinguishable at n = 3"]
+    assert V.standing_text(t).headline.startswith(
+        "stands more: planning_steps N=5 against planning_steps N=0 (Holm over 3")
+    # a significant difference below one percentage point is no verdict
+    assert S.verdict(0.001, 0.005, 10, 10, words=(S.LESS_STANDING, S.MORE_STANDING),
+                     min_effect=V.STANDING_MIN_DIFF).startswith("not distinguishable")
+
+
 def test_committed_verdicts_follow_the_rule() -> None:
     """No committed verdict claims a difference at a corrected p of 0.05 or more."""
     t = V.read_verdicts(repo_root() / "data" / "results" / "studies", None)
     assert len(t), "the committed studies have verdict tables"
+    standing = {"words": (S.LESS_STANDING, S.MORE_STANDING), "min_effect": V.STANDING_MIN_DIFF}
+    assert set(t["metric"]) == {*V.VERDICT_METRICS, V.STANDING_METRIC}
     for _, r in t.iterrows():
+        extra = standing if r["metric"] == V.STANDING_METRIC else {}
         assert r["verdict"] == S.verdict(r["p_holm"], r["effect"], int(r["n_a"]),
-                                         int(r["n_b"]) or None)
+                                         int(r["n_b"]) or None, **extra)
     for _metric, g in t.groupby("metric"):
         np.testing.assert_allclose(g["p_holm"], S.holm(g["p"]))
 

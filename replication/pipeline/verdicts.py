@@ -27,7 +27,9 @@ from replication.studies import stats
 
 __all__ = ["VERDICT_METRICS", "PRIMARY_METRIC", "VERDICT_COLUMNS", "Pair", "Trend",
            "ReportText", "f4_family", "verdict_table", "write_verdicts", "read_verdicts",
-           "f4_explained_text", "ablations_text", "f4_text", "MODEL_VS_REPLAY",
+           "f4_explained_text", "ablations_text", "f4_text", "standing_text",
+           "standing_family", "standing_per_run", "STANDING_METRIC", "STANDING_MIN_DIFF",
+           "STANDING_REFERENCE", "MODEL_VS_REPLAY",
            "PERSISTENCE_VS_REPLAY", "KALMAN_VS_PERSISTENCE"]
 
 PRIMARY_METRIC = "last_timeout_step"
@@ -142,7 +144,8 @@ def _arm(runs: Mapping[str, pd.DataFrame], arm: tuple[str, str], metric: str) ->
 
 
 def _family_rows(runs: Mapping[str, pd.DataFrame], metric: str,
-                 family: Iterable[Pair | Trend]) -> list[dict[str, object]]:
+                 family: Iterable[Pair | Trend], words: tuple[str, str] = stats.WORDS,
+                 min_effect: float = 0.0) -> list[dict[str, object]]:
     """The comparisons of ``family`` whose arms have runs, tested and Holm-corrected."""
     done, samples, meta = [], [], []
     for spec in family:
@@ -168,13 +171,14 @@ def _family_rows(runs: Mapping[str, pd.DataFrame], metric: str,
         meta.append({"comparison": spec.label, "claim": spec.claim, "where": spec.where,
                      "a": " ".join(spec.a), "b": " ".join(spec.b), "mean_a": float(a.mean()),
                      "mean_b": float(b.mean())})
-    stats.apply_holm(done, samples=samples)
+    stats.apply_holm(done, samples=samples, words=words, min_effect=min_effect)
     return [{**m, "metric": metric, **c.as_dict()} for m, c in zip(meta, done, strict=True)]
 
 
 def verdict_table(runs: Mapping[str, pd.DataFrame],
                   metrics: Iterable[str] = VERDICT_METRICS,
-                  family: Iterable[Pair | Trend] | None = None) -> pd.DataFrame:
+                  family: Iterable[Pair | Trend] | None = None,
+                  evaluations: Mapping[str, pd.DataFrame] | None = None) -> pd.DataFrame:
     """Every comparison of the family, per metric, tested, Holm-corrected and judged.
 
     Args:
@@ -182,6 +186,8 @@ def verdict_table(runs: Mapping[str, pd.DataFrame],
             comparisons that need it from the family).
         metrics: run metrics, one Holm family each.
         family: the comparisons (default :func:`f4_family`).
+        evaluations: each study's ``evaluation.csv``, by study name: adds the standing
+            family (:func:`standing_family`, metric :data:`STANDING_METRIC`).
 
     Returns:
         One row per (metric, comparison), columns :data:`VERDICT_COLUMNS` plus ``home``.
@@ -189,13 +195,64 @@ def verdict_table(runs: Mapping[str, pd.DataFrame],
     fam = tuple(family) if family is not None else f4_family()
     homes = {s.label: s.home for s in fam}
     rows = [r for m in metrics for r in _family_rows(runs, m, fam)]
+    if evaluations:
+        per_run = standing_per_run(evaluations)
+        sfam = standing_family(per_run)
+        homes.update({s.label: s.home for s in sfam})
+        rows += _family_rows(per_run, STANDING_METRIC, sfam,
+                             (stats.LESS_STANDING, stats.MORE_STANDING), STANDING_MIN_DIFF)
     out = pd.DataFrame(rows, columns=VERDICT_COLUMNS)
     out["home"] = out["comparison"].map(homes)
     return out
 
 
+STANDING_METRIC = "standing_share"
+"""The standing family's measure: each run's mean share of held-out evaluation steps with the
+platoon below 0.5 m/s past the lane drop (``evaluation.csv``; higher: more standing)."""
+STANDING_MIN_DIFF = 0.01
+"""The smallest difference of standing shares (1 percentage point of the steps) called more
+or less standing, beside the test (REPORT.md's B-standing in the studies)."""
+STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0"),
+                      "peer_dqn": ("peer_dqn", "dqn")}
+"""The variant a study's standing is compared with when it is not the study's first variant
+of the same algorithm (as in REPORT.md's row B-standing in the studies)."""
+
+
+def standing_per_run(evaluations: Mapping[str, pd.DataFrame]) -> dict[str, pd.DataFrame]:
+    """Each run's mean standing share over its held-out episodes, per study (columns
+    ``variant, algo, seed, standing_share``), in the study's variant order."""
+    out = {}
+    for study, ev in evaluations.items():
+        if ev is None or ev.empty:
+            continue
+        per = (ev.groupby(["variant", "algo", "seed"], sort=False)[STANDING_METRIC].mean()
+               .reset_index())
+        out[study] = per
+    return out
+
+
+def standing_family(per_run: Mapping[str, pd.DataFrame]) -> tuple[Pair, ...]:
+    """Every study variant's standing against its reference: the study's first variant of
+    the same algorithm, or :data:`STANDING_REFERENCE`'s (one Holm family)."""
+    fam = []
+    for study, per in per_run.items():
+        variants = list(dict.fromkeys(per["variant"]))
+        algo = dict(zip(per["variant"], per["algo"], strict=True))
+        for v in variants:
+            if study in STANDING_REFERENCE:
+                ref = STANDING_REFERENCE[study]
+            else:
+                ref = (study, next(u for u in variants if algo[u] == algo[v]))
+            if ref == (study, v) or ref[0] not in per_run:
+                continue
+            fam.append(Pair(f"{study} {v} against {ref[0]} {ref[1]}", f"{study} {v}", "",
+                            study, (study, v), ref))
+    return tuple(fam)
+
+
 def write_verdicts(root: str | Path, fallback: str | Path | None = None) -> pd.DataFrame:
-    """Test the family on the studies' ``runs.csv`` and write each study's ``verdicts.csv``.
+    """Test the family on the studies' ``runs.csv`` (and the standing family on their
+    ``evaluation.csv``) and write each study's ``verdicts.csv``.
 
     Args:
         root: the studies folder (``data/results/studies/``, or a profile's copy); each
@@ -209,14 +266,17 @@ def write_verdicts(root: str | Path, fallback: str | Path | None = None) -> pd.D
     """
     from replication.pipeline.ablations import STUDIES
 
-    runs = {}
-    for name in STUDIES:
-        for base in (root, fallback):
-            path = Path(base) / name / "runs.csv" if base is not None else None
-            if path is not None and path.exists():
-                runs[name] = pd.read_csv(path)
-                break
-    table = verdict_table(runs)
+    def tables(file: str) -> dict[str, pd.DataFrame]:
+        found = {}
+        for name in STUDIES:
+            for base in (root, fallback):
+                path = Path(base) / name / file if base is not None else None
+                if path is not None and path.exists() and path.stat().st_size > 1:
+                    found[name] = pd.read_csv(path)
+                    break
+        return found
+
+    table = verdict_table(tables("runs.csv"), evaluations=tables("evaluation.csv"))
     for home, rows in table.groupby("home", sort=False):
         folder = Path(root) / str(home)
         if folder.exists():
@@ -248,7 +308,8 @@ def read_verdicts(root: str | Path, metric: str | None = PRIMARY_METRIC) -> pd.D
 _UNIT = {"last_timeout_step": ("last timeout", 1000.0, "k", 1),
          "timeout_free_step": ("timeout-free from", 1000.0, "k", 1),
          "timeouts": ("timed-out episodes", 1.0, "", 1),
-         "timeout_auc": ("mean timed-out share", 0.01, " %", 1)}
+         "timeout_auc": ("mean timed-out share", 0.01, " %", 1),
+         "standing_share": ("standing share past the drop", 0.01, " %", 1)}
 
 
 def _num(metric: str, v: float, signed: bool = False) -> str:
@@ -270,7 +331,7 @@ def _n(r: pd.Series) -> str:
 
 
 def _detectable(r: pd.Series) -> str:
-    if r["test"] == stats.TREND_TEST or r["verdict"] in (stats.FASTER, stats.SLOWER):
+    if r["test"] == stats.TREND_TEST or not r["verdict"].startswith("not distinguishable"):
         return ""
     if r["mde"] == math.inf or not np.isfinite(r["mde"]):
         return (f"; no difference of any size is detectable at {int(r['n_a'])} vs "
@@ -428,3 +489,26 @@ def f4_text(training_summary: pd.DataFrame, metric: str = "timeout_free_step"
                      "mean_b": float(np.nanmean(arms["dqn"]))})
     body = [_sentence(row) + (f" ({left})" if left else "")]
     return ReportText(f"Dyna-Q against DQN: {c.verdict}", body)
+
+
+def standing_text(source: str | Path | pd.DataFrame) -> ReportText | None:
+    """The content of REPORT.md's row "B-standing in the studies" from the verdict tables.
+
+    Returns:
+        ``headline``: the variants that stand more or less than their reference under
+        :func:`replication.studies.stats.verdict` (Holm over the standing family, and a
+        difference of at least :data:`STANDING_MIN_DIFF`), or that none does; ``body``: one
+        sentence per comparison. None without standing verdicts.
+    """
+    t = _table_of(source, STANDING_METRIC)
+    if t.empty:
+        return None
+    more = t[t["verdict"] == stats.MORE_STANDING]["comparison"].tolist()
+    less = t[t["verdict"] == stats.LESS_STANDING]["comparison"].tolist()
+    parts = ([f"stands more: {', '.join(more)}"] if more else []) + (
+        [f"stands less: {', '.join(less)}"] if less else [])
+    m = int(t["family"].max())
+    headline = ("; ".join(parts) if parts else
+                "no variant is distinguishable from its study's reference") + (
+        f" (Holm over {m} comparisons, at least {100 * STANDING_MIN_DIFF:g} percentage point)")
+    return ReportText(headline, [_sentence(r) for _, r in t.iterrows()])

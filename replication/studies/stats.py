@@ -35,7 +35,8 @@ from itertools import combinations
 import numpy as np
 
 __all__ = ["ALPHA", "CORRECTION", "TEST", "TREND_TEST", "EXACT_LIMIT", "N_BOOT",
-           "VERDICT_RULE", "FASTER", "SLOWER", "Comparison", "verdict", "not_distinguishable",
+           "VERDICT_RULE", "FASTER", "SLOWER", "WORDS", "LESS_STANDING", "MORE_STANDING",
+           "Comparison", "verdict", "not_distinguishable",
            "permutation_p", "min_p", "min_detectable_shift", "diff_ci",
            "probability_of_improvement", "iqm", "iqm_ci", "compare", "trend", "holm",
            "apply_holm"]
@@ -56,6 +57,10 @@ N_PERM = 100_000
 N_BOOT = 10_000
 """Bootstrap resamples of every interval (seeded)."""
 FASTER, SLOWER = "faster", "slower"
+WORDS = (FASTER, SLOWER)
+"""What a negative and a positive effect are called, for learning speed."""
+LESS_STANDING, MORE_STANDING = "stands less", "stands more"
+"""The words of a standing comparison (higher share: more standing)."""
 
 VERDICT_RULE = (f"'{FASTER}' ('{SLOWER}') only where the Holm-corrected p over the family "
                 f"is below {ALPHA:g} and the difference of means (the rank correlation for a "
@@ -71,7 +76,8 @@ def not_distinguishable(n_a: int, n_b: int | None = None) -> str:
 
 
 def verdict(p_corrected: float, effect: float, n_a: int, n_b: int | None = None,
-            alpha: float = ALPHA) -> str:
+            alpha: float = ALPHA, words: tuple[str, str] = WORDS,
+            min_effect: float = 0.0) -> str:
     """The verdict rule: :data:`FASTER`, :data:`SLOWER` or "not distinguishable at n = k".
 
     Args:
@@ -80,12 +86,17 @@ def verdict(p_corrected: float, effect: float, n_a: int, n_b: int | None = None,
             correlation): negative means ``a`` learns faster.
         n_a, n_b: runs per arm (``n_b`` None for a trend over ``n_a`` runs).
         alpha: family-wise level.
+        words: what a negative and a positive effect are called (other measures than
+            learning speed, e.g. ``("stands less", "stands more")``).
+        min_effect: the smallest effect worth a word beside the test (0: any), e.g. one
+            percentage point of standing.
     """
-    if np.isfinite(p_corrected) and np.isfinite(effect) and p_corrected < alpha:
+    if (np.isfinite(p_corrected) and np.isfinite(effect) and p_corrected < alpha
+            and abs(effect) >= min_effect):
         if effect < 0:
-            return FASTER
+            return words[0]
         if effect > 0:
-            return SLOWER
+            return words[1]
     return not_distinguishable(n_a, n_b)
 
 
@@ -465,7 +476,8 @@ def holm(ps: Sequence[float], alpha: float = ALPHA) -> np.ndarray:
 
 
 def apply_holm(family: Sequence[Comparison], alpha: float = ALPHA,
-               samples: Sequence[tuple[Sequence[float], Sequence[float]] | None] | None = None
+               samples: Sequence[tuple[Sequence[float], Sequence[float]] | None] | None = None,
+               words: tuple[str, str] = WORDS, min_effect: float = 0.0
                ) -> list[Comparison]:
     """Correct a family in place and give each comparison its :func:`verdict`.
 
@@ -473,6 +485,7 @@ def apply_holm(family: Sequence[Comparison], alpha: float = ALPHA,
         family: the comparisons (pairwise and trends), corrected together.
         samples: per comparison, the two arms' values (None for a trend), to compute the
             smallest shift detectable at Holm's first step (``alpha / m``).
+        words, min_effect: as for :func:`verdict`.
 
     Returns:
         ``family``, each with ``p_holm``, ``family`` (m), ``mde_family`` and ``verdict``.
@@ -482,7 +495,8 @@ def apply_holm(family: Sequence[Comparison], alpha: float = ALPHA,
     m = int(np.isfinite([c.p for c in family]).sum())
     for i, c in enumerate(family):
         c.p_holm, c.family = float(p_holm[i]), m
-        c.verdict = verdict(c.p_holm, c.effect, c.n_a, c.n_b if c.n_b else None, alpha)
+        c.verdict = verdict(c.p_holm, c.effect, c.n_a, c.n_b if c.n_b else None, alpha,
+                            words, min_effect)
         if samples is not None and samples[i] is not None and m:
             a, b = samples[i]
             c.mde_family = min_detectable_shift(a, b, alpha / m, -1.0 if c.effect < 0 else 1.0)
