@@ -4,6 +4,7 @@ curve is recorded in the run's manifest (issue 20)."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import pandas as pd
@@ -57,6 +58,8 @@ def test_policy_eval_settings_are_checked() -> None:
         PolicyEval(episodes=())
     with pytest.raises(ConfigError, match=r"episodes must be in \[0, 1\]"):
         PolicyEval(episodes=(0, 5)).check(_cfg())
+    with pytest.raises(ConfigError, match="sb3_dqn"):  # before anything runs
+        run_training(dataclasses.replace(_cfg(), algo="sb3_dqn"), policy_eval=PolicyEval())
 
 
 @pytest.mark.slow

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.config import TrainConfig, config_hash, to_dict, to_json
+from replication.config import ConfigError, TrainConfig, config_hash, to_dict, to_json
 from replication.io import atomic_path, atomic_write_text
 from replication.training.policy_eval import PolicyEval, PolicyEvaluator
 from replication.training.runfolder import (
@@ -243,6 +243,11 @@ def run_training(cfg: TrainConfig, run_dir: Path | None = None,
             recorded hash (the message names the file and what to do).
         TrainingDiverged: a non-finite loss or parameter.
     """
+    if policy_eval is not None:
+        if cfg.algo == "sb3_dqn":
+            raise ConfigError("policy_eval is not available for algo 'sb3_dqn' (SB3's "
+                              "DQN.learn drives its own loop); use it with 'dqn' or 'dyna'")
+        policy_eval.check(cfg)
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
     if (run_dir / "done.json").exists():
