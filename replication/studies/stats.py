@@ -344,7 +344,7 @@ def iqm_ci(x: Sequence[float], level: float = 0.95, n_boot: int = N_BOOT, seed: 
 
 @dataclass
 class Comparison:
-    """One row of a verdict table (:func:`compare`, :func:`trend`; Holm by :func:`holm`)."""
+    """One row of a verdict table (:func:`compare`, :func:`trend`; Holm by :func:`apply_holm`)."""
 
     n_a: int
     """Runs of arm a with a finite value (for a trend: runs)."""
@@ -371,13 +371,13 @@ class Comparison:
     could have been called, whatever the rest of the family."""
     mde_family: float = math.nan
     """The same at Holm's first step, ``ALPHA / m``: a shift this large is called whatever
-    the rest of the family (set by :func:`holm`)."""
+    the rest of the family (set by :func:`apply_holm`)."""
     p_holm: float = math.nan
-    """p after the Holm correction over the family (set by :func:`holm`)."""
+    """p after the Holm correction over the family (set by :func:`apply_holm`)."""
     family: int = 0
-    """Comparisons in the family (set by :func:`holm`)."""
+    """Comparisons in the family (set by :func:`apply_holm`)."""
     verdict: str = ""
-    """:func:`verdict` of ``p_holm`` (set by :func:`holm`)."""
+    """:func:`verdict` of ``p_holm`` (set by :func:`apply_holm`)."""
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -385,7 +385,7 @@ class Comparison:
 
 def compare(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Comparison:
     """Arm ``a`` against arm ``b`` on a lower-is-better run metric (uncorrected; see
-    :func:`holm`): exact permutation p, difference of means with its stratified bootstrap
+    :func:`apply_holm`): exact permutation p, difference of means with its stratified bootstrap
     interval, probability of improvement, the smallest p and the smallest detectable shift
     at :data:`ALPHA`."""
     fa, fb = _finite(a), _finite(b)
