@@ -194,7 +194,7 @@ def min_p(n_a: int, n_b: int) -> float:
 
 
 def min_detectable_shift(a: Sequence[float], b: Sequence[float], level: float = ALPHA,
-                         sign: float = 1.0, rel_tol: float = 1e-6) -> float:
+                         sign: float = 1.0, rel_tol: float = 1e-4) -> float:
     """The smallest shift of the means that the exact test at this n could call at ``level``.
 
     The observed spread is kept: each arm is centred on its mean (residuals ``a - mean(a)``,
