@@ -98,6 +98,7 @@ def test_training_is_bit_identical_with_the_policy_curve(tmp_path) -> None:
 
 def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> None:
     from replication.pipeline import ablations
+    from replication.io import write_manifest
     from replication.pipeline.plots import plot_policy_curves
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path / "data"))
@@ -114,6 +115,10 @@ def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> Non
                 for k, s in enumerate(shares) for e in range(2)]
         pd.DataFrame(rows, columns=EVAL_COLUMNS).to_csv(r.run_dir / "policy_eval.csv",
                                                         index=False)
+        for name in ("config.json", "metrics.csv", "policy.pt"):  # a finished run's files
+            (r.run_dir / name).write_text("")
+        write_manifest(r.run_dir, ["config.json", "metrics.csv", "policy.pt", "done.json",
+                                   "policy_eval.csv"])  # read through it
     c = ablations.policy_curves(study, runs)
     assert list(c.columns) == ablations.POLICY_CURVE_COLUMNS
     assert c["eval"].tolist() == [1, 2, 3] and (c["seeds"] == 3).all()

@@ -65,15 +65,15 @@ def _one_line_error(capsys) -> str:
 
 @pytest.fixture
 def study_data(tmp_path, monkeypatch) -> Path:
-    """A data folder holding the committed runs and tables of :data:`STUDY`."""
+    """A data folder holding the committed runs of :data:`STUDY` and every study's tables
+    (the verdicts' Holm family spans the studies, so the others' tables are read too)."""
     from replication.pipeline import ablations
 
     data = tmp_path / "data"
     monkeypatch.setenv("REPLICATION_DATA", str(data))
     for r in ablations.study_runs(STUDY):
         shutil.copytree(REPO / "data" / "runs" / r.run_dir.name, r.run_dir)
-    shutil.copytree(REPO / "data" / "results" / "studies" / STUDY,
-                    data / "results" / "studies" / STUDY)
+    shutil.copytree(REPO / "data" / "results" / "studies", data / "results" / "studies")
     return data
 
 
