@@ -97,8 +97,8 @@ def test_training_is_bit_identical_with_the_policy_curve(tmp_path) -> None:
 
 
 def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> None:
-    from replication.pipeline import ablations
     from replication.io import write_manifest
+    from replication.pipeline import ablations
     from replication.pipeline.plots import plot_policy_curves
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path / "data"))

@@ -191,51 +191,49 @@ def test_every_paper_number_has_an_id_and_a_value() -> None:
 
 
 def test_f4_is_decided_by_the_studies(tmp_path) -> None:
+    """F4 explained's verdicts are the exact tests' (Holm), not overlapping intervals."""
+    from replication.pipeline.verdicts import f4_explained_text, write_verdicts
+
     def summary(rows):
-        out = []
-        for variant, mean, lo, hi in rows:
-            out.append({"variant": variant, "seeds_done": 3, "last_timeout_step_mean": mean,
-                        "last_timeout_step_ci_low": lo, "last_timeout_step_ci_high": hi})
-        return pd.DataFrame(out)
+        return pd.DataFrame([{"variant": v, "seeds_done": 10, "last_timeout_step_mean": m,
+                              "last_timeout_step_ci_low": m - 500,
+                              "last_timeout_step_ci_high": m + 500} for v, m in rows])
+
+    def runs(rows):  # 10 seeds per variant, spread 0-900 steps around the given base
+        return pd.DataFrame([{"variant": v, "seed": k, "planning_steps": n,
+                              "last_timeout_step": base + 100 * k, "timeouts": 5,
+                              "timeout_auc": 0.1} for v, n, base in rows for k in range(10)])
 
     studies = tmp_path / "studies"
-    for name, rows in (("planning_steps", [("N=5", 3000, 2500, 3500), ("N=0", 9000, 8000,
-                                                                         10000),
-                                           ("N=10", 4000, 3500, 4500),
-                                           ("N=2", 8500, 7000, 9500)]),
-                       ("replay_control", [("replay N=5", 3100, 2600, 3600),
-                                           ("replay N=10", 9000, 8500, 9500),
-                                           ("replay N=2", 3000, 2500, 3400)]),
-                       ("peer_dqn", [("dqn", 3700, 3200, 4000),
-                                     ("sb3 dqn", 3900, 3300, 4500)])):
+    for name, rows in (("planning_steps", [("N=0", 0, 9000), ("N=2", 2, 9050),
+                                           ("N=5", 5, 3000)]),
+                       ("replay_control", [("replay N=2", 2, 3000), ("replay N=5", 5, 3050)]),
+                       ("peer_dqn", [("dqn", 0, 3700), ("sb3 dqn", 0, 3750)])):
         (studies / name).mkdir(parents=True)
-        summary(rows).to_csv(studies / name / "summary.csv", index=False)
-    pd.DataFrame([{"x": "planning_steps", "metric": "last_timeout_step", "runs": 12,
-                   "levels": 4, "rho": -0.6, "ci_low": -0.8, "ci_high": -0.3}]).to_csv(
-        studies / "planning_steps" / "trend.csv", index=False)
-    pd.DataFrame([{"x": "planning_steps", "metric": "last_timeout_step", "runs": 6,
-                   "levels": 2, "rho": np.nan, "ci_low": np.nan, "ci_high": np.nan}]).to_csv(
-        studies / "replay_control" / "trend.csv", index=False)  # too few N: no fact
+        runs(rows).to_csv(studies / name / "runs.csv", index=False)
+        summary([(v, b + 450) for v, _, b in rows]).to_csv(studies / name / "summary.csv",
+                                                           index=False)
+    write_verdicts(studies)
     results = tmp_path / "paper"
     results.mkdir()
-    ctx = _ctx(results, "paper")
-    row = report.row_f4_studies(ctx)
-    # every N of the study, in numeric order, grouped by claim and by direction
-    assert row.verdict == ("faster with planning (N = 5, 10), the model beyond more updates "
-                           "(N = 10), more planning steps; slower with the model beyond more "
-                           "updates (N = 2); not distinguishable with planning (N = 2), the "
-                           "model beyond more updates (N = 5), our DQN's code (against "
-                           "Stable-Baselines3's)")
-    assert "8.5k [7.0, 9.5] (3 seeds) vs 3.0k [2.5, 3.4] (3 seeds), slower" in row.ours
-    assert "3.7k [3.2, 4.0] (3 seeds) vs 3.9k [3.3, 4.5] (3 seeds), not distinguishable" in (
-        row.ours)
-    assert "(4 values of N, 12 runs): -0.60 [-0.80, -0.30], faster" in row.ours
-    assert "replay_control runs" not in row.ours
-    assert "not distinguishable" in row.ours and "9.0k [8.0, 10.0]" in row.ours
-    assert "by 9.0k real steps" in row.why
-    assert "lead of Dyna-Q over DQN" not in row.why  # no reward_density study here
+    row = report.row_f4_studies(_ctx(results, "paper"))
+    assert row.verdict == f4_explained_text(studies).headline
+    assert row.verdict.startswith("faster with planning (N = 5)")
+    assert "slower with the model beyond more updates (N = 2)" in row.verdict
+    assert "exact permutation test" in row.ours and "Holm p" in row.ours
+    # DQN against SB3's differ by 50 steps at n = 10: not distinguishable, whatever intervals
+    assert "our DQN against Stable-Baselines3's DQN" in row.ours
+    assert "not distinguishable at n = 10" in row.ours
+    from replication.studies.stats import VERDICT_RULE
+
+    assert row.rule == VERDICT_RULE  # the one named rule
+    assert "by 9.5k real steps" in row.why
     assert "Stable-Baselines3's DQN with the same hyperparameters has its last timeout at " \
-           "3.9k [3.3, 4.5] (3 seeds)" in row.why
+           "4.2k" in row.why
+    (studies / "planning_steps" / "verdicts.csv").unlink()
+    for name in ("replay_control", "peer_dqn"):
+        (studies / name / "verdicts.csv").unlink()
+    assert report.row_f4_studies(_ctx(results, "paper")) is None  # no tests, no verdict
 
 
 def test_content_why_needs_both_models_to_beat_replay_and_to_tie() -> None:
@@ -280,14 +278,28 @@ def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path
     results = tmp_path / "paper"
     results.mkdir()
     row = report.row_standing_studies(_ctx(results, "paper"))
-    # N=5 against N=0; dqn platoon against dqn network_mean (same algorithm, not the dyna
-    # one); replay N=5 against planning_steps N=0, with which it overlaps
-    assert row.verdict == ("stands more: planning_steps N=5 (10.0 % [5.0, 20.0] against N=0 "
-                           "0.0 % [0.0, 1.0]); stands less: fuel_mode dqn platoon (5.0 % "
-                           "[0.0, 10.0] against dqn network_mean 30.0 % [20.0, 40.0])")
+    # disjoint intervals no longer decide (issue 20): without the verdict tables, no verdict
+    assert row.verdict.startswith("no standing verdicts")
     assert row.why.startswith("the most any study variant stands is 30.0 %")
     assert "where not all do (a policy that times out instead of standing): fuel_mode dyna " \
            "platoon 50 %" in row.why
+    from replication.pipeline.verdicts import VERDICT_COLUMNS, standing_text
+
+    base = {c: np.nan for c in VERDICT_COLUMNS}
+    rows = [{**base, "comparison": "planning_steps N=5 against N=0", "claim": "standing",
+             "where": "", "metric": "standing_share", "a": "planning_steps N=5",
+             "b": "planning_steps N=0", "n_a": 3, "n_b": 3, "test": "exact", "p": 0.1,
+             "p_holm": 0.2, "family": 2, "min_p": 0.1, "verdict": "stands more"},
+            {**base, "comparison": "fuel_mode dqn platoon against dqn network_mean",
+             "claim": "standing", "where": "", "metric": "standing_share", "n_a": 3, "n_b": 3,
+             "test": "exact", "p": 0.1, "p_holm": 0.2, "family": 2, "min_p": 0.1,
+             "verdict": "not distinguishable at n = 3"}]
+    pd.DataFrame(rows, columns=VERDICT_COLUMNS).to_csv(studies / "planning_steps"
+                                                       / "verdicts.csv", index=False)
+    row = report.row_standing_studies(_ctx(results, "paper"))
+    assert row.verdict == standing_text(studies).headline
+    assert row.verdict.startswith("stands more: planning_steps N=5 against N=0 (Holm over 2")
+    assert row.short.startswith("1 variant(s) stand more, 0 less")
     (tmp_path / "empty" / "paper").mkdir(parents=True)  # no studies beside these results
     assert report.row_standing_studies(_ctx(tmp_path / "empty" / "paper", "paper")) is None
 

@@ -24,6 +24,12 @@ import pandas as pd
 from replication.io import read_paper_numbers, repo_root
 from replication.pipeline.artifacts import Artifacts
 from replication.pipeline.style import METHOD_ORDER, METHODS
+from replication.pipeline.verdicts import (
+    KALMAN_VS_PERSISTENCE,
+    MODEL_VS_REPLAY,
+    PERSISTENCE_VS_REPLAY,
+)
+from replication.pipeline.verdicts import STANDING_MIN_DIFF as _VD_STANDING_MIN_DIFF
 from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
@@ -503,6 +509,11 @@ def row_f4(ctx: Context) -> Row:
                      f"{100 * rnd['timed_out_mean']:.0f} % of the {int(rnd['n'])} held-out "
                      f"episodes (mean reward {rnd['reward_mean']:.0f})")
     budget = f"budget {p.train_steps / 1000:.0f}k steps x {len(p.seeds)} seeds"
+    from replication.pipeline.verdicts import f4_text
+
+    test = f4_text(tr)  # Dyna-Q against DQN by the studies' test and rule (issue 20)
+    if test is not None:
+        parts.append("timeout-free step, " + test.body[0])
     return Row(id="F4", paper=_paper("F4"), ours="; ".join(parts) + f" ({budget})",
                verdict=verdict, why_key=why_key, headline=_f4_headline(tr, free),
                rule=f"agree if every Dyna-Q seed is timeout-free by {_k(F4_DYNA_BY)} and some "
@@ -533,90 +544,53 @@ def _speed(r: pd.Series) -> str:
             f"{r[f'{STUDY_METRIC}_ci_high'] / 1000:.1f}] ({int(r['seeds_done'])} seeds)")
 
 
-def _compare(a: pd.Series, b: pd.Series) -> str:
-    """``faster``, ``slower`` or ``not distinguishable`` (intervals overlap), a against b."""
-    if a[f"{STUDY_METRIC}_ci_high"] < b[f"{STUDY_METRIC}_ci_low"]:
-        return "faster"
-    if a[f"{STUDY_METRIC}_ci_low"] > b[f"{STUDY_METRIC}_ci_high"]:
-        return "slower"
-    return "not distinguishable"
-
-
-def _pair(df: pd.DataFrame | None, a: str, b: str) -> tuple[pd.Series, pd.Series] | None:
-    if df is None or a not in df.index or b not in df.index:
-        return None
-    return df.loc[a], df.loc[b]
-
-
 def row_f4_studies(ctx: Context) -> Row | None:
-    """F4 explained: which ingredient makes an agent stop timing out sooner (issue 13)."""
+    """F4 explained: which ingredient makes an agent stop timing out sooner (issues 13, 20).
+
+    Every verdict is :func:`replication.studies.stats.verdict` of an exact permutation test,
+    Holm-corrected over the family of comparisons (the studies' ``verdicts.csv``, written by
+    :mod:`replication.pipeline.verdicts`); the interval-overlap reading is gone.
+    """
+    from replication.pipeline import verdicts as vd
+    from replication.studies.stats import FASTER, SLOWER, VERDICT_RULE
+
     found = {n: _study(ctx, n) for n in ("planning_steps", "replay_control", "planning_model",
                                           "reward_density", "peer_dqn")}
-    facts: list[str] = []
-    holds: list[tuple[str, str]] = []
-    slower: list[tuple[str, str]] = []
-    fails: list[tuple[str, str]] = []
-    sort = {"faster": holds, "slower": slower}
-    pairs = _f4_pairs(found)
-    for claim, where, df, a, b, label in pairs:
-        ab = _pair(df, a, b)
-        if ab is None:
-            continue
-        verdict = _compare(*ab)
-        facts.append(f"{label}: {_speed(ab[0])} vs {_speed(ab[1])}, {verdict}")
-        sort.get(verdict, fails).append((claim, where))
-    for name, claim in (("planning_steps", "more planning steps"),
-                        ("replay_control", "more replayed updates")):
-        trend = _trend(ctx, name)
-        if trend is not None:
-            verdict = _trend_verdict(trend)
-            facts.append(f"rank correlation of the last timeout with N over the {name} runs "
-                         f"({int(trend['levels'])} values of N, {int(trend['runs'])} runs): "
-                         f"{trend['rho']:+.2f} [{trend['ci_low']:+.2f}, {trend['ci_high']:+.2f}]"
-                         f", {verdict}")
-            sort.get(verdict, fails).append((claim, ""))
-    rd = found["reward_density"]
-    if rd is not None and "dqn default" in rd.index:
-        for v in ("dqn no_cell_bonus", "dqn no_cell_bonus_small_timeout",
-                  "dqn no_cell_bonus_short_limit"):
-            if v in rd.index:
-                facts.append(f"DQN {v[4:]} against DQN default: {_speed(rd.loc[v])}, "
-                             f"{_compare(rd.loc[v], rd.loc['dqn default'])}")
-    if not facts:
+    table = vd.read_verdicts(ctx.art.studies, vd.PRIMARY_METRIC)
+    text = vd.f4_explained_text(table)
+    if text is None:
         return None
+    claims = [(str(r["claim"]), r["where"] if isinstance(r["where"], str)
+               and r["where"].startswith("N = ") else "", r["verdict"])
+              for _, r in table.iterrows()]
+    holds = [(c, w) for c, w, v in claims if v == FASTER]
+    fails = [(c, w) for c, w, v in claims if v not in (FASTER, SLOWER)]
     budget, steps = "", float("inf")
     specs = sorted(ctx.art.studies.glob("*/study.json"))
     if specs:
         steps = float(json.loads(specs[0].read_text())["budget"])
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
-    verdict = ("faster with " + ", ".join(_grouped(holds)) if holds else
-               "no ingredient measured here makes learning faster")
-    if slower:
-        verdict += "; slower with " + ", ".join(_grouped(slower))
-    if holds and fails:
-        verdict += "; not distinguishable with " + ", ".join(_grouped(fails))
-    n_cmp = len(holds) + len(slower) + len(fails)
+    n_f = sum(v == FASTER for *_, v in claims)
+    n_s = sum(v == SLOWER for *_, v in claims)
     return Row(id="F4 explained", paper=_paper("F4"),
-               ours="real step of the last timed-out episode, mean [95 % CI over seeds]"
-                    + budget + ": " + "; ".join(facts),
-               verdict=verdict,
-               headline=f"of {n_cmp} comparisons{budget}: {len(holds)} faster with the "
-                        f"ingredient, {len(slower)} slower, {len(fails)} not distinguishable "
-                        f"(95 % intervals over seeds)",
-               short=clip("faster with " + ", ".join(_grouped(holds)) if holds else verdict, 200),
-               rule="an ingredient makes learning faster (slower) if the variant with it ends "
-                    "its last timeout earlier (later) than the one without, the 95 % intervals "
-                    "over seeds not overlapping; more updates do if the 95 % interval of the "
-                    "rank correlation of the last timeout with N is below (above) 0",
-               rests_on="A4, A5, A21, A24, A25, docs/studies.md",
+               ours="real step of the last timed-out episode, per comparison" + budget + ": "
+                    + "; ".join(text.body),
+               verdict=text.headline,
+               headline=f"of {len(claims)} comparisons{budget}: {n_f} faster with the "
+                        f"ingredient, {n_s} slower, {len(claims) - n_f - n_s} not "
+                        f"distinguishable (exact tests, Holm)",
+               short=clip(text.headline, 200),
+               rule=VERDICT_RULE,
+               rests_on="A4, A5, A21, A24, A25, A26, A27, docs/studies.md",
                figure=ctx.figure("study_planning_steps"),
                why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
 
 
-_MODEL_VS_REPLAY = "the model beyond more updates"
-_PERSISTENCE_VS_REPLAY = "persistence beyond more updates"
-_KALMAN_VS_PERSISTENCE = "a model at all"
-"""Claims of F4 explained that :func:`_content_why` reads back (set in :func:`_f4_pairs`)."""
+_MODEL_VS_REPLAY = MODEL_VS_REPLAY
+_PERSISTENCE_VS_REPLAY = PERSISTENCE_VS_REPLAY
+_KALMAN_VS_PERSISTENCE = KALMAN_VS_PERSISTENCE
+"""Claims of F4 explained that :func:`_content_why` reads back (the verdict tables' ``claim``
+column, :mod:`replication.pipeline.verdicts`)."""
 
 
 def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> str:
@@ -632,73 +606,11 @@ def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> 
             f"macroscopic model knows about traffic")
 
 
-def _f4_pairs(found: dict[str, pd.DataFrame | None]) -> list[tuple]:
-    """(claim, where, summary, variant with, variant without, label) of every comparison."""
-    both = _merge(found["planning_steps"], found["replay_control"])
-    pairs = []
-    for n in _planning_ns(found["planning_steps"]):
-        pairs += [("planning", f"N = {n}", found["planning_steps"], f"N={n}", "N=0",
-                   f"Dyna-Q N = {n} against N = 0 (planning against none)"),
-                  (_MODEL_VS_REPLAY, f"N = {n}", both, f"N={n}",
-                   f"replay N={n}", f"Dyna-Q N = {n} with the model against {n} extra "
-                                    f"updates on replayed real transitions")]
-    models = _merge(found["planning_model"], found["replay_control"])
-    pairs += [("the Kalman-updated model", "", found["planning_model"], "kalman", "untrained",
-               "Kalman-updated model against the untrained one"),
-              (_KALMAN_VS_PERSISTENCE, "N = 5", found["planning_model"], "kalman", "persistence",
-               "Kalman-updated model against persistence, N = 5"),
-              (_KALMAN_VS_PERSISTENCE, "N = 20", found["planning_model"], "kalman N=20",
-               "persistence N=20", "Kalman-updated model against persistence, N = 20"),
-              (_PERSISTENCE_VS_REPLAY, "N = 20", models, "persistence N=20",
-               "replay N=20", "Dyna-Q N = 20 planning with persistence against 20 extra "
-                              "updates on replayed real transitions"),
-              ("Dyna-Q under the default reward", "", found["reward_density"], "dyna default",
-               "dqn default", "Dyna-Q against DQN, default reward")]
-    pairs.append(("our DQN's code (against Stable-Baselines3's)", "", found["peer_dqn"],
-                  "dqn", "sb3 dqn", "our DQN against Stable-Baselines3's DQN with the same "
-                                    "hyperparameters and warm-up states (A25)"))
-    for v, label in (("no_cell_bonus", "without the per-cell bonus"),
-                     ("no_cell_bonus_small_timeout", "without the bonus, timeout -300"),
-                     ("no_cell_bonus_short_limit", "without the bonus, 200-step limit")):
-        pairs.append((f"Dyna-Q {label}", "", found["reward_density"], f"dyna {v}", f"dqn {v}",
-                      f"Dyna-Q against DQN {label}"))
-    return pairs
-
-
-def _trend(ctx: Context, name: str) -> pd.Series | None:
-    """A study's ``trend.csv`` row, if it has a finite rank correlation."""
-    path = ctx.art.studies / name / "trend.csv"
-    if not path.exists():
-        return None
-    t = pd.read_csv(path)
-    return t.iloc[0] if len(t) and np.isfinite(t.iloc[0]["ci_low"]) else None
-
-
-def _trend_verdict(t: pd.Series) -> str:
-    """``faster`` (the last timeout falls with N: the interval below 0), ``slower`` (above)
-    or ``no trend`` (the interval holds 0)."""
-    if t["ci_high"] < 0:
-        return "faster"
-    if t["ci_low"] > 0:
-        return "slower"
-    return "no trend"
-
-
 def _planning_ns(df: pd.DataFrame | None) -> list[int]:
     """The planning steps N > 0 of the ``planning_steps`` study's finished variants."""
     if df is None:
         return []
     return sorted(int(v[2:]) for v in df.index if v.startswith("N=") and v[2:] != "0")
-
-
-def _grouped(claims: list[tuple[str, str]]) -> list[str]:
-    """``[("planning", "N = 1"), ("planning", "N = 5"), ("x", "")]`` ->
-    ``["planning (N = 1, 5)", "x"]``, in first-seen order."""
-    where: dict[str, list[str]] = {}
-    for claim, w in claims:
-        where.setdefault(claim, []).extend([w] if w else [])
-    return [f"{c} (N = {', '.join(w.removeprefix('N = ') for w in ws)})" if ws else c
-            for c, ws in where.items()]
 
 
 def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -> str:
@@ -762,35 +674,15 @@ def _largest_gap(rd: pd.DataFrame | None) -> str:
     return where
 
 
-STANDING_REFERENCE = {"replay_control": ("planning_steps", "N=0"), "peer_dqn": ("peer_dqn", "dqn")}
-"""The variant a study's standing shares are compared with when it is not the study's first
-variant of the same algorithm: replayed updates against no extra updates at all; the peer
-DQN against ours."""
-
-
-STANDING_MIN_DIFF = 0.01
+STANDING_MIN_DIFF = _VD_STANDING_MIN_DIFF
 """The smallest difference of mean standing shares (1 percentage point of the steps) that
-B-standing in the studies calls more or less standing, beside disjoint intervals."""
+B-standing in the studies calls more or less standing
+(:data:`replication.pipeline.verdicts.STANDING_MIN_DIFF`)."""
 
 
 def _share(r: pd.Series) -> str:
     return (f"{100 * r['standing_share_mean']:.1f} % [{100 * r['standing_share_ci_low']:.1f}, "
             f"{100 * r['standing_share_ci_high']:.1f}]")
-
-
-def _standing_reference(tables: dict[str, pd.DataFrame], study: str, r: pd.Series
-                        ) -> tuple[str, pd.Series] | None:
-    """(name, row) of the variant ``r`` is compared with, None if it is the reference."""
-    if study in STANDING_REFERENCE:
-        other, variant = STANDING_REFERENCE[study]
-        if other == study and r["variant"] == variant:
-            return None
-        t = tables.get(other)
-        hit = t[t["variant"] == variant] if t is not None else pd.DataFrame()
-        return (f"{other} {variant}", hit.iloc[0]) if len(hit) else None
-    same = tables[study][tables[study]["algo"] == r["algo"]]
-    first = same.iloc[0]
-    return None if first["variant"] == r["variant"] else (first["variant"], first)
 
 
 def study_standing(ctx: Context) -> dict[str, pd.DataFrame]:
@@ -805,42 +697,40 @@ def study_standing(ctx: Context) -> dict[str, pd.DataFrame]:
 def row_standing_studies(ctx: Context) -> Row | None:
     """B-standing in the studies: the share of steps each trained policy of the ablation
     studies stands past the lane drop, by variant, each against its study's reference
-    (issue 13 item 6)."""
+    (issue 13 item 6), decided by an exact test with Holm over the standing family (issue 20,
+    :func:`replication.pipeline.verdicts.standing_text`)."""
+    from replication.pipeline import verdicts as vd
+    from replication.studies.stats import LESS_STANDING, MORE_STANDING
+
     tables = study_standing(ctx)
-    parts, more, fewer, top = [], [], [], None
+    parts, top = [], None
     for study, st in tables.items():
         for _, r in st.iterrows():
             parts.append(f"{study} {r['variant']}: {_share(r)}")
             if top is None or r["standing_share_mean"] > top[1]["standing_share_mean"]:
                 top = (f"{study} {r['variant']}", r)
-            ref = _standing_reference(tables, study, r)
-            if ref is None:
-                continue
-            diff = r["standing_share_mean"] - ref[1]["standing_share_mean"]
-            text = f"{study} {r['variant']} ({_share(r)} against {ref[0]} {_share(ref[1])})"
-            if (r["standing_share_ci_low"] > ref[1]["standing_share_ci_high"]
-                    and diff >= STANDING_MIN_DIFF):
-                more.append(text)
-            elif (r["standing_share_ci_high"] < ref[1]["standing_share_ci_low"]
-                  and -diff >= STANDING_MIN_DIFF):
-                fewer.append(text)
     if not parts:
         return None
-    verdict = "; ".join(([f"stands more: {', '.join(more)}"] if more else [])
-                        + ([f"stands less: {', '.join(fewer)}"] if fewer else [])
-                        ) or "no variant stands more or less than its study's reference"
+    table = vd.read_verdicts(ctx.art.studies, vd.STANDING_METRIC)
+    text = vd.standing_text(table)
+    more = int((table["verdict"] == MORE_STANDING).sum()) if text else 0
+    less = int((table["verdict"] == LESS_STANDING).sum()) if text else 0
+    tests = ("; the tests: " + "; ".join(text.body)) if text else ""
     return Row(id="B-standing in the studies", paper="(not in the paper)",
                ours="share of the evaluation steps with the platoon below 0.5 m/s past the lane "
-                    "drop, held-out states, mean [95 % CI over seeds]: " + "; ".join(parts),
-               verdict=verdict,
-               rule=f"a variant stands more (less) if its 95 % interval over seeds lies above "
-                    f"(below) that of its study's first variant of the same algorithm (for "
-                    f"replay_control: planning_steps N=0; for peer_dqn: our DQN) and the means "
-                    f"differ by at least {100 * STANDING_MIN_DIFF:g} percentage point(s)",
-               rests_on="A19, docs/studies.md",
+                    "drop, held-out states, mean [95 % CI over seeds]: " + "; ".join(parts)
+                    + tests,
+               verdict=text.headline if text else "no standing verdicts (verdicts.csv missing)",
+               rule=f"a variant stands more (less) than its study's reference (its study's "
+                    f"first variant of the same algorithm; for replay_control: planning_steps "
+                    f"N=0; for peer_dqn: our DQN) if an exact permutation test of the "
+                    f"difference of mean shares gives a Holm-corrected p < 0.05 over the "
+                    f"standing family and the means differ by at least "
+                    f"{100 * STANDING_MIN_DIFF:g} percentage point(s)",
+               rests_on="A19, A27, docs/studies.md",
                headline=f"most: {top[0]} {_share(top[1])} of the steps past the drop",
-               short=(f"{len(more)} variant(s) stand more, {len(fewer)} less than their "
-                      f"study's reference"),
+               short=(f"{more} variant(s) stand more, {less} less than their "
+                      f"study's reference (exact tests, Holm)"),
                why=_standing_why(ctx, top, tables))
 
 
@@ -1953,6 +1843,12 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
                          f"{_share(st.loc[r['variant']]) if r['variant'] in st.index else 'n/a'}"
                          f" | {_minutes(r.get('wall_time_s_mean', np.nan))} | "
                          f"{budget} | {run} |")
+    from replication.pipeline.verdicts import ablations_text
+
+    tests = ablations_text(folder)
+    if tests is not None:
+        lines += ["", "### Verdicts: exact tests, Holm-corrected (issue 20)", "",
+                  tests.headline, ""] + tests.body
     if ctx is not None:
         for path in found:
             name = path.parent.name
