@@ -219,3 +219,26 @@ def test_a_dead_worker_names_its_seed_and_the_batch_resumes(tmp_path):
         ref = run_training(c, tmp_path / f"ref{c.seed}", env_fn=make_chain_env,
                            model_fn=make_chain_model, progress=False)
         _files_equal(d, ref)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["dqn", "dyna"])
+def test_seed_trained_in_a_batch_is_the_seed_trained_alone_on_sumo(tmp_path, algo):
+    """Real SUMO (one worker process per seed): seeds {0, 1, 2} trained together, seed 1
+    trained alone by the batched runner (K = 1) and by the sequential runner give seed 1 the
+    same metrics.csv (but wall_time), policy.pt and model_params.npz, byte for byte."""
+    from replication.config import TrainConfig
+
+    env = EnvConfig.from_kwargs(variant="calibrated", time_limit=60, n_warmup_states=2)
+    agent = AgentConfig(hidden=(32, 32), buffer_size=2_000, batch_size=32, learning_starts=40,
+                        eps_decay_steps=100, target_update=50, planning_steps=2)
+    cfgs = [TrainConfig(algo=algo, seed=s, total_steps=180, checkpoint_every=100, env=env,
+                        agent=agent) for s in (0, 1, 2)]
+    together = run_batched(cfgs, [tmp_path / f"k3-{s}" for s in (0, 1, 2)], progress=False)
+    alone = run_batched(cfgs[1:2], [tmp_path / "k1"], progress=False)[0]
+    seq = run_training(cfgs[1], tmp_path / "seq", progress=False)
+    assert len(load_metrics(seq)) >= 2
+    _files_equal(together[1], alone)
+    _files_equal(together[1], seq)
+    assert not load_metrics(together[0]).drop(columns="wall_time").equals(
+        load_metrics(together[1]).drop(columns="wall_time"))
