@@ -53,12 +53,26 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     env = _env(args)
     agent = agent_config(_parse_sets(args.agent, "--agent"))
-    cfg = TrainConfig(algo=args.algo, seed=args.seed, total_steps=args.steps, env=env,
-                      agent=agent)
+    seeds = args.seeds or [args.seed + i for i in range(args.batch_seeds)]
+    cfgs = [TrainConfig(algo=args.algo, seed=s, total_steps=args.steps, env=env, agent=agent)
+            for s in seeds]
     if args.checkpoint_every:
-        cfg = dataclasses.replace(cfg, checkpoint_every=args.checkpoint_every)
-    run_dir = run_training(cfg, progress=not args.no_progress)
-    print(run_dir)
+        cfgs = [dataclasses.replace(c, checkpoint_every=args.checkpoint_every) for c in cfgs]
+    if args.batch_seeds == 1 or args.algo == "sb3_dqn":
+        for cfg in cfgs:  # one run after another, as always
+            print(run_training(cfg, progress=not args.no_progress))
+        return 0
+    from replication.training.batched import BatchedRunError, check_memory, run_batched
+
+    batches = [cfgs[i:i + args.batch_seeds] for i in range(0, len(cfgs), args.batch_seeds)]
+    try:
+        check_memory(cfgs[0], len(batches[0]))  # every batch, before any simulation starts
+        for batch in batches:
+            for run_dir in run_batched(batch, progress=not args.no_progress):
+                print(run_dir)
+    except (ValueError, BatchedRunError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2 if isinstance(exc, ValueError) else 1
     return 0
 
 
@@ -161,10 +175,18 @@ def _add_baseline(sub: Any) -> None:
 
 
 def _add_train(sub: Any) -> None:
-    p = sub.add_parser("train", help="train one agent (resumes an interrupted run)")
+    p = sub.add_parser("train", help="train agents (resumes an interrupted run); seeds "
+                                     "trained together with --batch-seeds")
     p.add_argument("--algo", choices=ALGOS, default="dyna",
                    help="algorithm (sb3_dqn: Stable-Baselines3's DQN, the peer)")
-    p.add_argument("--seed", type=int, default=0, help="the run's seed")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (the first one with "
+                                                       "--batch-seeds)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="several seeds (instead of --seed), in batches of --batch-seeds")
+    p.add_argument("--batch-seeds", type=_count, default=1,
+                   help="seeds trained together in one learner, one SUMO process each "
+                        "(same results as one at a time, faster per seed; "
+                        "docs/benchmarks.md); without --seeds: seeds SEED..SEED+K-1")
     p.add_argument("--steps", type=_count, default=200_000, help="real environment steps")
     p.add_argument("--checkpoint-every", type=int, default=0,
                    help="steps between checkpoints (0: TrainConfig's default, 10000)")

@@ -242,3 +242,70 @@ def test_seed_trained_in_a_batch_is_the_seed_trained_alone_on_sumo(tmp_path, alg
     _files_equal(together[1], seq)
     assert not load_metrics(together[0]).drop(columns="wall_time").equals(
         load_metrics(together[1]).drop(columns="wall_time"))
+
+
+# --------------------------------------------------------------------------------------
+# Used everywhere: run_many (reproduce, the study runner, Ray) and the command line
+# --------------------------------------------------------------------------------------
+
+
+def test_plan_batches_groups_runs_that_differ_only_in_seed():
+    from replication.training.parallel import plan_batches
+
+    cfgs = ([_toy("dqn", s) for s in range(3)] + [_toy("dyna", s) for s in range(3)]
+            + [_toy("dqn", 5, lr=2e-3)]
+            + [dataclasses.replace(_toy("dqn", 7), algo="sb3_dqn")])
+    assert plan_batches(cfgs, None, 1) == [[0, 1, 2], [3, 4, 5], [6], [7]]
+    assert plan_batches(cfgs, None, 3) == [[0], [1], [2], [3], [4], [5], [6], [7]]
+    assert plan_batches(cfgs, None, 2) == [[0, 1], [2], [3, 4], [5], [6], [7]]
+    assert plan_batches(cfgs, 2, 1) == [[0, 1], [2], [3, 4], [5], [6], [7]]
+    assert plan_batches(cfgs, 1, 1) == [[i] for i in range(8)]
+    many = [_toy("dyna", s) for s in range(23)]
+    assert [len(b) for b in plan_batches(many, None, 1)] == [10, 10, 3]
+    with pytest.raises(ValueError, match="batch_seeds must be an integer >= 1"):
+        plan_batches(cfgs, 0, 1)
+
+
+def test_run_many_trains_seed_batches(tmp_path):
+    from replication.training.parallel import run_many
+
+    cfgs = [_toy("dyna", s, steps=300) for s in (0, 1)] + [_toy("dqn", 0, steps=300)]
+    dirs = [tmp_path / f"r{i}" for i in range(3)]
+    assert run_many(cfgs, n_workers=1, run_dirs=dirs, env_fn=make_chain_env,
+                    model_fn=make_chain_model) == dirs
+    dones = [json.loads((d / "done.json").read_text()) for d in dirs]
+    assert [d.get("batch_seeds") for d in dones] == [2, 2, None]  # the DQN run: alone
+    for c, d in zip(cfgs, dirs, strict=True):
+        _files_equal(d, run_training(c, tmp_path / f"seq-{c.algo}{c.seed}",
+                                     env_fn=make_chain_env, model_fn=make_chain_model,
+                                     progress=False))
+    with pytest.raises(ValueError, match="batch_seeds=2 needs about"):
+        run_many([_toy("dqn", s, buffer_size=10**9) for s in (0, 1)], n_workers=1,
+                 run_dirs=[tmp_path / "x0", tmp_path / "x1"], env_fn=make_failing_env)
+
+
+def test_train_command_refuses_bad_batches_before_sumo(capsys):
+    from replication.__main__ import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "--batch-seeds", "0"])
+    assert "--batch-seeds" in capsys.readouterr().err
+    assert main(["train", "--batch-seeds", "3", "--agent", "buffer_size=1000000000"]) == 2
+    err = capsys.readouterr().err
+    assert "batch_seeds=3 needs about" in err and "agent.buffer_size" in err
+
+
+@pytest.mark.slow
+def test_train_command_trains_a_seed_batch_on_sumo(capsys):
+    from replication.__main__ import main
+
+    argv = ["train", "--algo", "dqn", "--seed", "4", "--batch-seeds", "2", "--steps", "80",
+            "--set", "time_limit=40", "--set", "n_warmup_states=2", "--no-progress",
+            "--agent", "hidden=[32,32]", "--agent", "learning_starts=30",
+            "--agent", "buffer_size=1000"]
+    assert main(argv) == 0
+    dirs = [Path(line) for line in capsys.readouterr().out.split()]
+    assert [d.name.split("-")[1] for d in dirs] == ["seed4", "seed5"]
+    for d in dirs:
+        assert json.loads((d / "done.json").read_text())["batch_seeds"] == 2
+    assert main(argv) == 0  # finished: reused

@@ -451,7 +451,7 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
 def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = None, *,
               seeds: Sequence[int] | None = None, steps: int | None = None,
               backend: str = "process", ray_address: str | None = None,
-              summarise: bool = True) -> pd.DataFrame | None:
+              summarise: bool = True, batch_seeds: int | None = None) -> pd.DataFrame | None:
     """Train the study's missing runs and write its summary.
 
     Finished runs are reused (never recomputed), interrupted ones resume from their
@@ -465,6 +465,9 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
         seeds, steps: other seeds or another budget than the study's.
         backend, ray_address: as for :func:`replication.training.parallel.run_many`.
         summarise: write the summary (:func:`summarise_study`) afterwards.
+        batch_seeds: seeds of a variant trained together in one learner (issue 23; the
+            same numbers as one at a time); None: ``run_many``'s choice (a variant's
+            missing seeds in up to ``workers`` batches of at most 10), 1: one at a time.
 
     Returns:
         The per-variant summary, or None with ``summarise=False``.
@@ -483,7 +486,8 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
             todo.append(r.cfg)
     if todo:
         print(f"[study {study.name}] training {len(todo)} run(s) with {workers} worker(s)")
-        run_many(todo, n_workers=workers, backend=backend, ray_address=ray_address)
+        run_many(todo, n_workers=workers, backend=backend, ray_address=ray_address,
+                 batch_seeds=batch_seeds)
     # the summary covers every finished run of the study, not only the variants trained now
     return summarise_study(study) if summarise else None
 

@@ -8,10 +8,19 @@ must be on a file system shared by all nodes.
 
 Each run is :func:`replication.training.train.run_training` with ``progress=False``, so finished
 runs are skipped and interrupted runs resume from their checkpoint.
+
+Runs that differ only in their seed are trained together (``batch_seeds``): one job per
+batch runs :func:`replication.training.batched.run_batched`, one learner for the batch's
+seeds and one SUMO worker process per seed. The results are bit for bit those of the
+runs trained one at a time (``tests/test_batched.py``), only faster per seed
+(docs/benchmarks.md). ``batch_seeds=None`` (the default) batches where that is faster:
+every group of seed-only variants is split into ``n_workers`` jobs at most, each of at
+most :data:`AUTO_BATCH` seeds; ``batch_seeds=1`` trains every run on its own as before.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 from collections.abc import Callable
@@ -21,9 +30,12 @@ from typing import Any
 
 from replication.config import TrainConfig
 
-__all__ = ["BACKENDS", "run_many"]
+__all__ = ["BACKENDS", "AUTO_BATCH", "plan_batches", "run_many"]
 
 BACKENDS = ("process", "ray")
+
+AUTO_BATCH = 10
+"""Largest batch ``batch_seeds=None`` forms (the study runs' ten seeds)."""
 
 
 def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
@@ -35,11 +47,51 @@ def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
                             env_fn=env_fn, model_fn=model_fn, progress=False))
 
 
+def _run_batch(cfgs: list[TrainConfig], run_dirs: list[str], env_fn: Callable | None,
+               model_fn: Callable | None) -> list[Any]:
+    """Worker: one batch of seeds (:func:`run_batched`); per run its folder or its error."""
+    from replication.training.batched import run_batched
+
+    try:
+        return [str(d) for d in run_batched(cfgs, [Path(d) for d in run_dirs], env_fn=env_fn,
+                                            model_fn=model_fn, progress=False)]
+    except Exception as e:  # noqa: BLE001 - per run: the finished ones are kept
+        return [d if (Path(d) / "done.json").exists() else e for d in run_dirs]
+
+
+def plan_batches(cfgs: list[TrainConfig], batch_seeds: int | None, n_workers: int
+                 ) -> list[list[int]]:
+    """The jobs of :func:`run_many`: lists of indices of ``cfgs`` trained together.
+
+    Args:
+        cfgs: the runs.
+        batch_seeds: most seeds per batch; None: at most :data:`AUTO_BATCH`, and small
+            enough that the batches of each group of seed-only variants keep ``n_workers``
+            processes busy (a group of 6 seeds on 3 workers: 3 batches of 2).
+        n_workers: parallel jobs.
+    """
+    from replication.training.batched import batch_key, group_by_seed
+
+    if batch_seeds is not None:
+        return group_by_seed(cfgs, batch_seeds)
+    sizes: dict[str, int] = {}
+    for c in cfgs:
+        sizes[batch_key(c)] = sizes.get(batch_key(c), 0) + 1
+    out: list[list[int]] = []
+    for key in dict.fromkeys(batch_key(c) for c in cfgs):
+        idx = [i for i, c in enumerate(cfgs) if batch_key(c) == key]
+        k = min(AUTO_BATCH, max(1, math.ceil(sizes[key] / n_workers)))
+        out += [[idx[j] for j in g] for g in group_by_seed([cfgs[i] for i in idx], k)]
+    return sorted(out)
+
+
 def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str = "process",
              ray_address: str | None = None, *, run_dirs: list[Path] | None = None,
              env_fn: Callable[[Any], Any] | None = None,
-             model_fn: Callable[[Any, Any], Any] | None = None) -> list[Path]:
-    """Train every config of ``cfgs``, each in its own process; returns their run folders.
+             model_fn: Callable[[Any, Any], Any] | None = None,
+             batch_seeds: int | None = None) -> list[Path]:
+    """Train every config of ``cfgs``, each seed batch in its own process; returns their
+    run folders.
 
     Args:
         cfgs: the runs.
@@ -51,12 +103,16 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
         run_dirs: a folder per config; default :func:`replication.training.train.default_run_dir`.
         env_fn, model_fn: as for :func:`~replication.training.train.run_training`; must be
             picklable (top-level functions of an importable module).
+        batch_seeds: most runs differing only in their seed trained together in one job
+            (:func:`replication.training.batched.run_batched`); 1: every run on its own;
+            None: :func:`plan_batches`' choice.
 
     Returns:
         The run folders, in the order of ``cfgs``.
 
     Raises:
-        ValueError: invalid argument (the message names it).
+        ValueError: invalid argument (the message names it), also a ``batch_seeds`` whose
+            seeds the machine's memory cannot hold.
         ImportError: ``backend="ray"`` without Ray installed.
         RuntimeError: some runs failed (after all the others finished).
     """
@@ -65,12 +121,22 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
     if not cfgs:
         return []
     n = n_workers if n_workers is not None else min(len(cfgs), os.cpu_count() or 1)
-    jobs = [(c, str(d), env_fn, model_fn) for c, d in zip(cfgs, dirs, strict=True)]
-
+    batches = plan_batches(cfgs, batch_seeds, n)
+    _check_batches(cfgs, batches)
+    jobs = [((_run_one, cfgs[b[0]], str(dirs[b[0]]), env_fn, model_fn) if len(b) == 1 else
+             (_run_batch, [cfgs[i] for i in b], [str(dirs[i]) for i in b], env_fn, model_fn))
+            for b in batches]
     if backend == "process":
-        results = _run_processes(jobs, n)
+        out = _run_processes(jobs, n)
     else:
-        results = _run_ray(jobs, n, ray_address)
+        out = _run_ray(jobs, n, ray_address)
+    results: list[Any] = [None] * len(cfgs)
+    for b, res in zip(batches, out, strict=True):
+        if len(b) == 1:
+            results[b[0]] = res
+        else:
+            for i, r in zip(b, res if isinstance(res, list) else [res] * len(b), strict=True):
+                results[i] = r
     failed = [(str(d), e) for d, e in zip(dirs, results, strict=True)
               if isinstance(e, BaseException)]
     if failed:
@@ -108,10 +174,19 @@ def _checked_dirs(cfgs: list[TrainConfig], n_workers: int | None, backend: str,
     return dirs
 
 
+def _check_batches(cfgs: list[TrainConfig], batches: list[list[int]]) -> None:
+    """Every batch's memory, before any job starts (``ValueError`` naming batch_seeds)."""
+    from replication.training.batched import check_memory
+
+    for b in batches:
+        if len(b) > 1:
+            check_memory(cfgs[b[0]], len(b))
+
+
 def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-        futures = [pool.submit(_run_one, *job) for job in jobs]
+        futures = [pool.submit(*job) for job in jobs]
         out: list[Any] = []
         for fut in futures:
             try:
@@ -131,8 +206,8 @@ def _run_ray(jobs: list[tuple], n: int, ray_address: str | None) -> list[Any]:
             ray.init(num_cpus=n)
         else:
             ray.init(address=ray_address)
-    task = ray.remote(num_cpus=1)(_run_one)
-    refs = [task.remote(*job) for job in jobs]
+    tasks = {fn: ray.remote(num_cpus=1)(fn) for fn in (_run_one, _run_batch)}
+    refs = [tasks[job[0]].remote(*job[1:]) for job in jobs]
     out: list[Any] = []
     for ref in refs:
         try:
