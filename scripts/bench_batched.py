@@ -16,6 +16,8 @@ Measured side by side in one process (one torch thread), on the paper's network
    after ``--warmup`` and the last), so process start-up and the warm-up are not counted.
    "seed-steps/s" is K times the rate at which every seed advances: the training work the
    machine gets through; "x seq." divides it by the sequential runner's steps/s.
+3. **The env workers' own cost**: the pipe round trip of one real step of K workers whose
+   env is a trivial numpy stand-in (what the protocol and the process wake-ups cost).
 
 Record ``uptime`` beside the numbers (the machine may be shared); re-run on a quiet
 machine with
@@ -79,6 +81,78 @@ def bench_update(ks: list[int], n: int = 100) -> dict[str, float]:
     return out
 
 
+def bench_learn(algo: str, ks: list[int], n: int = 60) -> dict[str, float]:
+    """Microseconds per seed of the learning of one real step, without the env: store the
+    transition, the real update and (Dyna-Q, ``MacroModel``) the Kalman update and N = 5
+    planning updates, the target copy; ``agent.observe`` alone (``seq``) and the
+    ``BatchedLearner`` of K seeds (``K<k>``)."""
+    from replication.agents.dyna import DynaQAgent
+    from replication.core.model import MacroModel
+
+    env = FakePlatoonEnv()
+    sp = env.observation_space
+    rng = np.random.default_rng(1)
+    cfg = dataclasses.replace(AGENT, learning_starts=0, target_update=10**9)
+
+    def make(seed: int) -> DQNAgent:
+        if algo == "dqn":
+            ag = DQNAgent(34, 9, cfg, sp.low, sp.high, seed)
+        else:
+            ag = DynaQAgent(34, 9, cfg, sp.low, sp.high, seed, MacroModel(EnvConfig()))
+        obs, _ = env.reset(seed=seed)
+        for _ in range(1500):
+            o2, r, term, trunc, _ = env.step(int(rng.integers(9)))
+            ag.buffer.add(obs, int(rng.integers(9)), r, o2, term)
+            obs = env.reset()[0] if term or trunc else o2
+        return ag
+
+    tr = (env.reset(seed=0)[0], 4, -1.0, env.step(4)[0], False)
+    seq = make(0)
+    out = {"seq": _best_us(lambda: seq.observe(*tr, 2000), n, blocks=3)}
+    for k in ks:
+        agents = [make(s) for s in range(k)]
+        learner = BatchedLearner(agents)
+
+        def learn(agents=agents, learner=learner) -> None:
+            for ag in agents:
+                ag.buffer.add(*tr)
+            learner.learn([tr[3]] * len(agents), 2000)
+
+        out[f"K{k}"] = _best_us(learn, max(5, n // k), blocks=3) / k
+        learner.release()
+    return out
+
+
+def bench_ipc(ks: list[int], n: int = 2000) -> dict[int, float]:
+    """Microseconds per real step of the env workers' pipe protocol alone: K workers with a
+    numpy stand-in env (``FakePlatoonEnv``, ~30 us a step), every worker sent its action
+    before any reply is read, as the batched runner does."""
+    from replication.training.batched import EnvWorker
+
+    out = {}
+    for k in ks:
+        workers = [EnvWorker(FakePlatoonEnv, EnvConfig(), f"bench {i}") for i in range(k)]
+        try:
+            for w in workers:
+                w.spaces()
+                w.send_reset(0)
+                w.recv()
+
+            def step(workers=workers) -> None:
+                for w in workers:
+                    w.send_step(4)
+                for w in workers:
+                    if w.recv()[3]:
+                        w.send_reset(0)
+                        w.recv()
+
+            out[k] = _best_us(step, n // k, blocks=3)
+        finally:
+            for w in workers:
+                w.close()
+    return out
+
+
 def _rate(run_dir: Path, warmup: int) -> float:
     """Real steps per second of one run between its first episode end after ``warmup``
     and its last (from its metrics.csv)."""
@@ -134,6 +208,19 @@ def main() -> None:
     print(f"| sequential (FusedTD) | {upd['seq']:.0f} | {upd['seq'] / floor:.2f} |")
     for k in args.ks:
         print(f"| batched, K = {k} | {upd[f'K{k}']:.0f} | {upd[f'K{k}'] / floor:.2f} |")
+    learn = {a: bench_learn(a, args.ks) for a in ("dqn", "dyna")}
+    print("\n| learning of one real step per seed, no env (us) | DQN | Dyna-Q N=5 |\n"
+          "|---|---|---|")
+    print(f"| sequential (agent.observe) | {learn['dqn']['seq']:.0f} | "
+          f"{learn['dyna']['seq']:.0f} |")
+    for k in args.ks:
+        print(f"| batched, K = {k} | {learn['dqn'][f'K{k}']:.0f} | "
+              f"{learn['dyna'][f'K{k}']:.0f} |")
+    ipc = bench_ipc(args.ks)
+    print("\n| env workers, pipe round trip per real step (trivial env) | us per step | "
+          "us per seed |\n|---|---|---|")
+    for k in args.ks:
+        print(f"| K = {k} | {ipc[k]:.0f} | {ipc[k] / k:.0f} |")
     if args.no_sumo:
         return
     with tempfile.TemporaryDirectory(prefix="bench-batched-") as tmp:

@@ -214,6 +214,9 @@ def test_a_dead_worker_names_its_seed_and_the_batch_resumes(tmp_path):
                     progress=False)
     for d in dirs:  # every seed checkpointed (seed 1: its last scheduled one), none finished
         assert (d / "checkpoint.pt").exists() and not (d / "done.json").exists()
+    # seed 0's batched checkpoint resumed by the sequential runner, the others as a batch
+    run_training(cfgs[0], dirs[0], env_fn=make_chain_env, model_fn=make_chain_model,
+                 progress=False)
     run_batched(cfgs, dirs, env_fn=make_chain_env, model_fn=make_chain_model, progress=False)
     for c, d in zip(cfgs, dirs, strict=True):
         ref = run_training(c, tmp_path / f"ref{c.seed}", env_fn=make_chain_env,
@@ -309,3 +312,27 @@ def test_train_command_trains_a_seed_batch_on_sumo(capsys):
     for d in dirs:
         assert json.loads((d / "done.json").read_text())["batch_seeds"] == 2
     assert main(argv) == 0  # finished: reused
+
+
+@pytest.mark.slow
+def test_run_many_batches_on_local_ray(tmp_path):
+    """The Ray backend runs a seed batch as one task (its env workers are the task's
+    child processes)."""
+    ray = pytest.importorskip("ray")
+    from replication.training.parallel import run_many
+
+    cfgs = [_toy("dyna", s, steps=250) for s in (0, 1)]
+    dirs = [tmp_path / f"r{s}" for s in (0, 1)]
+    tests = str(Path(__file__).resolve().parent)
+    os.environ["PYTHONPATH"] = os.pathsep.join([tests, os.environ.get("PYTHONPATH", "")])
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        out = run_many(cfgs, backend="ray", run_dirs=dirs, env_fn=make_chain_env,
+                       model_fn=make_chain_model, batch_seeds=2)
+    finally:
+        ray.shutdown()
+    assert [Path(p) for p in out] == dirs
+    for c, d in zip(cfgs, dirs, strict=True):
+        assert json.loads((d / "done.json").read_text())["batch_seeds"] == 2
+        _files_equal(d, run_training(c, tmp_path / f"seq{c.seed}", env_fn=make_chain_env,
+                                     model_fn=make_chain_model, progress=False))
