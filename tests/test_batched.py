@@ -275,7 +275,7 @@ def test_run_many_trains_seed_batches(tmp_path):
     cfgs = [_toy("dyna", s, steps=300) for s in (0, 1)] + [_toy("dqn", 0, steps=300)]
     dirs = [tmp_path / f"r{i}" for i in range(3)]
     assert run_many(cfgs, n_workers=1, run_dirs=dirs, env_fn=make_chain_env,
-                    model_fn=make_chain_model) == dirs
+                    model_fn=make_chain_model, batch_seeds=None) == dirs
     dones = [json.loads((d / "done.json").read_text()) for d in dirs]
     assert [d.get("batch_seeds") for d in dones] == [2, 2, None]  # the DQN run: alone
     for c, d in zip(cfgs, dirs, strict=True):
@@ -284,7 +284,8 @@ def test_run_many_trains_seed_batches(tmp_path):
                                      progress=False))
     with pytest.raises(ValueError, match="batch_seeds=2 needs about"):
         run_many([_toy("dqn", s, buffer_size=10**9) for s in (0, 1)], n_workers=1,
-                 run_dirs=[tmp_path / "x0", tmp_path / "x1"], env_fn=make_failing_env)
+                 run_dirs=[tmp_path / "x0", tmp_path / "x1"], env_fn=make_failing_env,
+                 batch_seeds=2)
 
 
 def test_train_command_refuses_bad_batches_before_sumo(capsys):

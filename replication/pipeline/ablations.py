@@ -451,7 +451,7 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
 def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = None, *,
               seeds: Sequence[int] | None = None, steps: int | None = None,
               backend: str = "process", ray_address: str | None = None,
-              summarise: bool = True, batch_seeds: int | None = None) -> pd.DataFrame | None:
+              summarise: bool = True, batch_seeds: int | None = 1) -> pd.DataFrame | None:
     """Train the study's missing runs and write its summary.
 
     Finished runs are reused (never recomputed), interrupted ones resume from their
@@ -466,8 +466,8 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
         backend, ray_address: as for :func:`replication.training.parallel.run_many`.
         summarise: write the summary (:func:`summarise_study`) afterwards.
         batch_seeds: seeds of a variant trained together in one learner (issue 23; the
-            same numbers as one at a time); None: ``run_many``'s choice (a variant's
-            missing seeds in up to ``workers`` batches of at most 10), 1: one at a time.
+            same numbers as one at a time); 1: one at a time; None: a variant's missing
+            seeds in up to ``workers`` batches of at most 10 (``run_many``).
 
     Returns:
         The per-variant summary, or None with ``summarise=False``.

@@ -12,10 +12,12 @@ runs are skipped and interrupted runs resume from their checkpoint.
 Runs that differ only in their seed are trained together (``batch_seeds``): one job per
 batch runs :func:`replication.training.batched.run_batched`, one learner for the batch's
 seeds and one SUMO worker process per seed. The results are bit for bit those of the
-runs trained one at a time (``tests/test_batched.py``), only faster per seed
-(docs/benchmarks.md). ``batch_seeds=None`` (the default) batches where that is faster:
-every group of seed-only variants is split into ``n_workers`` jobs at most, each of at
-most :data:`AUTO_BATCH` seeds; ``batch_seeds=1`` trains every run on its own as before.
+runs trained one at a time (``tests/test_batched.py``). ``batch_seeds=1`` (the default)
+trains every run on its own as before: on this shared 2-core machine a batch was not
+reliably faster on the SUMO road (between 0.7x and 1.4x per seed, docs/benchmarks.md).
+``batch_seeds=K`` batches up to K seeds; ``batch_seeds=None`` splits every group of
+seed-only variants into ``n_workers`` jobs at most, each of at most :data:`AUTO_BATCH`
+seeds.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ __all__ = ["BACKENDS", "AUTO_BATCH", "plan_batches", "run_many"]
 BACKENDS = ("process", "ray")
 
 AUTO_BATCH = 10
-"""Largest batch ``batch_seeds=None`` forms (the study runs' ten seeds)."""
+"""Largest batch ``batch_seeds=None`` forms (a study variant's ten seeds)."""
 
 
 def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
@@ -89,7 +91,7 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
              ray_address: str | None = None, *, run_dirs: list[Path] | None = None,
              env_fn: Callable[[Any], Any] | None = None,
              model_fn: Callable[[Any, Any], Any] | None = None,
-             batch_seeds: int | None = None) -> list[Path]:
+             batch_seeds: int | None = 1) -> list[Path]:
     """Train every config of ``cfgs``, each seed batch in its own process; returns their
     run folders.
 
