@@ -1,7 +1,18 @@
-"""Run one episode of the platoon environment and record every step as a table."""
+"""Run one episode of the platoon environment and record every step as a table.
+
+Recordings (``.npz``, :func:`write_recording`) are binary and columnar: one array per
+column, each in the narrowest dtype that holds its values exactly (the observation's
+float32 values as float32, counts as int32), constant identity columns once, and a
+manifest (``__meta__``: columns, dtypes, rows, the recording's key and the SHA-256 of the
+arrays) that :func:`read_recording` checks. A truncated, edited, empty or swapped recording
+(another key) is never used: :func:`record_missing` simulates it again.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -12,11 +23,17 @@ import pandas as pd
 from replication.config import EnvConfig
 from replication.core.reward import REWARD_KEYS
 from replication.core.state import StateLayout
-from replication.io import atomic_to_csv
+from replication.io import atomic_path, atomic_to_csv
 from replication.sim.env import PlatoonEnv
 
 __all__ = ["rollout", "record_episodes", "record_missing", "state_columns", "states_from_table",
-           "window_rollout", "episode_rows", "NETWORK_KEYS"]
+           "window_rollout", "episode_rows", "NETWORK_KEYS", "RECORDING_SUFFIX",
+           "RecordingError", "write_recording", "read_recording", "recording_ok", "shared_env",
+           "close_shared_env"]
+
+RECORDING_SUFFIX = ".npz"
+"""File suffix of a binary recording (:func:`write_recording`)."""
+_FORMAT = 1
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
 """Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
@@ -82,9 +99,146 @@ def rollout(env: PlatoonEnv, policy: Policy | None = None, seed: int | None = No
     return pd.DataFrame(rows)
 
 
+class RecordingError(ValueError):
+    """A recording that cannot be used (truncated, edited, empty, of another key)."""
+
+
+def _column_array(col: pd.Series) -> tuple[np.ndarray, str]:
+    """The array a column is stored as, and its kind (how it is restored)."""
+    values = col.to_numpy()
+    if values.dtype == bool:
+        return values, "bool"
+    if values.dtype.kind == "i":
+        small = values.astype(np.int32)
+        return (small, "int") if np.array_equal(small, values) else (values, "int")
+    if values.dtype.kind == "f":
+        small = values.astype(np.float32)
+        same = np.array_equal(small.astype(np.float64), values, equal_nan=True)
+        return (small, "float") if same else (values.astype(np.float64), "float")
+    # object: booleans with gaps (terminated / truncated outside the episode), or text
+    if all(isinstance(v, (bool, np.bool_)) or (isinstance(v, float) and np.isnan(v))
+           for v in values):
+        out = np.full(len(values), -1, dtype=np.int8)
+        for k, v in enumerate(values):
+            if isinstance(v, (bool, np.bool_)):
+                out[k] = int(v)
+        return out, "bool_or_nan"
+    return np.asarray([str(v) for v in values], dtype=str), "str"
+
+
+def _restore(arr: np.ndarray, kind: str) -> np.ndarray:
+    if kind == "int":
+        return arr.astype(np.int64)
+    if kind == "float":
+        return arr.astype(np.float64)
+    if kind == "bool_or_nan":
+        out = np.empty(len(arr), dtype=object)
+        out[:] = np.nan
+        out[arr == 1] = True
+        out[arr == 0] = False
+        return out
+    return arr
+
+
+def _digest(arrays: Sequence[np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def write_recording(df: pd.DataFrame, path: Path, key: dict[str, Any]) -> Path:
+    """Write a recording atomically: its columns, constant columns once, and its manifest.
+
+    Args:
+        df: the recording (one row per step).
+        path: target (``.npz``).
+        key: what the recording is of (JSON values, e.g. controller, episode, window and the
+            environment's config hash); :func:`read_recording` requires the same key.
+    """
+    columns, kinds, const = list(df.columns), [], {}
+    arrays: dict[str, np.ndarray] = {}
+    for k, name in enumerate(columns):
+        col = df[name]
+        first = col.iloc[0] if len(col) else None
+        if len(col) and col.dtype == object and isinstance(first, str) and (col == first).all():
+            kinds.append("const")
+            const[name] = first
+            continue
+        arr, kind = _column_array(col)
+        kinds.append(kind)
+        arrays[f"c{k}"] = arr
+    meta = {"format": _FORMAT, "key": key, "rows": len(df), "columns": columns,
+            "kinds": kinds, "const": const,
+            "sha256": _digest([arrays[f"c{k}"] for k in range(len(columns)) if f"c{k}" in arrays])}
+    with atomic_path(Path(path)) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, __meta__=np.asarray(json.dumps(meta, sort_keys=True)),
+                                **arrays)
+    return Path(path)
+
+
+def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFrame:
+    """Read a recording of :func:`write_recording` and check it against its manifest.
+
+    Args:
+        path: the ``.npz`` file.
+        key: the key it must have been written with (``None``: not checked).
+
+    Raises:
+        RecordingError: one line naming the file and what is wrong (unreadable, truncated,
+            empty, values that disagree with the manifest's hash, another key).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["__meta__"]))
+            columns, kinds = meta["columns"], meta["kinds"]
+            arrays = {name: z[name] for name in z.files if name != "__meta__"}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, TypeError) as exc:
+        raise RecordingError(f"recording {path} is unreadable ({type(exc).__name__}: "
+                             f"{exc}); it is simulated again") from exc
+    if meta.get("format") != _FORMAT or len(columns) != len(kinds):
+        raise RecordingError(f"recording {path} has an unknown layout")
+    stored = [arrays.get(f"c{k}") for k in range(len(columns)) if not kinds[k].startswith("const")]
+    if any(a is None for a in stored) or _digest(stored) != meta.get("sha256"):
+        raise RecordingError(f"recording {path} does not match its manifest's SHA-256 "
+                             f"(edited or damaged)")
+    rows = int(meta["rows"])
+    if rows < 1 or any(len(a) != rows for a in stored):
+        raise RecordingError(f"recording {path} has {rows} rows, columns of other lengths "
+                             f"or none")
+    if key is not None and meta.get("key") != json.loads(json.dumps(key)):
+        raise RecordingError(f"recording {path} is of {meta.get('key')}, not of {key}")
+    data: dict[str, Any] = {}
+    for k, (name, kind) in enumerate(zip(columns, kinds, strict=True)):
+        if kind.startswith("const"):
+            data[name] = np.full(rows, meta["const"][name], dtype=object)
+        else:
+            data[name] = _restore(arrays[f"c{k}"], kind)
+    return pd.DataFrame(data, columns=columns)
+
+
+def recording_ok(path: Path, key: dict[str, Any] | None = None) -> bool:
+    """Whether ``path`` is a usable recording of ``key`` (:func:`read_recording`)."""
+    if not Path(path).is_file():
+        return False
+    try:
+        read_recording(path, key)
+    except RecordingError:
+        return False
+    return True
+
+
 def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: Sequence[int],
-                    folder: Path, pattern: str = "{name}-ep{i}.csv") -> list[Path]:
-    """Record one controller on warm-up states ``episodes``, one CSV each, reusing files.
+                    folder: Path, pattern: str = "{name}-ep{i}.csv",
+                    key: dict[str, Any] | None = None) -> list[Path]:
+    """Record one controller on warm-up states ``episodes``, one file each, reusing files.
+
+    A ``pattern`` ending in ``.npz`` writes verified binary recordings
+    (:func:`write_recording`, keyed by ``key`` plus ``controller`` and ``episode``) and
+    re-simulates a damaged one; ``.csv`` writes plain CSV reused when it exists.
 
     Args:
         cfg: the environment (``platoon_control`` decides who drives).
@@ -96,7 +250,7 @@ def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: 
         pattern: file name of episode ``i``.
 
     Returns:
-        The CSV paths, one per episode; an episode whose file exists is not re-simulated.
+        The paths, one per episode; an episode whose file is usable is not re-simulated.
     """
     for i in episodes:
         if not 0 <= i < cfg.n_warmup_states:
@@ -111,13 +265,19 @@ def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: 
         return df
 
     return record_missing(cfg, episodes, lambda i: folder / pattern.format(name=name, i=i),
-                          record)
+                          record, lambda i: {**(key or {}), "controller": name,
+                                             "episode": int(i)})
 
 
 def record_missing(cfg: EnvConfig, episodes: Sequence[int], path_of: Callable[[int], Path],
-                   record: Callable[[PlatoonEnv, int], pd.DataFrame]) -> list[Path]:
+                   record: Callable[[PlatoonEnv, int], pd.DataFrame],
+                   key_of: Callable[[int], dict[str, Any]] | None = None,
+                   keep_open: bool = False) -> list[Path]:
     """``record(env, i)`` written atomically to ``path_of(i)`` for every episode whose file
-    does not exist yet; the environment is opened only if one is missing, and closed.
+    is missing or, for a binary recording (``.npz``), unusable (:func:`read_recording` with
+    the key ``key_of(i)``: truncated, edited, empty or of another key); the environment is
+    opened only if one is to be recorded, and closed (``keep_open``: the process's shared
+    environment of :func:`shared_env` is used and left open, for worker processes).
 
     Returns:
         The paths, one per episode, in order.
@@ -127,14 +287,43 @@ def record_missing(cfg: EnvConfig, episodes: Sequence[int], path_of: Callable[[i
     try:
         for i in episodes:
             path = path_of(i)
-            if not path.exists():
-                env = env or PlatoonEnv(cfg)
-                atomic_to_csv(record(env, i), path)
+            binary = path.suffix == RECORDING_SUFFIX
+            key = key_of(i) if key_of is not None else {"episode": int(i)}
+            if not (recording_ok(path, key) if binary else path.exists()):
+                if env is None:
+                    env = shared_env(cfg) if keep_open else PlatoonEnv(cfg)
+                df = record(env, i)
+                if binary:
+                    write_recording(df, path, key)
+                else:
+                    atomic_to_csv(df, path)
             paths.append(path)
     finally:
-        if env is not None:
+        if env is not None and not keep_open:
             env.close()
     return paths
+
+
+_SHARED: dict[str, Any] = {}
+
+
+def shared_env(cfg: EnvConfig) -> PlatoonEnv:
+    """This process's one open environment of ``cfg`` (a worker keeps its SUMO between
+    tasks; another config closes the previous one: one simulation per process)."""
+    env = _SHARED.get("env")
+    if env is not None and env.config == cfg:
+        return env
+    if env is not None:
+        env.close()
+    env = _SHARED["env"] = PlatoonEnv(cfg)
+    return env
+
+
+def close_shared_env() -> None:
+    """Close :func:`shared_env`'s environment, if any."""
+    env = _SHARED.pop("env", None)
+    if env is not None:
+        env.close()
 
 
 def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, warmup_index: int,

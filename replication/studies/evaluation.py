@@ -7,15 +7,20 @@ at the start is the same and every comparison is paired. Each episode is recorde
 fixed window from the platoon's entry (:func:`replication.sim.rollout.window_rollout`): the steps
 of the episode are exactly those of :func:`replication.sim.rollout.rollout`, and SUMO runs on
 until the window ends. The recording is saved under
-``data/evaluation/<env config hash>/<stem>-w<window>-ep<i>.csv`` with the controller's
-identity in its columns (``controller``, ``method``, ``algo``, ``seed``, ``run_dir``); a rerun
-reuses what exists.
+``data/evaluation/<env config hash>/<stem>-w<window>-ep<i>.npz`` (a verified binary
+recording, :func:`replication.sim.rollout.write_recording`) with the controller's identity in
+its columns (``controller``, ``method``, ``algo``, ``seed``, ``run_dir``); a rerun reuses what
+is intact and simulates again what is missing or damaged. The windows to simulate are spread
+over ``workers`` processes (one SUMO each; default: every core, ``REPLICATION_WORKERS``
+overrides it); every table is the same to the byte as from one process.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +33,15 @@ from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, t
 from replication.core.reward import REWARD_KEYS, step_fuel
 from replication.core.state import StateLayout
 from replication.io import atomic_write_text
-from replication.sim.rollout import episode_rows, record_missing, states_from_table, window_rollout
+from replication.sim.rollout import (
+    RECORDING_SUFFIX,
+    episode_rows,
+    read_recording,
+    record_missing,
+    recording_ok,
+    states_from_table,
+    window_rollout,
+)
 from replication.sim.scenario import data_dir
 from replication.studies.baseline import krauss_config
 from replication.studies.calibration import congestion_stats
@@ -36,7 +49,8 @@ from replication.studies.calibration import congestion_stats
 __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
            "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
-           "RANDOM", "BASELINE", "Aggregates", "episode_steps"]
+           "RANDOM", "BASELINE", "Aggregates", "episode_steps", "record_windows", "load_window",
+           "default_workers", "recording_path", "recording_key"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -153,9 +167,12 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
     from replication.training.train import load_policy
 
     cache = loaded if loaded is not None else {}
-    if ctrl.run_dir not in cache:
-        cache[ctrl.run_dir] = load_policy(ctrl.run_path)
-    return cache[ctrl.run_dir]
+    policy_file = ctrl.run_path / "policy.pt"
+    stamp = policy_file.stat().st_mtime_ns if policy_file.exists() else 0
+    key = f"{ctrl.run_path.resolve()}@{stamp}"  # the file loaded, not the name
+    if key not in cache:
+        cache[key] = load_policy(ctrl.run_path)
+    return cache[key]
 
 
 def _folder(cfg: EnvConfig, root: Path | None) -> Path:
@@ -164,20 +181,41 @@ def _folder(cfg: EnvConfig, root: Path | None) -> Path:
     return root / f"{cfg.scenario.variant}-{config_hash(cfg)}"
 
 
-def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
-                      ev: EvalConfig, root: Path | None = None) -> list[Path]:
-    """Record ``ctrl`` on the warm-up states ``episodes`` over the window, reusing files.
+def recording_path(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig,
+                   root: Path | None = None) -> Path:
+    """Where the window of ``ctrl`` on warm-up state ``episode`` is recorded."""
+    return _folder(cfg, root) / f"{ctrl.stem}-w{ev.window:g}-ep{episode}{RECORDING_SUFFIX}"
 
-    Returns:
-        One CSV path per episode (columns: the identity of :meth:`Controller.identity`,
-        ``episode``, then those of :func:`replication.sim.rollout.window_rollout`).
-    """
-    from replication.sim.env import PlatoonEnv
 
+def recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig
+                  ) -> dict[str, Any]:
+    """What a window recording is of (checked on every read): the environment's config hash,
+    the controller, the state and the window."""
+    env = dataclasses.replace(cfg, platoon_control="agent")
+    return {"env": config_hash(env), "stem": ctrl.stem, "kind": ctrl.kind,
+            "controller": ctrl.name, "episode": int(episode), "window": float(ev.window)}
+
+
+def _check_episodes(cfg: EnvConfig, episodes: Sequence[int]) -> None:
     for i in episodes:
         if not 0 <= i < cfg.n_warmup_states:
             raise ValueError(f"episodes must be warm-up indices in [0, {cfg.n_warmup_states - 1}]"
                              f", got {i}")
+
+
+def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
+                      ev: EvalConfig, root: Path | None = None, keep_open: bool = False
+                      ) -> list[Path]:
+    """Record ``ctrl`` on the warm-up states ``episodes`` over the window, in this process,
+    reusing intact recordings (missing or damaged ones are simulated again).
+
+    Returns:
+        One recording path per episode (columns: the identity of :meth:`Controller.identity`,
+        ``episode``, then those of :func:`replication.sim.rollout.window_rollout`).
+    """
+    from replication.sim.env import PlatoonEnv
+
+    _check_episodes(cfg, episodes)
     folder = _folder(cfg, root)
     folder.mkdir(parents=True, exist_ok=True)
     if not (folder / "config.json").exists():
@@ -185,17 +223,123 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
     env_cfg = krauss_config(cfg) if ctrl.kind == "krauss" else dataclasses.replace(
         cfg, platoon_control="agent")
     steps = round(ev.window / cfg.scenario.dt)
-    loaded: dict = {}
 
     def record(env: PlatoonEnv, i: int) -> pd.DataFrame:
-        df = window_rollout(env, make_policy(ctrl, cfg, ev, i, loaded), steps, i, seed=i,
+        df = window_rollout(env, make_policy(ctrl, cfg, ev, i, _LOADED), steps, i, seed=i,
                             remove_platoon=ctrl.kind == "removed")
         for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
             df.insert(k, col, value)
         return df
 
-    return record_missing(env_cfg, episodes,
-                          lambda i: folder / f"{ctrl.stem}-w{ev.window:g}-ep{i}.csv", record)
+    return record_missing(env_cfg, episodes, lambda i: recording_path(cfg, ctrl, i, ev, root),
+                          record, lambda i: recording_key(cfg, ctrl, i, ev), keep_open)
+
+
+_LOADED: dict[str, Policy] = {}
+"""Trained policies loaded in this process, by run folder (reused between windows)."""
+
+
+def load_window(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig,
+                root: Path | None = None) -> pd.DataFrame:
+    """The verified recording of one window (simulated now if missing or damaged)."""
+    path = recording_path(cfg, ctrl, episode, ev, root)
+    key = recording_key(cfg, ctrl, episode, ev)
+    if not recording_ok(path, key):
+        record_controller(cfg, ctrl, [episode], ev, root)
+    return read_recording(path, key)
+
+
+def default_workers() -> int:
+    """Processes for the evaluation's windows: ``REPLICATION_WORKERS`` if set, else the
+    cores this process may use."""
+    env = os.environ.get("REPLICATION_WORKERS")
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"REPLICATION_WORKERS must be an integer >= 1, got {env!r}")
+        return n
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _warm_task(cfg: EnvConfig, i: int) -> None:
+    """Worker: make warm-up state ``i`` of ``cfg``'s scenario (if missing)."""
+    from replication.sim.env import PlatoonEnv
+
+    PlatoonEnv(cfg).warmup_state(i)
+
+
+def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
+                 root: str | None) -> None:
+    """Worker: record one window, keeping the process's SUMO open between tasks."""
+    record_controller(cfg, ctrl, [i], ev, Path(root) if root is not None else None,
+                      keep_open=True)
+
+
+def _worker_init() -> None:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalConfig,
+                   root: Path | None = None, workers: int | None = None,
+                   label: str = "evaluation") -> int:
+    """Record every (environment, controller, warm-up state) window that is missing or
+    damaged, spread over ``workers`` processes (one SUMO each; default
+    :func:`default_workers`); first the warm-up states they need, once per scenario and
+    state, then the windows. Progress goes to standard error.
+
+    Every window is a function of its warm-up state, seed and controller alone, so which
+    process records it does not change a number (``tests/test_evaluation.py`` compares a
+    parallel run with a serial one).
+
+    Returns:
+        How many windows were simulated.
+    """
+    for cfg, _, i in tasks:
+        _check_episodes(cfg, [i])
+    todo = [(cfg, c, i) for cfg, c, i in tasks
+            if not recording_ok(recording_path(cfg, c, i, ev, root),
+                                recording_key(cfg, c, i, ev))]
+    if not todo:
+        return 0
+    n = max(1, min(workers if workers is not None else default_workers(), len(todo)))
+    if n == 1:
+        for k, (cfg, c, i) in enumerate(todo, 1):
+            record_controller(cfg, c, [i], ev, root)
+            _progress(label, k, len(todo))
+        return len(todo)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    warm: dict[tuple[str, int], tuple[EnvConfig, int]] = {}
+    for cfg, _, i in todo:
+        warm.setdefault((config_hash(cfg.scenario), i), (cfg, i))
+    root_s = str(root) if root is not None else None
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init) as pool:
+        for f in as_completed([pool.submit(_warm_task, cfg, i) for cfg, i in warm.values()]):
+            f.result()
+        futures = [pool.submit(_window_task, cfg, c, i, ev, root_s) for cfg, c, i in todo]
+        for k, f in enumerate(as_completed(futures), 1):
+            f.result()
+            _progress(label, k, len(todo))
+    return len(todo)
+
+
+def _progress(label: str, done: int, total: int) -> None:
+    step = max(1, total // 10)
+    if done == total or done % step == 0:
+        print(f"{label}: {done}/{total} windows simulated", file=sys.stderr, flush=True)
 
 
 def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
@@ -282,8 +426,8 @@ def _window_measures(df: pd.DataFrame, cfg: EnvConfig, threshold: float) -> dict
 
 def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequence[int],
              ev: EvalConfig, root: Path | None = None,
-             on_episode: Callable[[Controller, pd.DataFrame], None] | None = None
-             ) -> pd.DataFrame:
+             on_episode: Callable[[Controller, pd.DataFrame], None] | None = None,
+             workers: int | None = None) -> pd.DataFrame:
     """Record (or reuse) every controller on ``episodes`` and return one row per episode.
 
     Args:
@@ -294,15 +438,19 @@ def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequen
         root: output root (default ``data/evaluation``).
         on_episode: called with each recording as it is read (figures' aggregates), so the
             recordings need not all be held in memory.
+        workers: processes for the windows to simulate (:func:`record_windows`).
 
     Returns:
         :func:`episode_metrics` rows, with ``inflow`` (the demand, veh/h).
     """
     ev.check_env(cfg, len(episodes))
+    controllers = list(controllers)
+    _check_episodes(cfg, episodes)
+    record_windows([(cfg, c, i) for c in controllers for i in episodes], ev, root, workers)
     rows = []
     for ctrl in controllers:
-        for path in record_controller(cfg, ctrl, episodes, ev, root):
-            df = pd.read_csv(path, keep_default_na=False, na_values=[""])
+        for i in episodes:
+            df = load_window(cfg, ctrl, i, ev, root)
             # the identity of the controller evaluated now (a recording made in another clone
             # or before a move may carry another path)
             rows.append({**episode_metrics(df, cfg, ev), **ctrl.identity(),
@@ -559,6 +707,5 @@ def episode_steps(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
         root: output root of the recordings.
     """
     ev = ev or EvalConfig()
-    return pd.concat([episode_rows(pd.read_csv(path))
-                      for path in record_controller(cfg, ctrl, episodes, ev, root)],
+    return pd.concat([episode_rows(load_window(cfg, ctrl, i, ev, root)) for i in episodes],
                      ignore_index=True)

@@ -1,0 +1,153 @@
+"""Benchmark: where one evaluation window's time goes (issue 24).
+
+Usage::
+
+    PYTHONPATH=$PWD .venv/bin/python scripts/bench_eval.py [--profile paper]
+        [--controller max_accel] [--states 0 1 2] [--rounds 3]
+
+For each held-out state of the profile's evaluation (warm-up states made first, not timed),
+in turns, ``--rounds`` times:
+
+- *bare libsumo*: ``libsumo.simulationStep`` alone for the window's steps from the same
+  warm-up state (``--load-state``), the platoon left to SUMO: SUMO's own cost of the window;
+- *window*: :func:`replication.sim.rollout.window_rollout` of the controller (speed
+  command, getters, observation, reward, network measures, the row bookkeeping), without
+  writing anything;
+- *write*: writing that window as the evaluation stores it (:func:`record_window` format);
+- *read*: reading it back and verifying it (:func:`replication.studies.evaluation.read_recording`);
+- *csv write / csv read*: the former CSV recording of the same window, for comparison.
+
+Prints one markdown row per measure: the median over rounds and states of the seconds per
+window, and the share of the window. The coordinator's full-command floor is
+``windows x bare libsumo / cores`` (docs/benchmarks.md). Record ``uptime`` beside numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def bare_window(env, index: int, steps: int) -> float:
+    """Seconds of ``steps`` bare libsumo steps from warm-up state ``index`` (start excluded)."""
+    import libsumo
+
+    from replication.sim.scenario import sumo_binary
+
+    path = env.warmup_state(index)
+    env.close()
+    args = ["-c", str(env.files.sumocfg), "--no-step-log", "true", "--no-warnings", "true",
+            "--save-state.rng", "true", "--emissions.volumetric-fuel", "true",
+            "--load-state", str(path)]
+    libsumo.start([sumo_binary("sumo"), *args])
+    try:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            libsumo.simulationStep()
+        return time.perf_counter() - t0
+    finally:
+        libsumo.close()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--profile", default="paper")
+    ap.add_argument("--controller", default="max_accel",
+                    help="a reference controller (krauss, max_accel, random, ...)")
+    ap.add_argument("--states", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--profile-window", action="store_true",
+                    help="also print pyinstrument-free cProfile top functions of one window")
+    args = ap.parse_args()
+
+    from replication.pipeline import experiments
+    from replication.profiles import get_profile
+    from replication.sim.env import PlatoonEnv
+    from replication.sim.rollout import window_rollout
+    from replication.studies import evaluation as E
+    from replication.studies.baseline import krauss_config
+
+    p = get_profile(args.profile)
+    cfg = experiments.evaluation_env_config(p)
+    ev = p.evaluation
+    ctrl = next(c for c in E.reference_controllers(ev) if c.name == args.controller)
+    env_cfg = krauss_config(cfg) if ctrl.kind == "krauss" else dataclasses.replace(
+        cfg, platoon_control="agent")
+    steps = round(ev.window / cfg.scenario.dt)
+    env = PlatoonEnv(env_cfg)
+    for i in args.states:
+        env.warmup_state(i)
+    times: dict[str, list[float]] = {k: [] for k in (
+        "bare libsumo", "window", "write", "read", "csv write", "csv read")}
+    tmp = Path(tempfile.mkdtemp())
+
+    def one_window(i: int) -> pd.DataFrame:
+        return window_rollout(env, E.make_policy(ctrl, cfg, ev, i), steps, i, seed=i,
+                              remove_platoon=ctrl.kind == "removed")
+
+    for _ in range(args.rounds):
+        for i in args.states:
+            times["bare libsumo"].append(bare_window(env, i, steps))
+            t0 = time.perf_counter()
+            df = one_window(i)
+            times["window"].append(time.perf_counter() - t0)
+            df = E.with_identity(df, ctrl, i)
+            path = tmp / f"w{i}{E.RECORDING_SUFFIX}"
+            t0 = time.perf_counter()
+            E.write_recording(df, path)
+            times["write"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            E.read_recording(path)
+            times["read"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            text = df.to_csv(index=False)
+            (tmp / "w.csv").write_text(text)
+            times["csv write"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            pd.read_csv(io.StringIO((tmp / "w.csv").read_text()), keep_default_na=False,
+                        na_values=[""])
+            times["csv read"].append(time.perf_counter() - t0)
+    env.close()
+    if args.profile_window:
+        import cProfile
+        import pstats
+
+        env = PlatoonEnv(env_cfg)
+        pr = cProfile.Profile()
+        pr.enable()
+        one_window(args.states[0])
+        pr.disable()
+        env.close()
+        pstats.Stats(pr).sort_stats("tottime").print_stats(15)
+
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    size = (tmp / f"w{args.states[0]}{E.RECORDING_SUFFIX}").stat().st_size
+    csv_size = (tmp / "w.csv").stat().st_size
+    print(f"# {args.profile}: controller {ctrl.name}, {steps}-step windows, states "
+          f"{args.states}, {args.rounds} rounds; {platform.node()} {os.cpu_count()} cores; "
+          f"load {os.getloadavg()}")
+    print("| part | s per window (median) | share of window + write + read |")
+    print("|---|---|---|")
+    total = med["window"] + med["write"] + med["read"]
+    own = med["window"] - med["bare libsumo"]
+    rows = [("bare libsumo (SUMO's own stepping)", med["bare libsumo"]),
+            ("our per-step work (window - bare)", own),
+            (f"write ({size / 1e3:.0f} kB)", med["write"]), ("read + verify", med["read"]),
+            (f"former CSV write ({csv_size / 1e3:.0f} kB)", med["csv write"]),
+            ("former CSV read", med["csv read"])]
+    for name, t in rows:
+        print(f"| {name} | {t:.3f} | {100 * t / total:.0f} % |")
+    print(f"| window + write + read | {total:.3f} | 100 % |")
+
+
+if __name__ == "__main__":
+    main()
