@@ -13,8 +13,9 @@ in turns, ``--rounds`` times:
 - *window*: :func:`replication.sim.rollout.window_rollout` of the controller (speed
   command, getters, observation, reward, network measures, the row bookkeeping), without
   writing anything;
-- *write*: writing that window as the evaluation stores it (:func:`record_window` format);
-- *read*: reading it back and verifying it (:func:`replication.studies.evaluation.read_recording`);
+- *write*: writing that window as the evaluation stores it
+  (:func:`replication.sim.rollout.write_recording`);
+- *read*: reading it back and verifying it (:func:`replication.sim.rollout.read_recording`);
 - *csv write / csv read*: the former CSV recording of the same window, for comparison.
 
 Prints one markdown row per measure: the median over rounds and states of the seconds per
@@ -66,13 +67,18 @@ def main() -> None:
     ap.add_argument("--states", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--profile-window", action="store_true",
-                    help="also print pyinstrument-free cProfile top functions of one window")
+                    help="also print the cProfile top functions of one window")
     args = ap.parse_args()
 
     from replication.pipeline import experiments
     from replication.profiles import get_profile
     from replication.sim.env import PlatoonEnv
-    from replication.sim.rollout import window_rollout
+    from replication.sim.rollout import (
+        RECORDING_SUFFIX,
+        read_recording,
+        window_rollout,
+        write_recording,
+    )
     from replication.studies import evaluation as E
     from replication.studies.baseline import krauss_config
 
@@ -100,13 +106,15 @@ def main() -> None:
             t0 = time.perf_counter()
             df = one_window(i)
             times["window"].append(time.perf_counter() - t0)
-            df = E.with_identity(df, ctrl, i)
-            path = tmp / f"w{i}{E.RECORDING_SUFFIX}"
+            for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
+                df.insert(k, col, value)
+            key = E.recording_key(cfg, ctrl, i, ev)
+            path = tmp / f"w{i}{RECORDING_SUFFIX}"
             t0 = time.perf_counter()
-            E.write_recording(df, path)
+            write_recording(df, path, key)
             times["write"].append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            E.read_recording(path)
+            read_recording(path, key)
             times["read"].append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             text = df.to_csv(index=False)
@@ -130,7 +138,7 @@ def main() -> None:
         pstats.Stats(pr).sort_stats("tottime").print_stats(15)
 
     med = {k: float(np.median(v)) for k, v in times.items()}
-    size = (tmp / f"w{args.states[0]}{E.RECORDING_SUFFIX}").stat().st_size
+    size = (tmp / f"w{args.states[0]}{RECORDING_SUFFIX}").stat().st_size
     csv_size = (tmp / "w.csv").stat().st_size
     print(f"# {args.profile}: controller {ctrl.name}, {steps}-step windows, states "
           f"{args.states}, {args.rounds} rounds; {platform.node()} {os.cpu_count()} cores; "

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.config import ALGOS, AgentConfig, ConfigError, TrainConfig, config_hash
+from replication.config import ALGOS, AgentConfig, ConfigError, EvalConfig, TrainConfig, config_hash
 from replication.io import atomic_to_csv, atomic_write_json
 from replication.sim.scenario import data_dir
 
@@ -65,6 +65,7 @@ __all__ = [
     "SUMMARY_METRICS",
     "standing_share",
     "evaluate_study",
+    "record_study_windows",
     "EVAL_COLUMNS",
 ]
 
@@ -694,7 +695,11 @@ def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True
     from replication.sim.scenario import data_root
 
     rows = []
-    for name in (list(names) if names is not None else list(STUDIES)):
+    names = list(names) if names is not None else list(STUDIES)
+    if evaluate:  # every study's windows at once, over every core
+        with data_root(source):
+            record_study_windows(names)
+    for name in names:
         study = get_study(name)
         out = Path(out_root) / study.name if out_root is not None else None
         with data_root(source):
@@ -866,11 +871,8 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     Returns:
         The per-variant table.
     """
-    from replication.profiles import get_profile
-
     study = get_study(name)
-    eps = list(episodes) if episodes is not None else list(
-        get_profile(study.base_profile).eval_episodes)
+    eps = _study_episodes(study, episodes)
     per_ep = pd.DataFrame(_evaluation_rows(study, only, eps), columns=EVAL_COLUMNS)
     out = Path(out_dir) if out_dir is not None else study_dir(study)
     out.mkdir(parents=True, exist_ok=True)
@@ -885,21 +887,56 @@ def evaluate_study(name: str | Study, only: Iterable[str] | None = None,
     return table
 
 
-def _evaluation_rows(study: Study, only: Iterable[str] | None, eps: list[int]
-                     ) -> list[dict[str, Any]]:
-    """One row per (finished run, held-out episode): identity and :func:`_episode_standing`."""
+def _study_tasks(study: Study, only: Iterable[str] | None = None) -> list[tuple[Any, Any, Any]]:
+    """(finished run, its environment on the held-out states, its controller) per run."""
     from replication.pipeline.experiments import EVAL_SEED_OFFSET
-    from replication.studies.evaluation import episode_steps, trained_controllers
+    from replication.studies.evaluation import trained_controllers
 
-    rows = []
+    todo = []
     for r in study_runs(study, only):
         if not r.done:
             continue
         env = r.cfg.env
         env = dataclasses.replace(env, scenario=dataclasses.replace(
             env.scenario, seed=env.scenario.seed + EVAL_SEED_OFFSET))
-        ctrl = trained_controllers({r.run_dir.name: r.run_dir})[0]
-        steps = episode_steps(env, ctrl, eps)
+        todo.append((r, env, trained_controllers({r.run_dir.name: r.run_dir})[0]))
+    return todo
+
+
+def _study_episodes(study: Study, episodes: Sequence[int] | None) -> list[int]:
+    from replication.profiles import get_profile
+
+    return list(episodes) if episodes is not None else list(
+        get_profile(study.base_profile).eval_episodes)
+
+
+def record_study_windows(names: Iterable[str | Study], only: Iterable[str] | None = None,
+                         episodes: Sequence[int] | None = None,
+                         workers: int | None = None) -> int:
+    """Simulate the held-out windows of every finished run of the studies ``names`` that are
+    not recorded yet, all together over ``workers`` processes
+    (:func:`replication.studies.evaluation.record_windows`); :func:`evaluate_study` then only
+    reads. Returns how many were simulated."""
+    from replication.studies.evaluation import record_windows
+
+    tasks = []
+    for name in names:
+        study = get_study(name)
+        eps = _study_episodes(study, episodes)
+        tasks += [(env, ctrl, i) for _, env, ctrl in _study_tasks(study, only) for i in eps]
+    return record_windows(tasks, EvalConfig(), workers=workers, label="studies")
+
+
+def _evaluation_rows(study: Study, only: Iterable[str] | None, eps: list[int]
+                     ) -> list[dict[str, Any]]:
+    """One row per (finished run, held-out episode): identity and :func:`_episode_standing`
+    (windows not recorded yet are simulated first, over every core)."""
+    from replication.studies.evaluation import episode_steps
+
+    record_study_windows([study], only, eps)
+    rows = []
+    for r, env, ctrl in _study_tasks(study, only):
+        steps = episode_steps(env, ctrl, eps, EvalConfig())
         for ep, df in steps.groupby("episode"):
             rows.append({"variant": r.variant, "algo": r.cfg.algo, "seed": r.seed,
                          "run": r.run_dir.name, "episode": int(ep),

@@ -295,17 +295,22 @@ def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame
     reductions against Krauss in %, discharge as a difference in vehicles, each with its
     paired interval).
     """
-    from replication.studies.evaluation import evaluate, fuel_reduction, summarise
+    from replication.studies.evaluation import evaluate, fuel_reduction, record_windows, summarise
 
     p = get_profile(profile)
     ev = p.evaluation
     base = evaluation_env_config(p)
     ctrls = evaluation_controllers(p, runs)
     episodes = list(range(ev.sweep_states))
-    frames, summaries = [], []
+    cfgs = []
     for q in ev.sweep_inflows:
         cfg = base if q == base.scenario.inflow else EnvConfig.from_kwargs(base=base, inflow=q)
-        cfg = _eval_states_config(cfg, ev.sweep_states)
+        cfgs.append(_eval_states_config(cfg, ev.sweep_states))
+    # every demand's windows at once, over every core (then evaluate only reads)
+    record_windows([(cfg, c, i) for cfg in cfgs for c in ctrls for i in episodes], ev,
+                   label="demand sweep")
+    frames, summaries = [], []
+    for q, cfg in zip(ev.sweep_inflows, cfgs, strict=True):
         m = fuel_reduction(evaluate(cfg, ctrls, episodes, ev))
         frames.append(m)
         summaries.append(summarise(m, ev.confidence).assign(inflow=q))
@@ -326,12 +331,11 @@ def recording(profile: Profile | str, controller: str, episode: int,
               runs: dict[str, Path] | None = None) -> pd.DataFrame:
     """The recorded window of one controller on one held-out state (for the trajectory
     figure); recorded now if missing."""
-    from replication.studies.evaluation import record_controller
+    from replication.studies.evaluation import load_window
 
     p = get_profile(profile)
     ctrl = next(c for c in evaluation_controllers(p, runs or {}) if c.name == controller)
-    return pd.read_csv(record_controller(evaluation_env_config(p), ctrl, [episode],
-                                         p.evaluation)[0])
+    return load_window(evaluation_env_config(p), ctrl, episode, p.evaluation)
 
 
 def policy_model_errors(profile: Profile | str, runs: dict[str, Path], algo: str = "dyna"
