@@ -15,7 +15,8 @@ from replication.studies.calibration import congestion_stats
 def test_krauss_baseline_is_recorded_and_congests(tmp_path) -> None:
     cfg = EnvConfig.from_kwargs(variant="calibrated", n_warmup_states=1)
     paths = run_krauss_baseline(cfg, [0], root=tmp_path)
-    df = pd.read_csv(paths[0])
+    assert paths[0].suffix == ".npz"
+    df = load_baseline(cfg, [0], root=tmp_path)
     for col in ["step", "time", *state_columns(16), "reward", "r_fc", "r_bonus", "r_ot",
                 "r_acc", "fuel", "terminated", "truncated"]:
         assert col in df.columns
@@ -33,3 +34,9 @@ def test_krauss_baseline_is_recorded_and_congests(tmp_path) -> None:
     assert paths[0].stat().st_mtime_ns == mtime and len(again) == len(df)
     with pytest.raises(ValueError, match="warm-up indices"):
         run_krauss_baseline(cfg, [3], root=tmp_path)
+    # issue 19: a truncated or emptied recording is simulated again, never used
+    good = paths[0].read_bytes()
+    for damaged in (good[: len(good) // 2], b""):
+        paths[0].write_bytes(damaged)
+        pd.testing.assert_frame_equal(load_baseline(cfg, [0], root=tmp_path), df)
+        assert paths[0].read_bytes() == good

@@ -111,3 +111,117 @@ def test_recordings_are_keyed_by_the_policy_not_only_its_name(tmp_path) -> None:
     assert paths[0] != paths[1] and all(p.exists() for p in paths)
     m = evaluate(cfg, [fast, slow], [0, 0], ev, tmp_path)  # reused, not re-simulated
     assert m.loc[0, "steps"] < m.loc[2, "steps"]  # full throttle arrives sooner
+
+
+# -- recordings (issue 19's recorded episodes, issue 24's format) ---------------------------
+
+def _window_like(n: int = 5) -> pd.DataFrame:
+    """A small table with every kind of column a window recording has."""
+    return pd.DataFrame({
+        "controller": "krauss", "seed": -1, "episode": 3, "step": np.arange(n),
+        "in_episode": np.arange(n) < 3, "x_p": np.float32(np.linspace(200, 300, n)).astype(float),
+        "reward": np.linspace(-1.0, 1.0, n) / 3.0, "action": [np.nan, 1.0, 2.0, np.nan, np.nan],
+        "terminated": [np.nan, False, True, np.nan, np.nan], "n_hdv": [60, 61, 62, 63, 64]})
+
+
+def test_a_recording_reads_back_value_for_value(tmp_path) -> None:
+    from replication.sim.rollout import read_recording, write_recording
+
+    df = _window_like()
+    path = write_recording(df, tmp_path / "w.npz", {"episode": 3})
+    back = read_recording(path, {"episode": 3})
+    assert list(back.columns) == list(df.columns)
+    for col in df.columns:
+        a, b = df[col].to_numpy(), back[col].to_numpy()
+        assert all((x == y) or (x != x and y != y) for x, y in zip(a, b, strict=True)), col
+    assert back["x_p"].dtype == np.float64 and back["n_hdv"].dtype == np.int64
+    assert write_recording(df, tmp_path / "v.npz", {"episode": 3}).read_bytes() == \
+        path.read_bytes()  # the same recording, the same bytes
+
+
+def _edit_values(path) -> None:
+    """Double one stored column inside the zip, leaving the manifest as it was."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    name = next(n for n in members if n != "__meta__.npy"
+                and np.load(io.BytesIO(members[n])).dtype.kind == "f")
+    arr = np.load(io.BytesIO(members[name])) * 2
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    members[name] = buf.getvalue()
+    with zipfile.ZipFile(path, "w") as zf:
+        for n, data in members.items():
+            zf.writestr(n, data)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "edit", "empty", "swap", "garbage"])
+def test_a_damaged_recording_is_refused_naming_the_file(tmp_path, damage) -> None:
+    from replication.sim.rollout import (
+        RecordingError,
+        read_recording,
+        recording_ok,
+        write_recording,
+    )
+
+    path = write_recording(_window_like(), tmp_path / "w.npz", {"episode": 3})
+    if damage == "truncate":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    elif damage == "edit":
+        _edit_values(path)
+    elif damage == "empty":
+        path.write_bytes(b"")
+    elif damage == "swap":  # another state's recording copied in
+        write_recording(_window_like().assign(episode=4), path, {"episode": 4})
+    else:
+        path.write_bytes(np.random.default_rng(0).bytes(500))
+    with pytest.raises(RecordingError, match=str(path.name)):
+        read_recording(path, {"episode": 3})
+    assert not recording_ok(path, {"episode": 3})
+
+
+@pytest.mark.slow
+def test_a_damaged_window_is_simulated_again_and_parallel_equals_serial(tmp_path) -> None:
+    """Windows recorded over two processes equal those of one, value for value, and a
+    truncated, edited, emptied or swapped recording is simulated again (real SUMO)."""
+    import dataclasses
+
+    from replication.config import EvalConfig
+    from replication.pipeline.experiments import env_config
+    from replication.sim.rollout import read_recording
+    from replication.studies.evaluation import (
+        evaluate,
+        recording_key,
+        recording_path,
+        reference_controllers,
+    )
+
+    cfg = dataclasses.replace(env_config("quick"), time_limit=100)
+    ev = EvalConfig(window=150.0, references=("krauss", "random", "max_accel"))
+    ev.check_env(cfg, 2)
+    ctrls = reference_controllers(ev)
+    serial = evaluate(cfg, ctrls, [0, 1], ev, tmp_path / "serial", workers=1)
+    parallel = evaluate(cfg, ctrls, [0, 1], ev, tmp_path / "parallel", workers=2)
+    pd.testing.assert_frame_equal(serial, parallel)
+    for c in ctrls:
+        for i in (0, 1):
+            a = recording_path(cfg, c, i, ev, tmp_path / "serial")
+            assert a.read_bytes() == recording_path(cfg, c, i, ev, tmp_path / "parallel"
+                                                    ).read_bytes()
+    paths = [recording_path(cfg, ctrls[1], i, ev, tmp_path / "serial") for i in (0, 1)]
+    good = paths[0].read_bytes()
+    for damage in ("truncate", "edit", "empty", "swap"):
+        if damage == "truncate":
+            paths[0].write_bytes(good[: len(good) // 3])
+        elif damage == "edit":
+            _edit_values(paths[0])
+        elif damage == "empty":
+            paths[0].write_bytes(b"")
+        else:
+            paths[0].write_bytes(paths[1].read_bytes())
+        again = evaluate(cfg, ctrls, [0, 1], ev, tmp_path / "serial", workers=1)
+        pd.testing.assert_frame_equal(again, serial)
+        assert paths[0].read_bytes() == good, damage
+    read_recording(paths[0], recording_key(cfg, ctrls[1], 0, ev))

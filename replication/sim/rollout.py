@@ -173,10 +173,18 @@ def write_recording(df: pd.DataFrame, path: Path, key: dict[str, Any]) -> Path:
             "kinds": kinds, "const": const,
             "sha256": _digest([arrays[f"c{k}"] for k in range(len(columns)) if f"c{k}" in arrays])}
     with atomic_path(Path(path)) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, __meta__=np.asarray(json.dumps(meta, sort_keys=True)),
-                                **arrays)
+        _savez(tmp, {"__meta__": np.asarray(json.dumps(meta, sort_keys=True)), **arrays})
     return Path(path)
+
+
+def _savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with fixed zip timestamps: the same recording, the same bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
 
 
 def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFrame:

@@ -267,16 +267,25 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _warm_task(cfg: EnvConfig, i: int) -> None:
+def _in_data(data: str | None) -> None:
+    """A worker uses the data folder of the task's caller (it may have changed since the
+    worker started: :func:`replication.sim.scenario.data_root`)."""
+    if data is not None:
+        os.environ["REPLICATION_DATA"] = data
+
+
+def _warm_task(cfg: EnvConfig, i: int, data: str | None) -> None:
     """Worker: make warm-up state ``i`` of ``cfg``'s scenario (if missing)."""
     from replication.sim.env import PlatoonEnv
 
+    _in_data(data)
     PlatoonEnv(cfg).warmup_state(i)
 
 
 def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
-                 root: str | None) -> None:
+                 root: str | None, data: str | None) -> None:
     """Worker: record one window, keeping the process's SUMO open between tasks."""
+    _in_data(data)
     record_controller(cfg, ctrl, [i], ev, Path(root) if root is not None else None,
                       keep_open=True)
 
@@ -288,6 +297,38 @@ def _worker_init() -> None:
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
+
+
+_POOL: dict[int, Any] = {}
+_ATEXIT: list[bool] = []
+
+
+def _pool(n: int):
+    """This process's pool of ``n`` worker processes (spawned once, reused by every call:
+    the workers keep their SUMO and loaded policies; shut down at exit)."""
+    import atexit
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = _POOL.get(n)
+    if pool is not None and not getattr(pool, "_broken", False):
+        return pool
+    for old in _POOL.values():
+        old.shutdown(wait=False, cancel_futures=True)
+    _POOL.clear()
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init)
+    if not _ATEXIT:
+        atexit.register(_shutdown_pools)
+        _ATEXIT.append(True)
+    _POOL[n] = pool
+    return pool
+
+
+def _shutdown_pools() -> None:
+    for pool in list(_POOL.values()):
+        pool.shutdown(wait=True, cancel_futures=True)
+    _POOL.clear()
 
 
 def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalConfig,
@@ -305,6 +346,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     Returns:
         How many windows were simulated.
     """
+    from concurrent.futures import as_completed
+
     for cfg, _, i in tasks:
         _check_episodes(cfg, [i])
     todo = [(cfg, c, i) for cfg, c, i in tasks
@@ -318,21 +361,20 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
             record_controller(cfg, c, [i], ev, root)
             _progress(label, k, len(todo))
         return len(todo)
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from replication.sim.scenario import data_dir
 
     warm: dict[tuple[str, int], tuple[EnvConfig, int]] = {}
     for cfg, _, i in todo:
         warm.setdefault((config_hash(cfg.scenario), i), (cfg, i))
     root_s = str(root) if root is not None else None
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init) as pool:
-        for f in as_completed([pool.submit(_warm_task, cfg, i) for cfg, i in warm.values()]):
-            f.result()
-        futures = [pool.submit(_window_task, cfg, c, i, ev, root_s) for cfg, c, i in todo]
-        for k, f in enumerate(as_completed(futures), 1):
-            f.result()
-            _progress(label, k, len(todo))
+    data = str(data_dir().resolve())
+    pool = _pool(n)
+    for f in as_completed([pool.submit(_warm_task, cfg, i, data) for cfg, i in warm.values()]):
+        f.result()
+    futures = [pool.submit(_window_task, cfg, c, i, ev, root_s, data) for cfg, c, i in todo]
+    for k, f in enumerate(as_completed(futures), 1):
+        f.result()
+        _progress(label, k, len(todo))
     return len(todo)
 
 
@@ -707,5 +749,6 @@ def episode_steps(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
         root: output root of the recordings.
     """
     ev = ev or EvalConfig()
+    record_windows([(cfg, ctrl, i) for i in episodes], ev, root)
     return pd.concat([episode_rows(load_window(cfg, ctrl, i, ev, root)) for i in episodes],
                      ignore_index=True)
