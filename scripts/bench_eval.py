@@ -37,6 +37,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+_CLOCK = {"cpu": False}
+
+
+def _clock() -> float:
+    """Wall time, or this process's CPU time with ``--cpu`` (steadier on a shared machine;
+    SUMO runs inside the process, so it is counted)."""
+    return time.process_time() if _CLOCK["cpu"] else time.perf_counter()
+
 
 def bare_window(env, index: int, steps: int) -> float:
     """Seconds of ``steps`` bare libsumo steps from warm-up state ``index`` (start excluded)."""
@@ -51,10 +59,10 @@ def bare_window(env, index: int, steps: int) -> float:
             "--load-state", str(path)]
     libsumo.start([sumo_binary("sumo"), *args])
     try:
-        t0 = time.perf_counter()
+        t0 = _clock()
         for _ in range(steps):
             libsumo.simulationStep()
-        return time.perf_counter() - t0
+        return _clock() - t0
     finally:
         libsumo.close()
 
@@ -68,7 +76,10 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--profile-window", action="store_true",
                     help="also print the cProfile top functions of one window")
+    ap.add_argument("--cpu", action="store_true",
+                    help="measure CPU time of this process instead of wall time")
     args = ap.parse_args()
+    _CLOCK["cpu"] = args.cpu
 
     from replication.pipeline import experiments
     from replication.profiles import get_profile
@@ -103,27 +114,27 @@ def main() -> None:
     for _ in range(args.rounds):
         for i in args.states:
             times["bare libsumo"].append(bare_window(env, i, steps))
-            t0 = time.perf_counter()
+            t0 = _clock()
             df = one_window(i)
-            times["window"].append(time.perf_counter() - t0)
+            times["window"].append(_clock() - t0)
             for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
                 df.insert(k, col, value)
             key = E.recording_key(cfg, ctrl, i, ev)
             path = tmp / f"w{i}{RECORDING_SUFFIX}"
-            t0 = time.perf_counter()
+            t0 = _clock()
             write_recording(df, path, key)
-            times["write"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            times["write"].append(_clock() - t0)
+            t0 = _clock()
             read_recording(path, key)
-            times["read"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            times["read"].append(_clock() - t0)
+            t0 = _clock()
             text = df.to_csv(index=False)
             (tmp / "w.csv").write_text(text)
-            times["csv write"].append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            times["csv write"].append(_clock() - t0)
+            t0 = _clock()
             pd.read_csv(io.StringIO((tmp / "w.csv").read_text()), keep_default_na=False,
                         na_values=[""])
-            times["csv read"].append(time.perf_counter() - t0)
+            times["csv read"].append(_clock() - t0)
     env.close()
     if args.profile_window:
         import cProfile
@@ -140,7 +151,8 @@ def main() -> None:
     med = {k: float(np.median(v)) for k, v in times.items()}
     size = (tmp / f"w{args.states[0]}{RECORDING_SUFFIX}").stat().st_size
     csv_size = (tmp / "w.csv").stat().st_size
-    print(f"# {args.profile}: controller {ctrl.name}, {steps}-step windows, states "
+    clock = "CPU" if args.cpu else "wall"
+    print(f"# {clock} time; {args.profile}: controller {ctrl.name}, {steps}-step windows, states "
           f"{args.states}, {args.rounds} rounds; {platform.node()} {os.cpu_count()} cores; "
           f"load {os.getloadavg()}")
     print("| part | s per window (median) | share of window + write + read |")

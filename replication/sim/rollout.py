@@ -364,28 +364,55 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
     if remove_platoon:
         env.remove_platoon()
     cols = state_columns(env.config.scenario.n_cells)
-    rows: list[dict[str, Any]] = [{"step": 0, "time": info["time"], "in_episode": False,
-                                   **dict(zip(cols, obs.tolist(), strict=True)),
-                                   **env.network_measures()}]
+    n_rows = window_steps + 1
+    # column by column (the values of one row per step as a dict would give, and the same
+    # dtypes: the float32 observations exactly as float64, NaN outside the episode)
+    states = np.empty((n_rows, len(cols)), dtype=np.float32)
+    states[0] = obs
+    per_step = {name: np.full(n_rows, np.nan) for name in
+                ("action", "accel", "speed_cmd", "reward", *REWARD_KEYS, "fuel")}
+    flags = {"terminated": np.full(n_rows, np.nan, dtype=object),
+             "truncated": np.full(n_rows, np.nan, dtype=object)}
+    in_episode = np.zeros(n_rows, dtype=bool)
+    times = [info["time"]]
+    net: dict[str, list] = {key: [] for key in NETWORK_KEYS}
+
+    def measure() -> None:
+        for key, value in env.network_measures().items():
+            net[key].append(value)
+
+    measure()
     running = not remove_platoon
-    for k in range(1, window_steps + 1):
+    dt = env.config.scenario.dt
+    for k in range(1, n_rows):
         if running:
             action = 0 if policy is None else int(policy(obs))
             obs, r, term, trunc, info = env.step(action)
-            row: dict[str, Any] = {"in_episode": True,
-                                   **_step_row(k, obs, action, r, term, trunc, info, cols)}
+            in_episode[k] = True
+            per_step["action"][k], per_step["reward"][k] = action, r
+            for name in ("accel", "speed_cmd", *REWARD_KEYS, "fuel"):
+                per_step[name][k] = info[name]
+            flags["terminated"][k], flags["truncated"][k] = term, trunc
+            times.append(info["time"])
             running = not (term or trunc)
             if trunc and not term:
                 env.release_platoon()
         else:
             obs = env.advance()
-            row = {"step": k, "time": rows[-1]["time"] + env.config.scenario.dt,
-                   "in_episode": False, **dict(zip(cols, obs.tolist(), strict=True))}
-        row.update(env.network_measures())
-        rows.append(row)
+            times.append(times[-1] + dt)
+        states[k] = obs
+        measure()
+    data: dict[str, Any] = {"step": np.arange(n_rows), "time": np.asarray(times, dtype=float),
+                            "in_episode": in_episode}
+    full = states.astype(np.float64)
+    data.update({c: full[:, j] for j, c in enumerate(cols)})
+    data.update(per_step)
+    for name, values in flags.items():  # no episode: no flag at all, a float NaN column
+        data[name] = values if in_episode.any() else np.full(n_rows, np.nan)
+    data.update({key: np.asarray(values) for key, values in net.items()})
     columns = ["step", "time", "in_episode", *cols, "action", "accel", "speed_cmd", "reward",
                *REWARD_KEYS, "fuel", "terminated", "truncated", *NETWORK_KEYS]
-    return pd.DataFrame(rows).reindex(columns=columns)
+    return pd.DataFrame({c: data[c] for c in columns}, columns=columns)
 
 
 def episode_rows(window: pd.DataFrame) -> pd.DataFrame:

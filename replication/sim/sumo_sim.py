@@ -83,6 +83,21 @@ def _libsumo():  # imported lazily so that nothing loads SUMO at import time
     return libsumo
 
 
+def _raw(ls, raw: str, domain: str, name: str):
+    """libsumo's compiled function ``raw`` (no Python wrapper), else ``ls.<domain>.<name>``."""
+    return getattr(getattr(ls, "_libsumo", None), raw, None) or getattr(getattr(ls, domain), name)
+
+
+_GETTERS = {"edge_fuel": ("edge_getFuelConsumption", "edge", "getFuelConsumption"),
+            "count": ("vehicle_getIDCount", "vehicle", "getIDCount"),
+            "veh_fuel": ("vehicle_getFuelConsumption", "vehicle", "getFuelConsumption"),
+            "arrived": ("simulation_getArrivedIDList", "simulation", "getArrivedIDList"),
+            "edge_n": ("edge_getLastStepVehicleNumber", "edge", "getLastStepVehicleNumber"),
+            "road": ("vehicle_getRoadID", "vehicle", "getRoadID"),
+            "pending": ("simulation_getPendingVehicles", "simulation", "getPendingVehicles")}
+"""The getters of :meth:`Simulation.network_measures`: (compiled name, domain, name)."""
+
+
 class Simulation:
     """One SUMO simulation of a generated scenario, driven through libsumo.
 
@@ -99,6 +114,8 @@ class Simulation:
         self.platoon_arrived = False
         self.platoon_departed = False
         self._speed_mode_set = False
+        self._arrived: tuple[str, ...] | None = None
+        self._getters: dict | None = None
 
     # -- lifecycle ------------------------------------------------------------------------
     def start(self, seed: int | None = None, state: Path | None = None) -> None:
@@ -144,6 +161,7 @@ class Simulation:
         self.running = True
         self.platoon_arrived = False
         self._speed_mode_set = False
+        self._arrived = None
         ids = set(ls.vehicle.getIDList()) if state is not None else set()
         self.platoon_departed = PLATOON_ID in ids
         if self not in _ACTIVE:
@@ -180,17 +198,19 @@ class Simulation:
         """Advance one step of ``dt``."""
         ls = _libsumo()
         self._call(ls.simulationStep)
+        self._arrived = None
         if not self.platoon_departed:
             departed = ls.simulation.getDepartedIDList()
             if departed and PLATOON_ID in departed:
                 self.platoon_departed = True
         if self.platoon_departed and not self.platoon_arrived:
-            if PLATOON_ID in ls.simulation.getArrivedIDList():
+            self._arrived = ls.simulation.getArrivedIDList()
+            if PLATOON_ID in self._arrived:
                 self.platoon_arrived = True
 
     def time(self) -> float:
         """Current simulation time, s."""
-        return float(_libsumo().simulation.getTime())
+        return float(_raw(_libsumo(), "simulation_getTime", "simulation", "getTime")())
 
     # -- platoon --------------------------------------------------------------------------
     def set_platoon_speed(self, v: float) -> None:
@@ -267,26 +287,32 @@ class Simulation:
 
     # -- the whole road (issue 10) -----------------------------------------------------------
     def network_measures(self) -> NetworkMeasures:
-        """Counts and fuel of the whole road in the last step (a few edge-level getters)."""
+        """Counts and fuel of the whole road in the last step (a few edge-level getters,
+        called through libsumo's compiled functions)."""
         ls = _libsumo()
+        g = self._getters
+        if g is None:
+            g = self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
         try:
-            edges = [e for e, _ in self._edge_offsets(True)]
-            fuel = sum(ls.edge.getFuelConsumption(e) for e in edges) * self.cfg.dt
-            n_all = ls.vehicle.getIDCount()
+            fuel = 0  # the same order of additions as sum() over the edges
+            for e, _ in self._edge_offsets(True):
+                fuel = fuel + g["edge_fuel"](e)
+            fuel = fuel * self.cfg.dt
+            n_all = g["count"]()
             on_road = self.platoon_departed and not self.platoon_arrived
-            fuel_p = ls.vehicle.getFuelConsumption(PLATOON_ID) * self.cfg.dt if on_road else 0.0
-            arrived = ls.simulation.getArrivedIDList()
-            n_drop = ls.edge.getLastStepVehicleNumber("e_drop")
-            if on_road and ls.vehicle.getRoadID(PLATOON_ID) == "e_drop":
+            fuel_p = g["veh_fuel"](PLATOON_ID) * self.cfg.dt if on_road else 0.0
+            arrived = self._arrived if self._arrived is not None else g["arrived"]()
+            n_drop = g["edge_n"]("e_drop")
+            if on_road and g["road"](PLATOON_ID) == "e_drop":
                 n_drop -= 1
-            pending = len(ls.simulation.getPendingVehicles())
+            pending = len(g["pending"]())
         except Exception as exc:
             self.close()
             raise SumoError(str(exc)) from exc
         return NetworkMeasures(
             n_hdv=int(n_all - (1 if on_road else 0)), n_pending=int(pending),
             fuel_hdv=float(fuel - fuel_p), fuel_platoon=float(fuel_p),
-            arrived_hdv=int(sum(1 for v in arrived if v != PLATOON_ID)), n_hdv_drop=int(n_drop))
+            arrived_hdv=len(arrived) - (PLATOON_ID in arrived), n_hdv_drop=int(n_drop))
 
     def remove_platoon(self) -> None:
         """Take the platoon off the road now (the "no platoon" reference of the evaluation);

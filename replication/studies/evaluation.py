@@ -50,7 +50,7 @@ __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_p
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
            "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
            "RANDOM", "BASELINE", "Aggregates", "episode_steps", "record_windows", "load_window",
-           "default_workers", "recording_path", "recording_key"]
+           "default_workers", "recording_path", "recording_key", "full_traces", "UNREAD_COLUMNS"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -187,13 +187,26 @@ def recording_path(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfi
     return _folder(cfg, root) / f"{ctrl.stem}-w{ev.window:g}-ep{episode}{RECORDING_SUFFIX}"
 
 
+UNREAD_COLUMNS = ("action", "speed_cmd")
+"""Per-step columns of :func:`replication.sim.rollout.window_rollout` that no table, figure or
+test reads from a window recording: left out unless :func:`full_traces`."""
+
+
+def full_traces() -> bool:
+    """Whether window recordings keep every per-step column (``REPLICATION_FULL_TRACES=1``);
+    by default :data:`UNREAD_COLUMNS` are left out. The choice is part of the recording's
+    key, so switching it simulates the windows again."""
+    return os.environ.get("REPLICATION_FULL_TRACES", "") not in ("", "0")
+
+
 def recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig
                   ) -> dict[str, Any]:
     """What a window recording is of (checked on every read): the environment's config hash,
-    the controller, the state and the window."""
+    the controller, the state, the window and whether it holds the full trace."""
     env = dataclasses.replace(cfg, platoon_control="agent")
     return {"env": config_hash(env), "stem": ctrl.stem, "kind": ctrl.kind,
-            "controller": ctrl.name, "episode": int(episode), "window": float(ev.window)}
+            "controller": ctrl.name, "episode": int(episode), "window": float(ev.window),
+            "full": full_traces()}
 
 
 def _check_episodes(cfg: EnvConfig, episodes: Sequence[int]) -> None:
@@ -227,6 +240,8 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
     def record(env: PlatoonEnv, i: int) -> pd.DataFrame:
         df = window_rollout(env, make_policy(ctrl, cfg, ev, i, _LOADED), steps, i, seed=i,
                             remove_platoon=ctrl.kind == "removed")
+        if not full_traces():
+            df = df.drop(columns=list(UNREAD_COLUMNS))
         for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
             df.insert(k, col, value)
         return df
@@ -267,14 +282,14 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _in_data(data: str | None) -> None:
-    """A worker uses the data folder of the task's caller (it may have changed since the
-    worker started: :func:`replication.sim.scenario.data_root`)."""
+def _in_data(data: tuple[str, str] | None) -> None:
+    """A worker uses the data folder and trace option of the task's caller (they may have
+    changed since the worker started: :func:`replication.sim.scenario.data_root`)."""
     if data is not None:
-        os.environ["REPLICATION_DATA"] = data
+        os.environ["REPLICATION_DATA"], os.environ["REPLICATION_FULL_TRACES"] = data
 
 
-def _warm_task(cfg: EnvConfig, i: int, data: str | None) -> None:
+def _warm_task(cfg: EnvConfig, i: int, data: tuple[str, str] | None) -> None:
     """Worker: make warm-up state ``i`` of ``cfg``'s scenario (if missing)."""
     from replication.sim.env import PlatoonEnv
 
@@ -283,7 +298,7 @@ def _warm_task(cfg: EnvConfig, i: int, data: str | None) -> None:
 
 
 def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
-                 root: str | None, data: str | None) -> None:
+                 root: str | None, data: tuple[str, str] | None) -> None:
     """Worker: record one window, keeping the process's SUMO open between tasks."""
     _in_data(data)
     record_controller(cfg, ctrl, [i], ev, Path(root) if root is not None else None,
@@ -299,6 +314,8 @@ def _worker_init() -> None:
         pass
 
 
+_MIN_PARALLEL = 4
+"""Fewer windows than this are recorded in this process unless ``workers`` is given."""
 _POOL: dict[int, Any] = {}
 _ATEXIT: list[bool] = []
 
@@ -356,6 +373,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     if not todo:
         return 0
     n = max(1, min(workers if workers is not None else default_workers(), len(todo)))
+    if workers is None and len(todo) < _MIN_PARALLEL:
+        n = 1  # starting the workers would cost more than it saves
     if n == 1:
         for k, (cfg, c, i) in enumerate(todo, 1):
             record_controller(cfg, c, [i], ev, root)
@@ -367,7 +386,7 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     for cfg, _, i in todo:
         warm.setdefault((config_hash(cfg.scenario), i), (cfg, i))
     root_s = str(root) if root is not None else None
-    data = str(data_dir().resolve())
+    data = (str(data_dir().resolve()), "1" if full_traces() else "")
     pool = _pool(n)
     for f in as_completed([pool.submit(_warm_task, cfg, i, data) for cfg, i in warm.values()]):
         f.result()
