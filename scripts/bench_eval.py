@@ -67,6 +67,37 @@ def bare_window(env, index: int, steps: int) -> float:
         libsumo.close()
 
 
+def reproduce_windows(profile: str) -> tuple[int, int]:
+    """(windows, warm-up states) that ``reproduce --profile <profile>`` simulates on a fresh
+    clone in notebooks 04 and 05 (held-out evaluation, demand sweep, training states, the
+    studies' standing evaluation; notebook 02's policy episodes are among 04's)."""
+    from replication.config import EnvConfig, EvalConfig
+    from replication.pipeline import ablations, experiments
+    from replication.profiles import get_profile
+    from replication.studies import evaluation as E
+
+    p = get_profile(profile)
+    ev = p.evaluation
+    runs = experiments.trained_runs(p)
+    ctrls = experiments.evaluation_controllers(p, runs)
+    base = experiments.evaluation_env_config(p)
+    tasks = [(base, c, i, ev) for c in ctrls for i in range(p.eval_states)]
+    for q in ev.sweep_inflows:
+        cfg = base if q == base.scenario.inflow else EnvConfig.from_kwargs(base=base, inflow=q)
+        cfg = experiments._eval_states_config(cfg, ev.sweep_states)
+        tasks += [(cfg, c, i, ev) for c in ctrls for i in range(ev.sweep_states)]
+    train = experiments._eval_states_config(experiments.env_config(p), len(p.eval_episodes))
+    tasks += [(train, c, i, ev) for c in ctrls for i in p.eval_episodes]
+    if profile == "paper":
+        for name in ablations.STUDIES:
+            study = ablations.get_study(name)
+            tasks += [(env, c, i, EvalConfig()) for _, env, c in ablations._study_tasks(study)
+                      for i in p.eval_episodes]
+    windows = {str(E.recording_path(cfg, c, i, e)) for cfg, c, i, e in tasks}
+    warm = {(experiments.config_hash(cfg.scenario), i) for cfg, _, i, _ in tasks}
+    return len(windows), len(warm)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--profile", default="paper")
@@ -78,6 +109,9 @@ def main() -> None:
                     help="also print the cProfile top functions of one window")
     ap.add_argument("--cpu", action="store_true",
                     help="measure CPU time of this process instead of wall time")
+    ap.add_argument("--count", action="store_true",
+                    help="also count the windows of `reproduce --profile <profile>` and print "
+                         "the floor: windows x bare libsumo / cores")
     args = ap.parse_args()
     _CLOCK["cpu"] = args.cpu
 
@@ -167,6 +201,13 @@ def main() -> None:
     for name, t in rows:
         print(f"| {name} | {t:.3f} | {100 * t / total:.0f} % |")
     print(f"| window + write + read | {total:.3f} | 100 % |")
+    if args.count:
+        n, warm = reproduce_windows(args.profile)
+        cores = E.default_workers()
+        print(f"\n{n} windows and {warm} warm-up states in `reproduce --profile "
+              f"{args.profile}` (notebooks 04-05); floor (SUMO's own stepping of every window "
+              f"/ {cores} cores): {n * med['bare libsumo'] / cores / 60:.1f} min; at this "
+              f"window's cost: {n * total / cores / 60:.1f} min of windows")
 
 
 if __name__ == "__main__":

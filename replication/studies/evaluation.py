@@ -35,6 +35,7 @@ from replication.core.state import StateLayout
 from replication.io import atomic_write_text
 from replication.sim.rollout import (
     RECORDING_SUFFIX,
+    RecordingError,
     episode_rows,
     read_recording,
     record_missing,
@@ -259,8 +260,12 @@ def load_window(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig,
     """The verified recording of one window (simulated now if missing or damaged)."""
     path = recording_path(cfg, ctrl, episode, ev, root)
     key = recording_key(cfg, ctrl, episode, ev)
-    if not recording_ok(path, key):
-        record_controller(cfg, ctrl, [episode], ev, root)
+    if path.is_file():
+        try:
+            return read_recording(path, key)
+        except RecordingError:
+            pass  # damaged: simulated again below
+    record_controller(cfg, ctrl, [episode], ev, root)
     return read_recording(path, key)
 
 
