@@ -311,6 +311,11 @@ def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
 
 
 def _worker_init() -> None:
+    """A worker leaves Ctrl-C to its parent (which stops the pool; a window being recorded
+    is finished or not written at all) and runs torch on one thread."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         import torch
 
