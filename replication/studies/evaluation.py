@@ -398,6 +398,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     root_s = str(root) if root is not None else None
     data = (str(data_dir().resolve()), "1" if full_traces() else "")
     pool = _pool(n)
+    print(f"{label}: {len(todo)} windows to simulate over {n} processes (first the warm-up "
+          f"states they need)", file=sys.stderr, flush=True)
     for f in as_completed([pool.submit(_warm_task, cfg, i, data) for cfg, i in warm.values()]):
         f.result()
     futures = [pool.submit(_window_task, cfg, c, i, ev, root_s, data) for cfg, c, i in todo]
