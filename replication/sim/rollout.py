@@ -228,14 +228,28 @@ def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFram
     return pd.DataFrame(data, columns=columns)
 
 
+_VERIFIED: set[tuple[str, int, int, int, str]] = set()
+
+
+def _version(path: Path, key: dict[str, Any] | None) -> tuple[str, int, int, int, str]:
+    st = path.stat()
+    return (str(path), st.st_ino, st.st_mtime_ns, st.st_size, json.dumps(key, sort_keys=True))
+
+
 def recording_ok(path: Path, key: dict[str, Any] | None = None) -> bool:
-    """Whether ``path`` is a usable recording of ``key`` (:func:`read_recording`)."""
-    if not Path(path).is_file():
+    """Whether ``path`` is a usable recording of ``key`` (:func:`read_recording`); checked in
+    full once per process and file version (path, inode, modification time, size)."""
+    path = Path(path)
+    if not path.is_file():
         return False
+    version = _version(path, key)
+    if version in _VERIFIED:
+        return True
     try:
         read_recording(path, key)
     except RecordingError:
         return False
+    _VERIFIED.add(version)
     return True
 
 
