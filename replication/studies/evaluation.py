@@ -312,16 +312,11 @@ def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
 
 def _worker_init() -> None:
     """A worker leaves Ctrl-C to its parent (which stops the pool; a window being recorded
-    is finished or not written at all) and runs torch on one thread."""
+    is finished or not written at all). Torch runs on one thread: the policy loader sets it
+    (:func:`replication.agents.dqn.load_greedy_policy`)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
 
 
 _MIN_PARALLEL = 4
