@@ -372,9 +372,11 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
 
     for cfg, _, i in tasks:
         _check_episodes(cfg, [i])
-    todo = [(cfg, c, i) for cfg, c, i in tasks
-            if not recording_ok(recording_path(cfg, c, i, ev, root),
-                                recording_key(cfg, c, i, ev))]
+    unique: dict[Path, tuple[EnvConfig, Controller, int]] = {}
+    for cfg, c, i in tasks:  # a run in two studies is one window
+        unique.setdefault(recording_path(cfg, c, i, ev, root), (cfg, c, i))
+    todo = [(cfg, c, i) for path, (cfg, c, i) in unique.items()
+            if not recording_ok(path, recording_key(cfg, c, i, ev))]
     if not todo:
         return 0
     n = max(1, min(workers if workers is not None else default_workers(), len(todo)))
