@@ -18,3 +18,14 @@ def _register() -> None:
 
 
 _register()
+
+__all__ = ["evaluate_controller"]
+
+
+def __getattr__(name: str):
+    """``replication.evaluate_controller`` (docs/benchmark.md), imported on first use only."""
+    if name == "evaluate_controller":
+        from replication.pipeline.benchmark import evaluate_controller
+
+        return evaluate_controller
+    raise AttributeError(f"module 'replication' has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""Command line: ``python -m replication {scenario,baseline,train,reproduce,study} ...``.
+"""Command line: ``python -m replication {scenario,baseline,train,reproduce,study,evaluate} ...``.
 
 Every subcommand has its own --help (python -m replication reproduce --help)."""
 
@@ -182,6 +182,21 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from replication.pipeline.benchmark import controllers_dir, evaluate_controller, write_result
+    from replication.profiles import get_profile
+
+    sets = _parse_sets(args.set)
+    result = evaluate_controller(args.policy, profile=args.profile, states=args.states,
+                                 name=args.name, sets=sets, reuse=args.reuse,
+                                 workers=args.workers)
+    print(result.table())
+    folder = write_result(result, controllers_dir(get_profile(args.profile, sets or None))
+                          / result.name)
+    print(f"tables: {folder}")
+    return 0
+
+
 def _check_study_runs(ablations: Any, study: Any, only: list[str] | None) -> None:
     """Every finished run of the study against its manifest, and no run locked by another
     process, before anything trains (each a one-line user error)."""
@@ -227,6 +242,8 @@ _EXAMPLES = """examples:
   python -m replication reproduce --profile short --set inflow=3300 --agent planning_steps=10
   python -m replication study planning_steps --dry-run
   python -m replication train --algo dyna --seed 0 --steps 20000
+  python -m replication evaluate --policy mypkg.ctrl:policy --profile paper   # your controller
+  python -m replication evaluate --policy ppo.zip --profile quick --states 2   # an SB3 model
 
 --set takes any field of ScenarioConfig, EnvConfig, RewardConfig or EvalConfig (and eval_states),
 --agent any field of AgentConfig: each is documented, with its allowed range, in
@@ -273,11 +290,12 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's to fix: reported in one line, exit status 2."""
     from replication.io import ArtifactError
     from replication.sim.simslot import SimulationInUseError
+    from replication.studies.evaluation import PolicyError
     from replication.training.runfolder import RunFolderError
     from replication.training.train import ConfigMismatchError, TrainingDiverged
 
     return (ConfigError, ConfigMismatchError, ArtifactError, RunFolderError,
-            SimulationInUseError, TrainingDiverged)
+            SimulationInUseError, TrainingDiverged, PolicyError)
 
 
 _SETS = "override any scenario/env/reward field, e.g. --set inflow=3000 (repeatable)"
@@ -295,6 +313,7 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_reproduce(sub)
     _add_study(sub)
+    _add_evaluate(sub)
     return parser
 
 
@@ -373,6 +392,26 @@ def _add_study(sub: Any) -> None:
                    help="then drive every finished policy on the evaluation episodes "
                         "(standing share past 700 m: standing.csv)")
     p.set_defaults(fn=_cmd_study)
+
+
+def _add_evaluate(sub: Any) -> None:
+    p = sub.add_parser("evaluate", help="evaluate your controller against Krauss and the "
+                                        "references on the profile's held-out states",
+                       epilog="contracts (observation, actions, protocol): docs/benchmark.md")
+    p.add_argument("--policy", required=True,
+                   help="package.module:name (a callable obs -> action, or an SB3 model), a "
+                        "Stable-Baselines3 .zip, a policy.pt or one of our run folders")
+    p.add_argument("--profile", choices=("quick", "short", "paper"), default="paper",
+                   help="whose held-out states and references")
+    p.add_argument("--states", type=_count, default=None,
+                   help="held-out states 0..N-1, N >= 2 (default: the profile's eval_states)")
+    p.add_argument("--name", default=None, help="the controller's name (default: from --policy)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=_SETS)
+    p.add_argument("--reuse", action="store_true",
+                   help="reuse the windows recorded under this name (default: simulated again)")
+    p.add_argument("--workers", type=_count, default=None,
+                   help="processes for the references' missing windows (default: every core)")
+    p.set_defaults(fn=_cmd_evaluate)
 
 
 def main(argv: list[str] | None = None) -> int:

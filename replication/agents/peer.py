@@ -40,7 +40,7 @@ import torch
 from replication.agents.dqn import Normalize, make_q_network, save_state
 from replication.config import AgentConfig
 
-__all__ = ["NormalizedObservation", "make_sb3_dqn", "export_policy"]
+__all__ = ["NormalizedObservation", "make_sb3_dqn", "export_policy", "load_sb3_model"]
 
 
 class NormalizedObservation(gym.ObservationWrapper):
@@ -114,3 +114,35 @@ def export_policy(model: Any, obs_low: np.ndarray, obs_high: np.ndarray, cfg: Ag
     save_state({"obs_dim": obs_low.size, "n_actions": n_actions, "hidden": list(cfg.hidden),
                 "obs_low": obs_low.tolist(), "obs_high": obs_high.tolist(),
                 "q_net": net.state_dict()}, path)
+
+
+_SB3_ALGOS = ("PPO", "DQN", "A2C", "SAC", "TD3", "DDPG")
+"""Stable-Baselines3 algorithms :func:`load_sb3_model` recognises in a saved model."""
+
+
+def load_sb3_model(path: str | Path) -> Any:
+    """A model saved by Stable-Baselines3 (``model.save("ppo.zip")``), loaded on the CPU with
+    the algorithm named in the file (its policy class's module, ``stable_baselines3.ppo...``).
+
+    Raises:
+        ValueError: the file is no SB3 model of a known algorithm (names the file).
+    """
+    import json
+    import zipfile
+
+    import stable_baselines3
+
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+        module = str(data["policy_class"]["__module__"])
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path} is not a model saved by Stable-Baselines3 "
+                         f"({type(exc).__name__}: {exc})") from exc
+    parts = module.split(".")
+    algo = parts[1].upper() if len(parts) > 1 and parts[0] == "stable_baselines3" else ""
+    if algo not in _SB3_ALGOS:
+        raise ValueError(f"{path}: unknown Stable-Baselines3 algorithm (policy class of "
+                         f"{module}); known: {', '.join(_SB3_ALGOS)}")
+    return getattr(stable_baselines3, algo).load(path, device="cpu")

@@ -22,7 +22,7 @@ import json
 import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,8 @@ __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_p
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
            "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
            "RANDOM", "BASELINE", "Aggregates", "episode_steps", "record_windows", "load_window",
-           "default_workers", "recording_path", "recording_key", "full_traces", "UNREAD_COLUMNS"]
+           "default_workers", "recording_path", "recording_key", "full_traces", "UNREAD_COLUMNS",
+           "PolicyError", "checked_policy"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -83,6 +84,10 @@ class Controller:
         seed: the training seed of a trained policy, else -1.
         run_dir: the trained run's folder relative to the data folder (``runs/dqn-seed0-<hash>``:
             the same in every clone), else empty; :attr:`run_path` is where it is.
+        policy: an arbitrary ``obs -> action`` callable that drives it (a controller
+            evaluated with :func:`replication.pipeline.benchmark.evaluate_controller`); it is
+            recorded in the calling process, each action checked (:func:`checked_policy`).
+            Not part of the identity, the equality or the recordings' key.
     """
 
     name: str
@@ -92,6 +97,7 @@ class Controller:
     algo: str = ""
     seed: int = -1
     run_dir: str = ""
+    policy: Policy | None = field(default=None, compare=False, repr=False)
 
     @property
     def run_path(self) -> Path:
@@ -159,6 +165,8 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
     platoon). ``loaded`` caches trained policies between episodes."""
     if ctrl.kind != "policy":
         return None
+    if ctrl.policy is not None:
+        return checked_policy(ctrl.policy, ctrl.name, episode, cfg.n_actions)
     if ctrl.name == RANDOM:
         return random_policy(cfg.n_actions, 7919 + episode)  # each episode on its own
     if ctrl.name == "max_accel":
@@ -174,6 +182,56 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
     if key not in cache:
         cache[key] = load_policy(ctrl.run_path)
     return cache[key]
+
+
+class PolicyError(ValueError):
+    """A controller's policy raised, or returned something that is not an action."""
+
+
+def checked_policy(policy: Policy, name: str, episode: int, n_actions: int) -> Policy:
+    """``policy`` with every action checked: an integer in ``[0, n_actions)`` (a Python or
+    numpy integer, or an array or float holding exactly one such value).
+
+    Raises:
+        PolicyError: naming the controller, the held-out state and the step, if the policy
+            raises or returns NaN, a non-integer, several values or an action out of range
+            (docs/benchmark.md, "Actions").
+    """
+    step = [0]
+
+    def where() -> str:
+        return f"controller {name!r} on held-out state {episode}, step {step[0]}"
+
+    def run(obs: np.ndarray) -> int:
+        step[0] += 1
+        try:
+            out = policy(obs)
+        except Exception as exc:
+            raise PolicyError(f"{where()}: the policy raised {type(exc).__name__}: {exc}"
+                              ) from exc
+        return _as_action(out, n_actions, where)
+
+    return run
+
+
+def _as_action(out: Any, n_actions: int, where: Callable[[], str]) -> int:
+    allowed = f"an integer in [0, {n_actions - 1}] (docs/benchmark.md)"
+    try:
+        arr = np.asarray(out)
+    except Exception:  # noqa: BLE001 - anything that is no number
+        arr = np.asarray(None, dtype=object)
+    if arr.size != 1 or arr.dtype.kind not in "iuf":
+        raise PolicyError(f"{where()}: the policy returned {out!r}, not {allowed}")
+    value = arr.reshape(()).item()
+    if isinstance(value, float):
+        if not np.isfinite(value):
+            raise PolicyError(f"{where()}: the policy returned {value}, not {allowed}")
+        if value != int(value):
+            raise PolicyError(f"{where()}: the policy returned {value!r}, not {allowed}")
+    action = int(value)
+    if not 0 <= action < n_actions:
+        raise PolicyError(f"{where()}: the policy returned action {action}, not {allowed}")
+    return action
 
 
 def _folder(cfg: EnvConfig, root: Path | None) -> Path:

@@ -1,0 +1,280 @@
+"""Evaluate any controller on a profile's paired held-out states, in one call (issue 22).
+
+``evaluate_controller(policy, profile="paper", states=64)`` drives the platoon with
+``policy`` from the same held-out warm-up states as every controller of the project's own
+evaluation (notebook 04, :func:`replication.pipeline.experiments.evaluate_profile`), records
+each window, and returns the per-episode table and the summary with the paired intervals
+against Krauss, beside the references. The contracts (observation, actions, protocol,
+measures) are written in docs/benchmark.md; this module fills every one of them in: the
+held-out seed offset, the window, the identity columns and the ``inflow`` column.
+
+The references' recordings are reused when they exist (the project's evaluation made them)
+and recorded when missing; a run folder of this project reuses its own recordings too. A
+callable is driven in this process and its windows are simulated on every call (the project
+cannot tell whether the callable changed), unless ``reuse=True``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replication.config import ConfigError
+from replication.io import atomic_to_csv, atomic_write_json
+from replication.profiles import Profile, get_profile
+
+__all__ = ["evaluate_controller", "BenchmarkResult", "as_controller", "controllers_dir",
+           "SUMMARY_COLUMNS", "write_result"]
+
+SUMMARY_COLUMNS = (
+    "method", "n", "fuel_mean", "reward_mean", "timed_out_mean", "stand_three_mean",
+    "stand_two_mean", "tts_vehh_mean", "discharged_mean", "fuel_all_L_mean", "kv_window_L_mean",
+    "fuel_reduction_of_means_pct", "fuel_reduction_of_means_pct_ci_low",
+    "fuel_reduction_of_means_pct_ci_high", "tts_vehh_reduction_pct",
+    "tts_vehh_reduction_pct_ci_low", "tts_vehh_reduction_pct_ci_high", "discharged_diff",
+    "discharged_diff_ci_low", "discharged_diff_ci_high")
+"""The columns :func:`BenchmarkResult.table` prints (every column is in ``summary``)."""
+
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+@dataclass
+class BenchmarkResult:
+    """What :func:`evaluate_controller` returns.
+
+    Attributes:
+        name: the controller's name (its ``controller`` and ``method`` columns).
+        profile: the profile's key (``paper``, ``quick``, ``quick-<hash>`` with overrides).
+        states: held-out states evaluated (``0 .. states - 1``).
+        episodes: one row per controller and state (every measure of
+            :func:`replication.studies.evaluation.episode_metrics`, ``inflow``, and the
+            paired Krauss columns of :func:`replication.studies.evaluation.fuel_reduction`).
+        summary: one row per method (:func:`replication.studies.evaluation.summarise`:
+            means, spreads and the paired bootstrap intervals against Krauss).
+    """
+
+    name: str
+    profile: str
+    states: int
+    episodes: pd.DataFrame
+    summary: pd.DataFrame
+
+    def table(self) -> str:
+        """The summary's main columns as text (what ``python -m replication evaluate``
+        prints)."""
+        cols = [c for c in SUMMARY_COLUMNS if c in self.summary]
+        return self.summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}")
+
+
+def _check_name(name: str, reserved: set[str]) -> str:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ConfigError(f"name must be 1-64 characters of letters, digits, '_', '.', '-' "
+                          f"(starting with a letter or digit), got {name!r}")
+    if name in reserved:
+        raise ConfigError(f"name {name!r} is taken by a reference controller "
+                          f"({', '.join(sorted(reserved))}); choose another --name")
+    return name
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+
+
+def _import(spec: str) -> Any:
+    """``package.module:attribute`` -> the attribute."""
+    module, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"--policy {spec}: cannot import module {module!r} ({exc}); give "
+                          f"package.module:name importable from here (PYTHONPATH)") from exc
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"--policy {spec}: module {module!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _sb3_policy(model: Any) -> Callable[[np.ndarray], Any]:
+    """An SB3 model (anything with ``predict``) as ``obs -> action`` (deterministic)."""
+    return lambda obs: model.predict(obs, deterministic=True)[0]
+
+
+def as_controller(policy: Any, name: str | None = None, reserved: set[str] | None = None):
+    """The :class:`replication.studies.evaluation.Controller` of ``policy``.
+
+    Args:
+        policy: a callable ``obs -> action``; an object with ``predict`` (a Stable-Baselines3
+            model); a path (``str`` or ``Path``) to one of this project's run folders
+            (``data/runs/dqn-seed0-<hash>``), to a policy file (``policy.pt``) or to a saved
+            SB3 model (``.zip``); or ``"package.module:name"`` naming one of these.
+        name: the controller's name (default: the run's ``dqn-seed0`` style name, the file's
+            stem or the callable's ``__name__``).
+        reserved: names that may not be used (the references').
+
+    Raises:
+        ConfigError: a name, path or import that cannot be used (one line, naming it).
+    """
+    from replication.studies.evaluation import Controller
+
+    reserved = reserved or set()
+    if isinstance(policy, str) and ":" in policy and not Path(policy).exists():
+        spec = policy
+        policy = _import(spec)
+        name = name or spec.rpartition(":")[2].replace(".", "_")
+    if isinstance(policy, (str, Path)):
+        return _path_controller(Path(policy), name, reserved)
+    if hasattr(policy, "predict"):
+        fn, default = _sb3_policy(policy), type(policy).__name__.lower()
+    elif callable(policy):
+        fn, default = policy, getattr(policy, "__name__", "policy")
+    else:
+        raise ConfigError(f"policy must be a callable obs -> action, an SB3 model, a path or "
+                          f"package.module:name, got {type(policy).__name__}")
+    name = _check_name(name or ("policy" if default == "<lambda>" else default), reserved)
+    return Controller(name=name, method=name, kind="policy", stem=f"ctrl-{name}", policy=fn)
+
+
+def _path_controller(path: Path, name: str | None, reserved: set[str]):
+    from replication.sim.scenario import data_dir
+    from replication.studies.evaluation import Controller, trained_controllers
+
+    if not path.exists():
+        raise ConfigError(f"policy {path} does not exist (a run folder, a policy.pt or an "
+                          f"SB3 .zip)")
+    if path.is_dir():
+        if not (path / "config.json").is_file() or not (path / "policy.pt").is_file():
+            raise ConfigError(f"policy {path} is not a finished run folder (config.json and "
+                              f"policy.pt)")
+        spec = json.loads((path / "config.json").read_text())
+        own = f"{spec['algo']}-seed{int(spec['seed'])}"
+        ctrl = trained_controllers({own: path})[0]
+        if name is None or name == own:  # the project's own controller: its own recordings
+            _check_name(own, reserved)
+            return ctrl
+        _check_name(name, reserved)
+        return dataclasses.replace(ctrl, name=name, method=name,
+                                   stem=f"ctrl-{name}-{path.name}")
+    if path.suffix == ".zip":
+        from replication.agents.peer import load_sb3_model
+
+        try:
+            model = load_sb3_model(path)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
+        fn = _sb3_policy(model)
+    elif path.suffix == ".pt":
+        from replication.agents.dqn import load_greedy_policy
+
+        fn = load_greedy_policy(path)
+    else:
+        raise ConfigError(f"policy {path}: a file must be an SB3 model (.zip) or a policy "
+                          f"(.pt)")
+    name = _check_name(name or path.stem, reserved)
+    root = data_dir().resolve()
+    full = path.resolve()
+    rel = str(full.relative_to(root) if full.is_relative_to(root) else full)
+    return Controller(name=name, method=name, kind="policy",
+                      stem=f"ctrl-{name}-{_digest(path)}", run_dir=rel, policy=fn)
+
+
+def evaluate_controller(policy: Any, profile: Profile | str = "paper",
+                        states: int | None = None, name: str | None = None,
+                        sets: dict[str, Any] | None = None, reuse: bool = False,
+                        workers: int | None = None, write: bool = False) -> BenchmarkResult:
+    """Evaluate ``policy`` against Krauss and the references on the profile's held-out states.
+
+    The protocol, the observation's layout and units and the action table are those of
+    docs/benchmark.md: the episodes start from held-out warm-up states ``0 .. states - 1``
+    (SUMO seeds ``scenario.seed + 1000 + i``), each is recorded over the evaluation window
+    (600 s from the platoon's entry), and every controller is paired with Krauss on the
+    same state. The rows of a controller equal, to the byte, those the project's own
+    evaluation records for the same policy (``tests/test_benchmark.py``).
+
+    Args:
+        policy: what drives: see :func:`as_controller` (a callable ``obs -> action`` with
+            ``obs`` of shape (2 + 2 n,) float32 and the action an integer in
+            ``[0, n_actions)``; an SB3 model; a run folder, ``policy.pt`` or SB3 ``.zip``).
+        profile: ``paper`` (64 states), ``short`` or ``quick``.
+        states: held-out states, 2 .. 10000 (default: the profile's ``eval_states``).
+        name: the controller's name (columns ``controller`` and ``method``).
+        sets: field overrides, as ``--set`` (``{"inflow": 3300}``).
+        reuse: reuse the windows already recorded under this name for a callable (default:
+            simulated again, as the callable may have changed).
+        workers: processes for the references' missing windows (default: every core).
+        write: also write the tables to :func:`controllers_dir` (:func:`write_result`).
+
+    Returns:
+        The per-episode table and the summary (:class:`BenchmarkResult`).
+
+    Raises:
+        ConfigError: a profile, override, state count, name or policy that cannot be used.
+        replication.studies.evaluation.PolicyError: the policy raised or returned no valid
+            action (naming the controller and the state); no table is written.
+    """
+    from replication.pipeline.experiments import evaluation_env_config
+    from replication.studies.evaluation import (
+        evaluate,
+        fuel_reduction,
+        record_controller,
+        recording_path,
+        reference_controllers,
+        summarise,
+    )
+
+    p = get_profile(profile, sets or None)
+    ev = p.evaluation
+    n = p.eval_states if states is None else states
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 2 <= n <= 10_000:
+        raise ConfigError(f"states must be an integer in [2, 10000] (held-out states), "
+                          f"got {states!r}")
+    n = int(n)
+    cfg = evaluation_env_config(p)
+    if n > cfg.n_warmup_states:
+        cfg = dataclasses.replace(cfg, n_warmup_states=n)
+    ev.check_env(cfg, n)
+    refs = reference_controllers(ev)
+    ctrl = as_controller(policy, name, {r.name for r in refs})
+    episodes = list(range(n))
+    if ctrl.policy is not None:  # in this process, first: a bad policy stops everything
+        if not reuse:
+            for i in episodes:
+                recording_path(cfg, ctrl, i, ev).unlink(missing_ok=True)
+        record_controller(cfg, ctrl, episodes, ev)
+    metrics = fuel_reduction(evaluate(cfg, [*refs, ctrl], episodes, ev, workers=workers))
+    result = BenchmarkResult(name=ctrl.name, profile=p.key, states=n, episodes=metrics,
+                             summary=summarise(metrics, ev.confidence))
+    if write:
+        write_result(result, controllers_dir(p) / ctrl.name, ctrl.identity())
+    return result
+
+
+def controllers_dir(profile: Profile | str) -> Path:
+    """``data/results/<profile key>/controllers/``: where evaluated controllers' tables go."""
+    from replication.pipeline.experiments import results_dir
+
+    return results_dir(profile) / "controllers"
+
+
+def write_result(result: BenchmarkResult, folder: Path,
+                 identity: dict[str, Any] | None = None) -> Path:
+    """Write ``episodes.csv``, ``summary.csv`` and ``controller.json`` of ``result`` to
+    ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default); returns it."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_to_csv(result.episodes, folder / "episodes.csv")
+    atomic_to_csv(result.summary, folder / "summary.csv")
+    atomic_write_json(folder / "controller.json", {"name": result.name, "profile": result.profile,
+                                                   "states": result.states,
+                                                   "identity": identity or {}})
+    return folder

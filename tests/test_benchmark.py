@@ -1,0 +1,153 @@
+"""Evaluating any controller in one call or one command (issue 22), with real SUMO.
+
+The quick profile on 2 held-out states: the references' windows are recorded once per
+session (then reused), each controller tested adds 2 windows.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import replication
+from replication.__main__ import main
+from replication.config import ConfigError
+from replication.pipeline.experiments import evaluation_env_config
+from replication.profiles import get_profile
+from replication.studies.evaluation import (
+    PolicyError,
+    evaluate,
+    fuel_reduction,
+    reference_controllers,
+    speed_hold_policy,
+    trained_controllers,
+)
+
+RUN = Path(__file__).resolve().parents[1] / "data" / "runs" / "dqn-seed0-4037fbafe858"
+"""A committed run of the paper profile (its policy drives on the quick profile's road)."""
+IDENTITY = ["controller", "method", "algo", "seed", "run_dir"]
+
+
+def _project(ctrl) -> tuple:
+    """What the project's own evaluation records on the quick profile's first 2 states."""
+    p = get_profile("quick")
+    cfg = evaluation_env_config(p)
+    metrics = fuel_reduction(evaluate(cfg, [*reference_controllers(p.evaluation), ctrl],
+                                      [0, 1], p.evaluation, workers=1))
+    return metrics, cfg, p
+
+
+def _csv(df) -> str:
+    return df.reset_index(drop=True).to_csv(index=False)
+
+
+def test_a_run_folder_and_the_same_policy_as_a_callable_equal_the_projects_rows() -> None:
+    ctrl = trained_controllers({"dqn-seed0": RUN})[0]
+    ours, _, _ = _project(ctrl)
+    mine = ours[ours["controller"] == "dqn-seed0"]
+    by_path = replication.evaluate_controller(RUN, profile="quick", states=2, workers=1)
+    got = by_path.episodes
+    assert _csv(got) == _csv(ours)  # the whole table, every controller, to the byte
+    # the same policy as a plain callable: simulated again, the same measures to the byte
+    from replication.training.train import load_policy
+
+    res = replication.evaluate_controller(load_policy(RUN), profile="quick", states=2,
+                                          name="mine", workers=1)
+    row = res.episodes[res.episodes["controller"] == "mine"]
+    assert list(row["method"]) == ["mine", "mine"]
+    assert _csv(row.drop(columns=IDENTITY)) == _csv(mine.drop(columns=IDENTITY))
+    assert set(res.summary["method"]) == {"mine", *get_profile("quick").evaluation.references}
+    for col in ("fuel_reduction_of_means_pct_ci_low", "tts_vehh_reduction_pct",
+                "discharged_diff", "kv_window_L_mean", "fuel_all_L_mean", "timed_out_mean"):
+        assert col in res.summary
+
+
+def test_a_five_line_controller_equals_the_speed_hold_reference() -> None:
+    p = get_profile("quick")
+    cfg = evaluation_env_config(p)
+    hold = speed_hold_policy(cfg, p.evaluation.hold_speed)  # any obs -> action callable
+    res = replication.evaluate_controller(hold, profile="quick", states=2, name="hold",
+                                          workers=1)
+    eps = res.episodes
+    ref = eps[eps["controller"] == "speed_hold"].drop(columns=IDENTITY)
+    mine = eps[eps["controller"] == "hold"].drop(columns=IDENTITY)
+    assert _csv(mine) == _csv(ref)
+    assert (eps.loc[eps["controller"] == "hold", "inflow"] == cfg.scenario.inflow).all()
+
+
+def _nan(obs):
+    return float("nan")
+
+
+def _raises(obs):
+    raise RuntimeError("sensor failure")
+
+
+def _out_of_range(obs):
+    return 9
+
+
+def _two(obs):
+    return np.array([1, 2])
+
+
+@pytest.mark.parametrize(("policy", "why"), [
+    (_nan, "returned nan"), (_raises, "raised RuntimeError: sensor failure"),
+    (_out_of_range, r"returned action 9, not an integer in \[0, 8\]"),
+    (_two, r"returned array\(\[1, 2\]\)"), (lambda obs: 2.5, "returned 2.5")])
+def test_a_bad_policy_is_named_with_its_state_before_any_table(policy, why, tmp_path,
+                                                               monkeypatch) -> None:
+    from replication.pipeline import benchmark
+
+    monkeypatch.setattr(benchmark, "controllers_dir", lambda p: tmp_path / "controllers")
+    with pytest.raises(PolicyError, match=f"controller 'bad' on held-out state 0, step 1: "
+                                          f"the policy {why}"):
+        replication.evaluate_controller(policy, profile="quick", states=2, name="bad",
+                                        write=True)
+    assert not (tmp_path / "controllers").exists()
+
+
+def test_actions_of_every_common_type_are_accepted() -> None:
+    from replication.studies.evaluation import checked_policy
+
+    for out in (3, np.int64(3), np.array([3]), np.array(3.0), 3.0, np.float32(3)):
+        assert checked_policy(lambda obs, o=out: o, "c", 0, 9)(np.zeros(2)) == 3
+
+
+def test_bad_arguments_are_config_errors() -> None:
+    with pytest.raises(ConfigError, match=r"states must be an integer in \[2, 10000\]"):
+        replication.evaluate_controller(_nan, profile="quick", states=1)
+    with pytest.raises(ConfigError, match="taken by a reference controller"):
+        replication.evaluate_controller(_nan, profile="quick", states=2, name="krauss")
+    with pytest.raises(ConfigError, match="profile must be one of"):
+        replication.evaluate_controller(_nan, profile="huge", states=2)
+    with pytest.raises(ConfigError, match="does not exist"):
+        replication.evaluate_controller("no/such/run", profile="quick", states=2)
+    with pytest.raises(ConfigError, match="callable obs -> action"):
+        replication.evaluate_controller(42, profile="quick", states=2)
+
+
+def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypatch,
+                                                              capsys) -> None:
+    (tmp_path / "myctrl.py").write_text(
+        "def policy(obs):\n    return 8 if obs[1] < 12 else 5\n\n"
+        "def bad(obs):\n    return -1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("myctrl", None)
+    assert main(["evaluate", "--policy", "myctrl:policy", "--profile", "quick",
+                 "--states", "2", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "krauss" in out and "policy" in out and "tts_vehh_reduction_pct" in out
+    folder = Path(out.strip().splitlines()[-1].removeprefix("tables: "))
+    assert folder.name == "policy" and folder.parent.name == "controllers"
+    assert {f.name for f in folder.iterdir()} == {"episodes.csv", "summary.csv",
+                                                  "controller.json"}
+    assert main(["evaluate", "--policy", "myctrl:bad", "--profile", "quick",
+                 "--states", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller 'bad' on held-out state 0" in err[0]
+    assert main(["evaluate", "--policy", "nosuchmodule:x", "--profile", "quick"]) == 2
+    assert "cannot import module 'nosuchmodule'" in capsys.readouterr().err
