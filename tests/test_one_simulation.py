@@ -60,31 +60,54 @@ def test_second_open_env_is_refused_and_a_closed_one_does_not_block() -> None:
 def test_sync_vector_env_is_refused_with_how_to_run_several() -> None:
     venv = gym.make_vec("replication/Platoon-v0", num_envs=2, vectorization_mode="sync", **KW)
     try:
-        with pytest.raises(SimulationInUseError, match="in its own process.*AsyncVectorEnv"):
+        with pytest.raises(SimulationInUseError,
+                           match="in its own freshly started process: Stable-Baselines3's "
+                                 "SubprocVecEnv.*context': 'spawn'.*AsyncVectorEnv"):
             venv.reset(seed=0)
     finally:
         venv.close()
 
 
 @pytest.mark.slow
-def test_async_vector_env_runs_one_sumo_per_process() -> None:
+def test_async_vector_env_runs_one_sumo_per_process_with_an_env_open_here() -> None:
     single = PlatoonEnv(**KW)
     try:
         refs = [_steps(single, s) for s in (0, 1)]
+        # the parent's environment stays open (reset, not closed): the spawned workers
+        # start fresh, so it blocks none of them (what the error message recommends)
+        venv = gym.make_vec("replication/Platoon-v0", num_envs=2, vectorization_mode="async",
+                            vector_kwargs={"context": "spawn"}, **KW)
+        try:
+            obs, _ = venv.reset(seed=0)  # sub-environments get seeds 0 and 1
+            out = [obs]
+            for _ in range(5):
+                out.append(venv.step(np.array([5, 5]))[0])
+        finally:
+            venv.close()
+        after = single.step(5)[0]  # the parent's SUMO went on undisturbed
     finally:
         single.close()
-    venv = gym.make_vec("replication/Platoon-v0", num_envs=2, vectorization_mode="async",
-                        vector_kwargs={"context": "spawn"}, **KW)
-    try:
-        obs, _ = venv.reset(seed=0)  # sub-environments get seeds 0 and 1
-        out = [obs]
-        for _ in range(5):
-            out.append(venv.step(np.array([5, 5]))[0])
-    finally:
-        venv.close()
     got = np.array(out)  # (steps, env, obs)
     for i in (0, 1):
         np.testing.assert_array_equal(got[:, i], refs[i])
+    assert after.shape == refs[1][0].shape
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # gymnasium reports the worker's error
+def test_forked_workers_of_a_process_holding_an_env_are_told_to_spawn() -> None:
+    single = PlatoonEnv(**KW)
+    try:
+        single.reset(seed=0)
+        venv = gym.make_vec("replication/Platoon-v0", num_envs=1, vectorization_mode="async",
+                            vector_kwargs={"context": "fork"}, **KW)
+        try:
+            with pytest.raises(SimulationInUseError, match="this process was forked from one "
+                                                           "that holds it.*'spawn'"):
+                venv.reset(seed=0)
+        finally:
+            venv.close(terminate=True)
+    finally:
+        single.close()
 
 
 def test_damaged_scenario_cache_is_rebuilt() -> None:
