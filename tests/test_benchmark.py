@@ -32,10 +32,12 @@ IDENTITY = ["controller", "method", "algo", "seed", "run_dir"]
 
 
 def _project(ctrl) -> tuple:
-    """What the project's own evaluation records on the quick profile's first 2 states."""
+    """What the project's own evaluation records on the quick profile's first 2 states (the
+    references and ``ctrl``, if any)."""
     p = get_profile("quick")
     cfg = evaluation_env_config(p)
-    metrics = fuel_reduction(evaluate(cfg, [*reference_controllers(p.evaluation), ctrl],
+    extra = [ctrl] if ctrl is not None else []
+    metrics = fuel_reduction(evaluate(cfg, [*reference_controllers(p.evaluation), *extra],
                                       [0, 1], p.evaluation, workers=1))
     return metrics, cfg, p
 
@@ -145,6 +147,21 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     assert folder.name == "policy" and folder.parent.name == "controllers"
     assert {f.name for f in folder.iterdir()} == {"episodes.csv", "summary.csv",
                                                   "controller.json"}
+    # the leaderboard: the project's summary (written here from the references) and the
+    # controller evaluated on the same states
+    from replication.pipeline.benchmark import LEADERBOARD_END, LEADERBOARD_START, write_leaderboard
+    from replication.pipeline.experiments import artifacts
+    from replication.studies.evaluation import summarise
+
+    refs, _, p = _project(None)
+    artifacts(p).write("evaluation_summary", summarise(refs, p.evaluation.confidence))
+    page = tmp_path / "benchmark.md"
+    page.write_text(f"# hand-written\n\n{LEADERBOARD_START}\nold\n{LEADERBOARD_END}\nend\n")
+    write_leaderboard("quick", page)
+    text = page.read_text()
+    assert text.startswith("# hand-written") and text.endswith(f"{LEADERBOARD_END}\nend\n")
+    assert "| policy (evaluated) | 2 |" in text and "| speed_hold | 2 |" in text
+    assert "\nold\n" not in text and "| krauss | 2 |" in text
     assert main(["evaluate", "--policy", "myctrl:bad", "--profile", "quick",
                  "--states", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
