@@ -168,3 +168,30 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     assert len(err) == 1 and "controller 'bad' on held-out state 0" in err[0]
     assert main(["evaluate", "--policy", "nosuchmodule:x", "--profile", "quick"]) == 2
     assert "cannot import module 'nosuchmodule'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::UserWarning")  # SB3 asks for render_mode="rgb_array"
+def test_sb3_ppo_trained_in_a_subprocvecenv_is_evaluated_by_the_one_call(tmp_path) -> None:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # "replication:" makes each worker import the package (which registers the id)
+    venv = make_vec_env("replication:replication/Platoon-v0", n_envs=2, vec_env_cls=SubprocVecEnv,
+                        env_kwargs={"variant": "calibrated"})
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu")
+        model.learn(total_timesteps=256)
+    finally:
+        venv.close()
+    model.save(tmp_path / "ppo.zip")
+    by_file = replication.evaluate_controller(tmp_path / "ppo.zip", profile="quick", states=2,
+                                              workers=1)
+    by_model = replication.evaluate_controller(model, profile="quick", states=2, name="ppo-obj",
+                                               workers=1)
+    a = by_file.episodes[by_file.episodes["controller"] == "ppo"]
+    b = by_model.episodes[by_model.episodes["controller"] == "ppo-obj"]
+    assert len(a) == 2 and a["fuel"].notna().all()
+    assert _csv(a.drop(columns=IDENTITY)) == _csv(b.drop(columns=IDENTITY))
+    assert "ppo" in set(by_file.summary["method"])

@@ -122,7 +122,8 @@ _SB3_ALGOS = ("PPO", "DQN", "A2C", "SAC", "TD3", "DDPG")
 
 def load_sb3_model(path: str | Path) -> Any:
     """A model saved by Stable-Baselines3 (``model.save("ppo.zip")``), loaded on the CPU with
-    the algorithm named in the file (its policy class's module, ``stable_baselines3.ppo...``).
+    the algorithm its policy class belongs to (``stable_baselines3.dqn.policies`` -> DQN; the
+    actor-critic policy of ``stable_baselines3.common.policies`` -> PPO, which A2C shares).
 
     Raises:
         ValueError: the file is no SB3 model of a known algorithm (names the file).
@@ -142,6 +143,8 @@ def load_sb3_model(path: str | Path) -> Any:
                          f"({type(exc).__name__}: {exc})") from exc
     parts = module.split(".")
     algo = parts[1].upper() if len(parts) > 1 and parts[0] == "stable_baselines3" else ""
+    if algo == "COMMON":  # ActorCriticPolicy: PPO's and A2C's (the same network, the same
+        algo = "PPO"      # deterministic actions whichever loads it)
     if algo not in _SB3_ALGOS:
         raise ValueError(f"{path}: unknown Stable-Baselines3 algorithm (policy class of "
                          f"{module}); known: {', '.join(_SB3_ALGOS)}")

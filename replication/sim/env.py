@@ -97,6 +97,7 @@ class PlatoonEnv(gym.Env):
         config: the environment config; if given, keyword arguments override its fields.
         variant: scenario variant name (default ``calibrated``); only without ``config``
             (both given: :class:`ConfigError`).
+        render_mode: Gymnasium's keyword, accepted and ignored (nothing is rendered).
         **kwargs: any field of :class:`EnvConfig`, :class:`ScenarioConfig` or
             :class:`RewardConfig` by name, e.g. ``inflow=3000, time_limit=300``.
     """
@@ -104,8 +105,11 @@ class PlatoonEnv(gym.Env):
     metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, config: EnvConfig | None = None, variant: str | None = None,
-                 **kwargs: Any) -> None:
+                 render_mode: str | None = None, **kwargs: Any) -> None:
         super().__init__()
+        # Gymnasium's keyword, accepted so that wrappers that pass it (SB3's make_vec_env
+        # asks for "rgb_array") work; nothing is rendered (open the scenario in sumo-gui)
+        self.render_mode = render_mode
         if config is not None and not isinstance(config, EnvConfig):
             raise ConfigError(f"config must be an EnvConfig or None, got {config!r} (type "
                               f"{type(config).__name__}); pass fields by name instead")
