@@ -142,7 +142,7 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     assert main(["evaluate", "--policy", "myctrl:policy", "--profile", "quick",
                  "--states", "2", "--workers", "1"]) == 0
     out = capsys.readouterr().out
-    assert "krauss" in out and "policy" in out and "tts_vehh_reduction_pct" in out
+    assert "krauss" in out and "policy" in out and "tts_vs_krauss_%" in out
     folder = Path(out.strip().splitlines()[-1].removeprefix("tables: "))
     assert folder.name == "policy" and folder.parent.name == "controllers"
     assert {f.name for f in folder.iterdir()} == {"episodes.csv", "summary.csv",
@@ -195,3 +195,14 @@ def test_sb3_ppo_trained_in_a_subprocvecenv_is_evaluated_by_the_one_call(tmp_pat
     assert len(a) == 2 and a["fuel"].notna().all()
     assert _csv(a.drop(columns=IDENTITY)) == _csv(b.drop(columns=IDENTITY))
     assert "ppo" in set(by_file.summary["method"])
+
+
+def test_the_help_lists_the_subcommand(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert "evaluate" in out and "evaluate --policy" in out
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    assert "docs/benchmark.md" in capsys.readouterr().out

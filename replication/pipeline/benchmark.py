@@ -35,16 +35,7 @@ from replication.profiles import Profile, get_profile
 
 __all__ = ["evaluate_controller", "BenchmarkResult", "as_controller", "controllers_dir",
            "leaderboard", "leaderboard_markdown", "write_leaderboard",
-           "SUMMARY_COLUMNS", "write_result"]
-
-SUMMARY_COLUMNS = (
-    "method", "n", "fuel_mean", "reward_mean", "timed_out_mean", "stand_three_mean",
-    "stand_two_mean", "tts_vehh_mean", "discharged_mean", "fuel_all_L_mean", "kv_window_L_mean",
-    "fuel_reduction_of_means_pct", "fuel_reduction_of_means_pct_ci_low",
-    "fuel_reduction_of_means_pct_ci_high", "tts_vehh_reduction_pct",
-    "tts_vehh_reduction_pct_ci_low", "tts_vehh_reduction_pct_ci_high", "discharged_diff",
-    "discharged_diff_ci_low", "discharged_diff_ci_high")
-"""The columns :func:`BenchmarkResult.table` prints (every column is in ``summary``)."""
+           "write_result"]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -71,10 +62,38 @@ class BenchmarkResult:
     summary: pd.DataFrame
 
     def table(self) -> str:
-        """The summary's main columns as text (what ``python -m replication evaluate``
-        prints)."""
-        cols = [c for c in SUMMARY_COLUMNS if c in self.summary]
-        return self.summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}")
+        """The summary as text, this controller first (what ``python -m replication
+        evaluate`` prints): means per episode, and against Krauss on the same states the
+        estimate [95 % paired bootstrap interval]; ``summary`` holds every column."""
+        s = self.summary.set_index("method")
+        order = [self.name] + sorted(m for m in s.index if m != self.name)
+        rows = []
+        for m in order:
+            r = s.loc[m]
+            row = {"controller": m, "n": int(r["n"]),
+                   "fuel_L": _num(r.get("fuel_mean")), "reward": _num(r.get("reward_mean")),
+                   "timeouts": _num(r.get("timed_out_mean"), 2),
+                   "standing_steps": _num(r.get("stand_three_mean", np.nan)
+                                          + r.get("stand_two_mean", np.nan)),
+                   "tts_vehh": _num(r.get("tts_vehh_mean"), 2)}
+            for key, label in _TABLE:
+                row[label] = ("baseline" if m == "krauss" else
+                              _cell(r.get(key), r.get(f"{key}_ci_low"), r.get(f"{key}_ci_high")))
+            rows.append(row)
+        return pd.DataFrame(rows).to_string(index=False)
+
+
+_TABLE = (("fuel_reduction_of_means_pct", "fuel_vs_krauss_%"),
+          ("tts_vehh_reduction_pct", "tts_vs_krauss_%"),
+          ("fuel_all_L_reduction_pct", "sumo_fuel_vs_krauss_%"),
+          ("kv_window_L_reduction_pct", "kv_window_vs_krauss_%"),
+          ("discharged_diff", "discharge_vs_krauss_veh"))
+"""Comparisons with Krauss that :meth:`BenchmarkResult.table` prints (reductions: positive is
+less than under Krauss)."""
+
+
+def _num(v: Any, digits: int = 1) -> str:
+    return "–" if v is None or pd.isna(v) else f"{v:.{digits}f}"
 
 
 def _check_name(name: str, reserved: set[str]) -> str:
@@ -322,8 +341,8 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
                              na_position="last").reset_index(drop=True)
 
 
-def _cell(v: float, lo: float, hi: float, digits: int = 1) -> str:
-    if pd.isna(v):
+def _cell(v: Any, lo: Any, hi: Any, digits: int = 1) -> str:
+    if v is None or pd.isna(v):
         return "–"
     return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
