@@ -32,10 +32,11 @@ import pandas as pd
 from replication.config import ConfigError
 from replication.io import atomic_to_csv, atomic_write_json
 from replication.profiles import Profile, get_profile
+from replication.studies.evaluation import PolicyError
 
 __all__ = ["evaluate_controller", "BenchmarkResult", "as_controller", "controllers_dir",
            "leaderboard", "leaderboard_markdown", "write_leaderboard",
-           "write_result"]
+           "write_result", "PolicyError"]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -329,7 +330,7 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
         if meta.get("states") != p.eval_states or meta.get("profile") != p.key:
             continue
         s = pd.read_csv(spec.parent / "summary.csv")
-        frames.append(s[s["method"] == meta["name"]].assign(source="evaluated"))
+        frames.append(s[s["method"] == meta["name"]].copy().assign(source="evaluated"))
     s = pd.concat(frames, ignore_index=True).drop_duplicates("method", keep="last").copy()
     s["standing_mean"] = s["stand_three_mean"] + s["stand_two_mean"]
     cols = ["method", "source", "n", "fuel_mean", "reward_mean", "timed_out_mean",
