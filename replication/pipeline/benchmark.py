@@ -9,9 +9,10 @@ measures) are written in docs/benchmark.md; this module fills every one of them 
 held-out seed offset, the window, the identity columns and the ``inflow`` column.
 
 The references' recordings are reused when they exist (the project's evaluation made them)
-and recorded when missing; a run folder of this project reuses its own recordings too. A
-callable is driven in this process and its windows are simulated on every call (the project
-cannot tell whether the callable changed), unless ``reuse=True``.
+and recorded when missing; a run folder of this project reuses its own recordings too, and so
+does a policy file or SB3 ``.zip`` (recorded under the hash of its bytes). A callable is
+driven in this process and its windows are simulated on every call (the project cannot tell
+whether the callable changed), unless ``reuse=True``.
 """
 
 from __future__ import annotations
@@ -22,14 +23,14 @@ import importlib
 import json
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from replication.config import ConfigError
+from replication.config import ALGOS, ConfigError
 from replication.io import atomic_to_csv, atomic_write_json
 from replication.profiles import Profile, get_profile
 from replication.studies.evaluation import PolicyError
@@ -54,6 +55,7 @@ class BenchmarkResult:
             paired Krauss columns of :func:`replication.studies.evaluation.fuel_reduction`).
         summary: one row per method (:func:`replication.studies.evaluation.summarise`:
             means, spreads and the paired bootstrap intervals against Krauss).
+        identity: the controller's identity columns (``method`` is the summary's row).
     """
 
     name: str
@@ -61,13 +63,15 @@ class BenchmarkResult:
     states: int
     episodes: pd.DataFrame
     summary: pd.DataFrame
+    identity: dict[str, Any] = field(default_factory=dict)
 
     def table(self) -> str:
         """The summary as text, this controller first (what ``python -m replication
         evaluate`` prints): means per episode, and against Krauss on the same states the
         estimate [95 % paired bootstrap interval]; ``summary`` holds every column."""
         s = self.summary.set_index("method")
-        order = [self.name] + sorted(m for m in s.index if m != self.name)
+        own = self.identity.get("method", self.name)
+        order = [own] + sorted(m for m in s.index if m != own)
         rows = []
         for m in order:
             r = s.loc[m]
@@ -102,7 +106,7 @@ def _check_name(name: str, reserved: set[str]) -> str:
         raise ConfigError(f"name must be 1-64 characters of letters, digits, '_', '.', '-' "
                           f"(starting with a letter or digit), got {name!r}")
     if name in reserved:
-        raise ConfigError(f"name {name!r} is taken by a reference controller "
+        raise ConfigError(f"name {name!r} is taken by a reference controller or method "
                           f"({', '.join(sorted(reserved))}); choose another --name")
     return name
 
@@ -265,18 +269,19 @@ def evaluate_controller(policy: Any, profile: Profile | str = "paper",
         cfg = dataclasses.replace(cfg, n_warmup_states=n)
     ev.check_env(cfg, n)
     refs = reference_controllers(ev)
-    ctrl = as_controller(policy, name, {r.name for r in refs})
+    ctrl = as_controller(policy, name, {r.name for r in refs} | set(ALGOS))
     episodes = list(range(n))
     if ctrl.policy is not None:  # in this process, first: a bad policy stops everything
-        if not reuse:
+        if not reuse and not ctrl.run_dir:  # a file's recordings carry the hash of its bytes
             for i in episodes:
                 recording_path(cfg, ctrl, i, ev).unlink(missing_ok=True)
         record_controller(cfg, ctrl, episodes, ev)
     metrics = fuel_reduction(evaluate(cfg, [*refs, ctrl], episodes, ev, workers=workers))
     result = BenchmarkResult(name=ctrl.name, profile=p.key, states=n, episodes=metrics,
-                             summary=summarise(metrics, ev.confidence))
+                             summary=summarise(metrics, ev.confidence),
+                             identity=ctrl.identity())
     if write:
-        write_result(result, controllers_dir(p) / ctrl.name, ctrl.identity())
+        write_result(result, controllers_dir(p) / ctrl.name)
     return result
 
 
@@ -287,8 +292,7 @@ def controllers_dir(profile: Profile | str) -> Path:
     return results_dir(profile) / "controllers"
 
 
-def write_result(result: BenchmarkResult, folder: Path,
-                 identity: dict[str, Any] | None = None) -> Path:
+def write_result(result: BenchmarkResult, folder: Path) -> Path:
     """Write ``episodes.csv``, ``summary.csv`` and ``controller.json`` of ``result`` to
     ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default); returns it."""
     folder = Path(folder)
@@ -297,7 +301,7 @@ def write_result(result: BenchmarkResult, folder: Path,
     atomic_to_csv(result.summary, folder / "summary.csv")
     atomic_write_json(folder / "controller.json", {"name": result.name, "profile": result.profile,
                                                    "states": result.states,
-                                                   "identity": identity or {}})
+                                                   "identity": result.identity})
     return folder
 
 
@@ -330,7 +334,9 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
         if meta.get("states") != p.eval_states or meta.get("profile") != p.key:
             continue
         s = pd.read_csv(spec.parent / "summary.csv")
-        frames.append(s[s["method"] == meta["name"]].copy().assign(source="evaluated"))
+        method = meta.get("identity", {}).get("method", meta["name"])  # a run: its algorithm
+        frames.append(s[s["method"] == method].copy().assign(method=meta["name"],
+                                                              source="evaluated"))
     s = pd.concat(frames, ignore_index=True).drop_duplicates("method", keep="last").copy()
     s["standing_mean"] = s["stand_three_mean"] + s["stand_two_mean"]
     cols = ["method", "source", "n", "fuel_mean", "reward_mean", "timed_out_mean",
