@@ -83,8 +83,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _check_ray(args: argparse.Namespace) -> None:
     """``--ray-address`` only with ``--backend ray``; an address that does not answer within
-    :data:`RAY_CONNECT_TIMEOUT_S` is named before any notebook runs (Ray itself would wait
-    without a message)."""
+    :data:`replication.training.parallel.RAY_CONNECT_TIMEOUT_S` is named before any notebook
+    runs (Ray itself would wait without a message)."""
     address = getattr(args, "ray_address", None)
     if address is None:
         return
@@ -94,51 +94,13 @@ def _check_ray(args: argparse.Namespace) -> None:
     probe_ray_address(address)
 
 
-RAY_CONNECT_TIMEOUT_S = 10.0
-"""Seconds to wait for a Ray cluster's address to answer before giving up."""
+def probe_ray_address(address: str, timeout_s: float | None = None) -> None:
+    """See :func:`replication.training.parallel.probe_ray_address` (where ``run_many`` calls
+    it too, so a Python caller cannot hang either)."""
+    from replication.training.parallel import RAY_CONNECT_TIMEOUT_S
+    from replication.training.parallel import probe_ray_address as probe
 
-
-def probe_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
-    """Raise :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) answers as a
-    gRPC server (Ray's GCS or client server) within ``timeout_s`` (``auto`` and ``local``
-    are left to Ray)."""
-    import socket
-
-    text = address.strip()
-    if text in ("auto", "local"):
-        return
-    hostport = text.split("://", 1)[1] if "://" in text else text
-    host, sep, port = hostport.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError(f"--ray-address must be HOST:PORT (or ray://HOST:PORT, auto), got "
-                          f"{address!r}")
-    try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
-            sock.settimeout(timeout_s)
-            sock.sendall(_H2_PREFACE)  # Ray's GCS and client server speak gRPC (HTTP/2)
-            head = _recv_exactly(sock, 9)
-        why = None if len(head) == 9 and head[3] == 0x04 else "no gRPC answer"
-    except OSError as exc:
-        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
-    if why is not None:
-        raise ConfigError(f"no Ray cluster answers at {address} ({why}, waited at most "
-                          f"{timeout_s:g} s); start it (ray start --head --port {port}) or "
-                          f"give the right --ray-address")
-
-
-_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
-"""HTTP/2's client preface and an empty SETTINGS frame: a gRPC server answers with its own
-SETTINGS frame (type 4)."""
-
-
-def _recv_exactly(sock: Any, n: int) -> bytes:
-    data = b""
-    while len(data) < n:
-        chunk = sock.recv(n - len(data))
-        if not chunk:
-            break
-        data += chunk
-    return data
+    probe(address, RAY_CONNECT_TIMEOUT_S if timeout_s is None else timeout_s)
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

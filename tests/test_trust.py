@@ -352,6 +352,18 @@ def test_ray_probe_times_out_on_a_silent_address_and_accepts_a_grpc_server() -> 
     probe_ray_address(_server(b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"), timeout_s=2)
 
 
+def test_run_many_on_a_silent_ray_address_names_it_instead_of_hanging(monkeypatch) -> None:
+    """The Python API probes the address too (not only the command line)."""
+    pytest.importorskip("ray")
+    from replication.config import TrainConfig
+    from replication.training import parallel
+
+    monkeypatch.setattr(parallel, "RAY_CONNECT_TIMEOUT_S", 0.5)
+    address = _server(None)
+    with pytest.raises(ConfigError, match=rf"no Ray cluster answers at {address}"):
+        parallel.run_many([TrainConfig(total_steps=1000)], backend="ray", ray_address=address)
+
+
 def test_data_folder_that_is_a_file_is_one_line(tmp_path, monkeypatch, capsys) -> None:
     f = tmp_path / "data"
     f.write_text("")

@@ -30,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from replication.config import TrainConfig
+from replication.config import ConfigError, TrainConfig
 
 __all__ = ["BACKENDS", "AUTO_BATCH", "plan_batches", "run_many"]
 
@@ -198,6 +198,53 @@ def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
         return out
 
 
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""Seconds to wait for a Ray cluster's address to answer before giving up."""
+
+
+def probe_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Raise :class:`ConfigError` unless ``HOST:PORT`` (or ``ray://HOST:PORT``) answers as a
+    gRPC server (Ray's GCS or client server) within ``timeout_s`` (``auto`` and ``local``
+    are left to Ray)."""
+    import socket
+
+    text = address.strip()
+    if text in ("auto", "local"):
+        return
+    hostport = text.split("://", 1)[1] if "://" in text else text
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--ray-address must be HOST:PORT (or ray://HOST:PORT, auto), got "
+                          f"{address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as sock:
+            sock.settimeout(timeout_s)
+            sock.sendall(_H2_PREFACE)  # Ray's GCS and client server speak gRPC (HTTP/2)
+            head = _recv_exactly(sock, 9)
+        why = None if len(head) == 9 and head[3] == 0x04 else "no gRPC answer"
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+    if why is not None:
+        raise ConfigError(f"no Ray cluster answers at {address} ({why}, waited at most "
+                          f"{timeout_s:g} s); start it (ray start --head --port {port}) or "
+                          f"give the right --ray-address")
+
+
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+"""HTTP/2's client preface and an empty SETTINGS frame: a gRPC server answers with its own
+SETTINGS frame (type 4)."""
+
+
+def _recv_exactly(sock: Any, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
 def _run_ray(jobs: list[tuple], n: int, ray_address: str | None) -> list[Any]:
     try:
         import ray
@@ -207,6 +254,7 @@ def _run_ray(jobs: list[tuple], n: int, ray_address: str | None) -> list[Any]:
         if ray_address is None:
             ray.init(num_cpus=n)
         else:
+            probe_ray_address(ray_address, RAY_CONNECT_TIMEOUT_S)  # Ray would wait silently
             ray.init(address=ray_address)
     tasks = {fn: ray.remote(num_cpus=1)(fn) for fn in (_run_one, _run_batch)}
     refs = [tasks[job[0]].remote(*job[1:]) for job in jobs]
