@@ -62,8 +62,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfgs = [dataclasses.replace(c, checkpoint_every=args.checkpoint_every) for c in cfgs]
     from replication.params import check_replay_memory
 
-    check_replay_memory(agent.buffer_size, 2 + 2 * env.scenario.n_cells, cfgs[0].total_steps)
     if args.batch_seeds == 1 or args.algo == "sb3_dqn":
+        check_replay_memory(agent.buffer_size, 2 + 2 * env.scenario.n_cells,
+                            cfgs[0].total_steps)
         for cfg in cfgs:  # one run after another, as always
             print(run_training(cfg, progress=not args.no_progress))
         return 0
@@ -72,6 +73,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     batches = [cfgs[i:i + args.batch_seeds] for i in range(0, len(cfgs), args.batch_seeds)]
     try:
         check_memory(cfgs[0], len(batches[0]))  # every batch, before any simulation starts
+        check_replay_memory(agent.buffer_size, 2 + 2 * env.scenario.n_cells,
+                            cfgs[0].total_steps)  # and each seed's memory on its own
         for batch in batches:
             for run_dir in run_batched(batch, progress=not args.no_progress):
                 print(run_dir)

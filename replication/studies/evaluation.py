@@ -383,9 +383,10 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     if workers is None and len(todo) < _MIN_PARALLEL:
         n = 1  # starting the workers would cost more than it saves
     if n == 1:
-        for k, (cfg, c, i) in enumerate(todo, 1):
-            record_controller(cfg, c, [i], ev, root)
-            _progress(label, k, len(todo))
+        with _bar(label, len(todo)) as bar:
+            for cfg, c, i in todo:
+                record_controller(cfg, c, [i], ev, root)
+                bar.update()
         return len(todo)
     from replication.sim.scenario import data_dir
 
@@ -400,16 +401,20 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     for f in as_completed([pool.submit(_warm_task, cfg, i, data) for cfg, i in warm.values()]):
         f.result()
     futures = [pool.submit(_window_task, cfg, c, i, ev, root_s, data) for cfg, c, i in todo]
-    for k, f in enumerate(as_completed(futures), 1):
-        f.result()
-        _progress(label, k, len(todo))
+    with _bar(label, len(todo)) as bar:
+        for f in as_completed(futures):
+            f.result()
+            bar.update()
     return len(todo)
 
 
-def _progress(label: str, done: int, total: int) -> None:
-    step = max(1, total // 10)
-    if done == total or done % step == 0:
-        print(f"{label}: {done}/{total} windows simulated", file=sys.stderr, flush=True)
+def _bar(label: str, total: int) -> Any:
+    """A tqdm progress bar of simulated windows (on stderr; a notebook shows it in the cell,
+    a log gets at most a line a few seconds)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=label, unit="window", file=sys.stderr, mininterval=5.0,
+                dynamic_ncols=True)
 
 
 def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
