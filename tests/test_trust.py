@@ -301,7 +301,7 @@ def test_readme_evaluation_overrides_run_end_to_end_on_the_quick_profile() -> No
     assert not {"no_platoon", "max_accel", "speed_hold"} & set(eps["controller"])
     from replication.sim.scenario import data_dir
 
-    assert list(data_dir().glob("evaluation/*/krauss-w900-ep2.csv"))
+    assert list(data_dir().glob("evaluation/*/krauss-w900-ep2.npz"))
 
 
 # --------------------------------------------------------------------------------------
