@@ -186,9 +186,20 @@ def _check_batches(cfgs: list[TrainConfig], batches: list[list[int]]) -> None:
 
 
 def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
+    """Every job in a pool of ``n`` spawned processes, with a progress bar of finished jobs
+    (a training run or a batch of seeds; finished runs are skipped in an instant)."""
+    import sys
+    from concurrent.futures import as_completed
+
+    from tqdm.auto import tqdm
+
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
         futures = [pool.submit(*job) for job in jobs]
+        with tqdm(total=len(futures), desc="training runs", unit="run", file=sys.stderr,
+                  mininterval=5.0, disable=len(futures) < 2) as bar:
+            for _ in as_completed(futures):
+                bar.update()
         out: list[Any] = []
         for fut in futures:
             try:
