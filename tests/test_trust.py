@@ -301,7 +301,7 @@ def test_readme_evaluation_overrides_run_end_to_end_on_the_quick_profile() -> No
     assert not {"no_platoon", "max_accel", "speed_hold"} & set(eps["controller"])
     from replication.sim.scenario import data_dir
 
-    assert list(data_dir().glob("evaluation/*/krauss-w900-ep2.csv"))
+    assert list(data_dir().glob("evaluation/*/krauss-w900-ep2.npz"))
 
 
 # --------------------------------------------------------------------------------------
@@ -350,6 +350,18 @@ def test_ray_probe_times_out_on_a_silent_address_and_accepts_a_grpc_server() -> 
         probe_ray_address(address, timeout_s=0.5)
     assert time.perf_counter() - t0 < 5
     probe_ray_address(_server(b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"), timeout_s=2)
+
+
+def test_run_many_on_a_silent_ray_address_names_it_instead_of_hanging(monkeypatch) -> None:
+    """The Python API probes the address too (not only the command line)."""
+    pytest.importorskip("ray")
+    from replication.config import TrainConfig
+    from replication.training import parallel
+
+    monkeypatch.setattr(parallel, "RAY_CONNECT_TIMEOUT_S", 0.5)
+    address = _server(None)
+    with pytest.raises(ConfigError, match=rf"no Ray cluster answers at {address}"):
+        parallel.run_many([TrainConfig(total_steps=1000)], backend="ray", ray_address=address)
 
 
 def test_data_folder_that_is_a_file_is_one_line(tmp_path, monkeypatch, capsys) -> None:
