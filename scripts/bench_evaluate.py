@@ -26,6 +26,20 @@ def proportional(obs: np.ndarray) -> int:
     return int(np.clip(round(target - float(obs[1])), -5, 3)) + 5
 
 
+def _remove_recordings(name: str, profile: str, states: int) -> None:
+    """Remove the timed controller's recordings (a new name each run: they would pile up)."""
+    from replication.pipeline.benchmark import as_controller
+    from replication.pipeline.experiments import evaluation_env_config
+    from replication.profiles import get_profile
+    from replication.studies.evaluation import recording_path
+
+    p = get_profile(profile)
+    cfg = evaluation_env_config(p)
+    ctrl = as_controller(proportional, name)
+    for i in range(states):
+        recording_path(cfg, ctrl, i, p.evaluation).unlink(missing_ok=True)
+
+
 def main() -> None:
     import replication
 
@@ -47,6 +61,7 @@ def main() -> None:
                                             workers=args.workers)
     t3 = time.perf_counter()
     assert again.episodes.to_csv() == res.episodes.to_csv()
+    _remove_recordings(name, args.profile, args.states)
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     print(f"profile {args.profile}, {args.states} states, workers {args.workers}, "
           f"cores {len(os.sched_getaffinity(0))}")
