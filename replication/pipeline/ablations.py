@@ -287,7 +287,8 @@ STUDIES: dict[str, Study] = {
         variants=(Variant("dqn", "dqn", note="our DQN (replication.agents.dqn)"),
                   Variant("sb3 dqn", "sb3_dqn",
                           note="Stable-Baselines3's DQN (replication.agents.peer; Huber "
-                               "loss, A25)"))),
+                               "loss, A25)")),
+        seeds=tuple(range(10))),  # issue 20: ten seeds, so that an exact test can decide
 }
 """The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
 profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""

@@ -319,6 +319,12 @@ def _num(metric: str, v: float, signed: bool = False) -> str:
     return f"{v / scale:{'+' if signed else ''}.{digits}f}{unit}"
 
 
+def _eq(p: float) -> str:
+    """``= 0.10`` or ``< 0.001``: a p-value after its relation."""
+    text = _p(p)
+    return text if text.startswith("<") else f"= {text}"
+
+
 def _p(p: float) -> str:
     if not np.isfinite(p):
         return "n/a"
@@ -355,7 +361,7 @@ def _sentence(r: pd.Series) -> str:
                 f"({_n(r)}), difference {_num(m, r['effect'], True)} [95 % CI "
                 f"{_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}]")
     m_fam = int(r["family"])
-    return (f"{head}, {r['test']} p = {_p(r['p'])}, Holm p = {_p(r['p_holm'])} over "
+    return (f"{head}, {r['test']} p {_eq(r['p'])}, Holm p {_eq(r['p_holm'])} over "
             f"{m_fam} comparison{'s' if m_fam != 1 else ''}: {r['verdict']}{_detectable(r)}")
 
 
