@@ -162,6 +162,13 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     assert text.startswith("# hand-written") and text.endswith(f"{LEADERBOARD_END}\nend\n")
     assert "| policy (evaluated) | 2 |" in text and "| speed_hold | 2 |" in text
     assert "\nold\n" not in text and "| krauss | 2 |" in text
+    from replication.pipeline.benchmark import controllers_dir
+    from replication.pipeline.report import _controllers_section
+
+    section = "\n".join(_controllers_section(p, controllers_dir(p).parent))
+    assert "## Controllers on this benchmark" in section  # the profile's report lists it
+    assert "| policy (evaluated) | 2 |" in section
+    assert _controllers_section(p, tmp_path / "nothing") == []  # none evaluated: no section
     assert main(["evaluate", "--policy", "myctrl:bad", "--profile", "quick",
                  "--states", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -1577,6 +1577,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     lines += _tables(rows, base, ctx.literal) + _sections(rows, base, ctx.literal,
                                                           (ctx.figure("forest"),))
     lines += _studies_section(Path(results), base)
+    lines += _controllers_section(p, Path(results))
     lines += _ablations_section(ctx.art.studies, study_standing(ctx), ctx)
     lines += ["", "## Provenance", ""] + [f"- **{k}**: {v}" for k, v in prov.items()]
     notes = Path(results) / "notes.json"
@@ -1587,6 +1588,30 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
         atomic_write_text(Path(out), text)
         atomic_write_json(Path(results) / "provenance.json", prov)
     return text
+
+
+def _controllers_section(p: Profile, results: Path) -> list[str]:
+    """"Controllers on this benchmark": the leaderboard of the profile's held-out states
+    (:func:`replication.pipeline.benchmark.leaderboard`) when anyone's controller has been
+    evaluated on them (``python -m replication evaluate``, ``<results>/controllers/``);
+    nothing otherwise."""
+    from replication.pipeline.benchmark import leaderboard, leaderboard_markdown
+
+    folder = results / "controllers"
+    specs = sorted(folder.glob("*/controller.json")) if folder.is_dir() else []
+    if not any(json.loads(f.read_text()).get("states") == p.eval_states for f in specs):
+        return []
+    try:
+        board = leaderboard(p)
+    except (OSError, ValueError):  # a missing table (MissingArtifact) or a damaged one
+        return []
+    if not (board["source"] == "evaluated").any():
+        return []
+    return ["", "## Controllers on this benchmark", "",
+            "Every controller evaluated on this profile's paired held-out states with "
+            "`python -m replication evaluate` or `replication.evaluate_controller` "
+            "(docs/benchmark.md says how to add one), beside the project's own:", "",
+            leaderboard_markdown(board, p.key, p.eval_states)]
 
 
 def refresh_parent(p: Profile, readme: bool = True) -> list[Path]:
