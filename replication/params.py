@@ -147,7 +147,7 @@ def check_replay_memory(buffer_size: int, obs_dim: int, total_steps: int | None 
         ConfigError: the allocation exceeds the machine's memory and swap, or the rows it
             fills exceed its memory (named with both sizes).
     """
-    row = 8 * int(obs_dim) + 16
+    row = replay_row_bytes(obs_dim)
     total, swap = _memory_bytes()
     if total is None:
         return
@@ -161,20 +161,38 @@ def check_replay_memory(buffer_size: int, obs_dim: int, total_steps: int | None 
                           f"{max(1, total // row // 2)}")
 
 
-def _memory_bytes() -> tuple[int | None, int | None]:
-    """(physical memory, swap) in bytes, from /proc/meminfo (None where unknown)."""
+def replay_row_bytes(obs_dim: int) -> int:
+    """Bytes of one replay transition (:class:`replication.agents.dqn.ReplayBuffer`: two float32
+    observations, the action, the reward and the done flag)."""
+    return 8 * int(obs_dim) + 16
+
+
+def _meminfo() -> dict[str, int] | None:
+    """/proc/meminfo in bytes by field (None where it cannot be read)."""
     try:
         with open("/proc/meminfo") as fh:
-            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh
+            return {line.split(":")[0]: int(line.split()[1]) * 1024 for line in fh
                     if line.split()[1:2] and line.split()[1].isdigit()}
-        return info.get("MemTotal"), info.get("SwapTotal")
     except (OSError, ValueError, IndexError):
-        import os
+        return None
 
-        try:
-            return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), None
-        except (ValueError, OSError, AttributeError):
-            return None, None
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is none)."""
+    return (_meminfo() or {}).get("MemAvailable")
+
+
+def _memory_bytes() -> tuple[int | None, int | None]:
+    """(physical memory, swap) in bytes, from /proc/meminfo (None where unknown)."""
+    info = _meminfo()
+    if info is not None:
+        return info.get("MemTotal"), info.get("SwapTotal")
+    import os
+
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), None
+    except (ValueError, OSError, AttributeError):
+        return None, None
 
 
 def _gib(n: int) -> str:

@@ -28,8 +28,8 @@ from replication.pipeline.verdicts import (
     KALMAN_VS_PERSISTENCE,
     MODEL_VS_REPLAY,
     PERSISTENCE_VS_REPLAY,
+    STANDING_MIN_DIFF,
 )
-from replication.pipeline.verdicts import STANDING_MIN_DIFF as _VD_STANDING_MIN_DIFF
 from replication.profiles import Profile, get_profile
 
 __all__ = ["build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers",
@@ -586,31 +586,18 @@ def row_f4_studies(ctx: Context) -> Row | None:
                why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
 
 
-_MODEL_VS_REPLAY = MODEL_VS_REPLAY
-_PERSISTENCE_VS_REPLAY = PERSISTENCE_VS_REPLAY
-_KALMAN_VS_PERSISTENCE = KALMAN_VS_PERSISTENCE
-"""Claims of F4 explained that :func:`_content_why` reads back (the verdict tables' ``claim``
-column, :mod:`replication.pipeline.verdicts`)."""
-
-
 def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> str:
     """The measured reading when planning with persistence beats the replayed updates at
-    some N but cannot be told from the Kalman model there; empty otherwise."""
-    ns = [w for c, w in holds if c == _PERSISTENCE_VS_REPLAY
-          and (_KALMAN_VS_PERSISTENCE, w) in fails and (_MODEL_VS_REPLAY, w) in holds]
+    some N but cannot be told from the Kalman model there; empty otherwise (the claims are
+    the verdict tables' ``claim`` column, :mod:`replication.pipeline.verdicts`)."""
+    ns = [w for c, w in holds if c == PERSISTENCE_VS_REPLAY
+          and (KALMAN_VS_PERSISTENCE, w) in fails and (MODEL_VS_REPLAY, w) in holds]
     if not ns:
         return ""
     return (f"; at {', '.join(ns)} planning with persistence beats the same number of replayed "
             f"updates as the Kalman-updated model does, and the two models cannot be told "
             f"apart: what helps there is planning on model-made transitions, not what the "
             f"macroscopic model knows about traffic")
-
-
-def _planning_ns(df: pd.DataFrame | None) -> list[int]:
-    """The planning steps N > 0 of the ``planning_steps`` study's finished variants."""
-    if df is None:
-        return []
-    return sorted(int(v[2:]) for v in df.index if v.startswith("N=") and v[2:] != "0")
 
 
 def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -> str:
@@ -672,12 +659,6 @@ def _largest_gap(rd: pd.DataFrame | None) -> str:
         if np.isfinite(a) and np.isfinite(b) and b - a > best:
             best, where = b - a, f"{a / 1000:.1f}k vs {b / 1000:.1f}k ({v[5:]})"
     return where
-
-
-STANDING_MIN_DIFF = _VD_STANDING_MIN_DIFF
-"""The smallest difference of mean standing shares (1 percentage point of the steps) that
-B-standing in the studies calls more or less standing
-(:data:`replication.pipeline.verdicts.STANDING_MIN_DIFF`)."""
 
 
 def _share(r: pd.Series) -> str:
@@ -752,13 +733,6 @@ def _standing_why(ctx: Context, top: tuple[str, pd.Series],
                 f"{dy['steps_mean']:.0f} steps per episode "
                 f"({100 * dy['stand_two_mean'] / dy['steps_mean']:.1f} %, B-standing)")
     return txt
-
-
-def _merge(a: pd.DataFrame | None, b: pd.DataFrame | None) -> pd.DataFrame | None:
-    """Two studies' summaries side by side (variant names differ between them)."""
-    if a is None or b is None:
-        return None
-    return pd.concat([a, b[~b.index.isin(a.index)]])
 
 
 def _headline(ctx: Context) -> tuple[dict | None, dict | None, dict | None]:

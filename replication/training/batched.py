@@ -137,20 +137,17 @@ def check_batch(cfgs: Sequence[TrainConfig]) -> None:
 
 def _available_bytes() -> int | None:
     """MemAvailable of /proc/meminfo (None where there is none)."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
+    from replication.params import available_memory_bytes
+
+    return available_memory_bytes()
 
 
 def seed_bytes(cfg: TrainConfig) -> int:
     """Peak memory of one seed of a batch: its replay memory twice (a checkpoint copies it)
     and its environment worker; the networks (a few MB) are in the margin."""
-    obs_dim = 2 + 2 * cfg.env.scenario.n_cells
-    replay = cfg.agent.buffer_size * (2 * obs_dim * 4 + 8 + 4 + 4)
+    from replication.params import replay_row_bytes
+
+    replay = cfg.agent.buffer_size * replay_row_bytes(2 + 2 * cfg.env.scenario.n_cells)
     return 2 * replay + WORKER_BYTES
 
 
