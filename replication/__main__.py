@@ -133,7 +133,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(ablations.describe_runs(study, only))
         return 0
-    summary = ablations.run_study(study, workers=args.workers, only=only)
+    from replication.training.policy_eval import PolicyEval
+
+    summary = ablations.run_study(study, workers=args.workers, only=only,
+                                  policy_eval=(PolicyEval(every=args.policy_eval)
+                                               if args.policy_eval else None))
     print(f"summary: {ablations.study_dir(study)}")
     if summary is not None and len(summary):
         cols = ["variant", "seeds_done", "seeds_skipped", "last_timeout_step_mean",
@@ -350,6 +354,10 @@ def _add_study(sub: Any) -> None:
                    help="real steps per run (default: budget)")
     p.add_argument("--only", action="append", default=[], metavar="VARIANT",
                    help="run only this variant (repeatable)")
+    p.add_argument("--policy-eval", type=_at_least(0), default=2_500, metavar="STEPS",
+                   help="evaluate the greedy policy on 4 held-out states every STEPS real "
+                        "steps of the runs trained now (policy_eval.csv; 0: off; default "
+                        "2500)")
     p.add_argument("--dry-run", action="store_true",
                    help="list the runs, their folders, which are finished and the cost")
     p.add_argument("--evaluate", action="store_true",

@@ -458,7 +458,8 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
 def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = None, *,
               seeds: Sequence[int] | None = None, steps: int | None = None,
               backend: str = "process", ray_address: str | None = None,
-              summarise: bool = True, batch_seeds: int | None = 1) -> pd.DataFrame | None:
+              summarise: bool = True, batch_seeds: int | None = 1,
+              policy_eval: Any = None) -> pd.DataFrame | None:
     """Train the study's missing runs and write its summary.
 
     Finished runs are reused (never recomputed), interrupted ones resume from their
@@ -475,6 +476,8 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
         batch_seeds: seeds of a variant trained together in one learner (issue 23; the
             same numbers as one at a time); 1: one at a time; None: a variant's missing
             seeds in up to ``workers`` batches of at most 10 (``run_many``).
+        policy_eval: a :class:`replication.training.policy_eval.PolicyEval` for the runs
+            trained now (their greedy learning curves, ``policy_curves.csv``); None: none.
 
     Returns:
         The per-variant summary, or None with ``summarise=False``.
@@ -494,7 +497,7 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
     if todo:
         print(f"[study {study.name}] training {len(todo)} run(s) with {workers} worker(s)")
         run_many(todo, n_workers=workers, backend=backend, ray_address=ray_address,
-                 batch_seeds=batch_seeds)
+                 batch_seeds=batch_seeds, policy_eval=policy_eval)
     # the summary covers every finished run of the study, not only the variants trained now
     return summarise_study(study) if summarise else None
 

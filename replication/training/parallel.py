@@ -41,12 +41,13 @@ AUTO_BATCH = 10
 
 
 def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
-             model_fn: Callable | None) -> str:
+             model_fn: Callable | None, policy_eval: Any = None) -> str:
     """Worker: one training run (top-level, so that it pickles under spawn and Ray)."""
     from replication.training.train import run_training
 
     return str(run_training(cfg, Path(run_dir) if run_dir is not None else None,
-                            env_fn=env_fn, model_fn=model_fn, progress=False))
+                            env_fn=env_fn, model_fn=model_fn, progress=False,
+                            policy_eval=policy_eval))
 
 
 def _run_batch(cfgs: list[TrainConfig], run_dirs: list[str], env_fn: Callable | None,
@@ -91,7 +92,7 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
              ray_address: str | None = None, *, run_dirs: list[Path] | None = None,
              env_fn: Callable[[Any], Any] | None = None,
              model_fn: Callable[[Any, Any], Any] | None = None,
-             batch_seeds: int | None = 1) -> list[Path]:
+             batch_seeds: int | None = 1, policy_eval: Any = None) -> list[Path]:
     """Train every config of ``cfgs``, each seed batch in its own process; returns their
     run folders.
 
@@ -108,6 +109,10 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
         batch_seeds: most runs differing only in their seed trained together in one job
             (:func:`replication.training.batched.run_batched`); 1: every run on its own;
             None: :func:`plan_batches`' choice.
+        policy_eval: a :class:`replication.training.policy_eval.PolicyEval`: every run
+            evaluates its greedy policy on held-out states during training
+            (``policy_eval.csv``; observation only, the run's results are unchanged); runs
+            trained together in a batch cannot (``ValueError``).
 
     Returns:
         The run folders, in the order of ``cfgs``.
@@ -125,7 +130,14 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
     n = n_workers if n_workers is not None else min(len(cfgs), os.cpu_count() or 1)
     batches = plan_batches(cfgs, batch_seeds, n)
     _check_batches(cfgs, batches)
-    jobs = [((_run_one, cfgs[b[0]], str(dirs[b[0]]), env_fn, model_fn) if len(b) == 1 else
+    if policy_eval is not None:
+        if any(len(b) > 1 for b in batches):
+            raise ValueError("policy_eval is not available for seeds trained together "
+                             "(batch_seeds > 1); use batch_seeds=1")
+        for c in cfgs:
+            policy_eval.check(c)
+    jobs = [((_run_one, cfgs[b[0]], str(dirs[b[0]]), env_fn, model_fn, policy_eval)
+             if len(b) == 1 else
              (_run_batch, [cfgs[i] for i in b], [str(dirs[i]) for i in b], env_fn, model_fn))
             for b in batches]
     if backend == "process":
