@@ -5,6 +5,9 @@ the greedy policy's held-out learning curve (``policy_eval.csv``, every 2.5k rea
 Finished runs are reused and interrupted ones resume from their checkpoint, so the script
 can be restarted at any time. It writes no study summary: the study tables are
 regenerated, once the runs are committed, by ``reproduce --profile paper --only 05``.
+With ``--backfill``, finished runs of those seeds that were trained without the curve get it
+(:func:`replication.training.policy_eval.backfill_policy_eval`: trained again in a scratch
+folder, adopted only if the retraining equals the committed run).
 
     PYTHONPATH=$PWD .venv/bin/python scripts/train_study_seeds.py --seeds 3 4 5 6 7 8 9 \\
         planning_model:kalman reward_density:"dqn no_cell_bonus"
@@ -13,6 +16,7 @@ regenerated, once the runs are committed, by ``reproduce --profile paper --only 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from replication.pipeline import ablations
 from replication.training.parallel import run_many
@@ -25,7 +29,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", required=True)
     ap.add_argument("--policy-eval", type=int, default=2_500, metavar="STEPS",
                     help="real steps between greedy-policy evaluations (0: off)")
+    ap.add_argument("--backfill", action="store_true",
+                    help="give finished runs without a curve theirs (retrained, checked)")
     args = ap.parse_args()
+    if args.backfill:
+        _backfill(args)
+        return
     cfgs, seen = [], set()
     for arm in args.arms:
         name, _, variant = arm.partition(":")
@@ -37,6 +46,23 @@ def main() -> None:
                 print(f"{arm} seed {r.seed}: {r.run_dir}", flush=True)
     ev = PolicyEval(every=args.policy_eval) if args.policy_eval else None
     run_many(cfgs, n_workers=1, policy_eval=ev)
+
+
+def _backfill(args: argparse.Namespace) -> None:
+    import tempfile
+
+    from replication.training.policy_eval import backfill_policy_eval, load_policy_eval
+
+    spec = PolicyEval(every=args.policy_eval or 2_500)
+    for arm in args.arms:
+        name, _, variant = arm.partition(":")
+        for r in ablations.study_runs(ablations.get_study(name, seeds=args.seeds),
+                                      only=[variant]):
+            if r.cfg is None or not r.done or load_policy_eval(r.run_dir) is not None:
+                continue
+            print(f"{arm} seed {r.seed}: backfilling {r.run_dir}", flush=True)
+            with tempfile.TemporaryDirectory(prefix="backfill-") as tmp:
+                backfill_policy_eval(r.run_dir, spec, Path(tmp) / "run")
 
 
 if __name__ == "__main__":

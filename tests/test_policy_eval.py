@@ -17,6 +17,7 @@ from replication.training.policy_eval import (
     EVAL_COLUMNS,
     HELD_OUT_SEED_OFFSET,
     PolicyEval,
+    backfill_policy_eval,
     load_policy_eval,
 )
 from replication.training.runfolder import check_finished, read_manifest
@@ -94,6 +95,24 @@ def test_training_is_bit_identical_with_the_policy_curve(tmp_path) -> None:
     run_training(cfg, tmp_path / "cut", progress=False, policy_eval=spec)
     pd.testing.assert_frame_equal(load_policy_eval(tmp_path / "cut").drop(columns="cpu_s"),
                                   curve.drop(columns="cpu_s"))
+
+    # a finished run without a curve gets it by retraining, only because the retraining is it
+    with pytest.raises(ConfigError, match="finished run"):
+        backfill_policy_eval(tmp_path / "nowhere", spec, tmp_path / "s0")
+    before = {n: _sha(plain / n) for n in ("metrics.csv", "policy.pt", "done.json")}
+    got = backfill_policy_eval(plain, spec, tmp_path / "scratch")
+    pd.testing.assert_frame_equal(got.drop(columns="cpu_s"), curve.drop(columns="cpu_s"))
+    assert {n: _sha(plain / n) for n in before} == before  # nothing else of the run moves
+    assert "policy_eval.csv" in read_manifest(plain)["files"] and check_finished(plain)
+    (tmp_path / "other").mkdir()
+    other = run_training(dataclasses.replace(cfg, seed=4), tmp_path / "other" / "r",
+                         progress=False)
+    (other / "policy.pt").write_bytes((plain / "policy.pt").read_bytes())  # not its training
+    from replication.training.runfolder import record_finished
+    record_finished(other)
+    with pytest.raises(ConfigError, match="differs"):
+        backfill_policy_eval(other, spec, tmp_path / "scratch2")
+    assert load_policy_eval(other) is None
 
 
 def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> None:

@@ -3,6 +3,7 @@ tiny real study."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -20,7 +21,7 @@ def test_registry_validates_and_shares_runs_between_studies() -> None:
     for name in ablations.STUDIES:
         runs = ablations.study_runs(name)
         study = ablations.get_study(name)
-        assert len(runs) == len(study.variants) * len(study.seeds)
+        assert len(runs) == sum(len(ablations.variant_seeds(study, v)) for v in study.variants)
         for r in runs:
             assert (r.cfg is None) == bool(r.skipped)
             if r.cfg is not None:
@@ -43,6 +44,32 @@ def test_registry_validates_and_shares_runs_between_studies() -> None:
     other = ablations.study_runs(ablations.get_study("planning_steps", seeds=[4], steps=1000),
                                only=["N=5"])
     assert [r.seed for r in other] == [4] and other[0].run_dir not in dirs
+
+
+def test_a_run_shared_between_studies_has_the_same_seeds_in_each() -> None:
+    """A variant's own seeds (issue 20's ten) hold wherever its runs appear, so that no
+    study's verdict reads three seeds of a run that another reads over ten."""
+    arms: dict[str, dict[tuple[str, str], set[int]]] = {}
+    for name in ablations.STUDIES:
+        for r in ablations.study_runs(name):
+            if r.cfg is not None:
+                key = config_hash(dataclasses.replace(r.cfg, seed=0))
+                arms.setdefault(key, {}).setdefault((name, r.variant), set()).add(r.seed)
+    for key, where in arms.items():
+        assert len({frozenset(s) for s in where.values()}) == 1, (key, where)
+    assert any(len(w) > 1 for w in arms.values())  # the check has something to check
+
+
+def test_variant_seeds_override_the_study_unless_seeds_are_asked_for() -> None:
+    study = ablations.Study(name="s", question="q", variants=(
+        ablations.Variant("a", "dqn"), ablations.Variant("b", "dqn", seeds=(0, 1, 2, 3))))
+    assert ablations.variant_seeds(study, study.variant("a")) == (0, 1, 2)
+    assert ablations.variant_seeds(study, study.variant("b")) == (0, 1, 2, 3)
+    assert ablations.seeds_text(study) == "0, 1, 2; 0-3: b"
+    asked = ablations.get_study(study, seeds=[5])
+    assert ablations.variant_seeds(asked, asked.variant("b")) == (5,)
+    with pytest.raises(ConfigError, match="variant 'c': seeds must be distinct"):
+        ablations.Variant("c", seeds=(1, 1))
 
 
 def test_unknown_fields_and_values_fail_before_anything_runs(monkeypatch) -> None:

@@ -27,6 +27,7 @@ Command line: ``python -m replication study NAME [--workers K] [--seeds 0 1] [--
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import warnings
@@ -114,10 +115,20 @@ class Variant:
     """EnvConfig / ScenarioConfig / RewardConfig field overrides (flat names)."""
     note: str = ""
     """What the variant stands for."""
+    seeds: tuple[int, ...] | None = None
+    """The variant's own training seeds instead of the study's (issue 20: the variants a
+    verdict rests on run over ten seeds, the others over the study's three); a run shared
+    with another study has the same seeds there (``tests/test_studies.py``)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "agent", _pairs(self.agent))
         object.__setattr__(self, "env", _pairs(self.env))
+        if self.seeds is not None:
+            object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+            if (not self.seeds or len(set(self.seeds)) != len(self.seeds)
+                    or min(self.seeds) < 0):
+                raise ConfigError(f"variant {self.name!r}: seeds must be distinct integers "
+                                  f">= 0, got {self.seeds!r}")
         if self.algo not in ALGOS:
             raise ConfigError(f"variant {self.name!r}: algo must be one of "
                               f"{', '.join(map(repr, ALGOS))}, got {self.algo!r}")
@@ -141,7 +152,7 @@ class Study:
     budget: int = 30_000
     """Real environment steps per run."""
     seeds: tuple[int, ...] = (0, 1, 2)
-    """Training seeds."""
+    """Training seeds (a variant may have its own, :attr:`Variant.seeds`)."""
     checkpoint_every: int = 5_000
     """Real steps between checkpoints (an interrupted run resumes from the last one)."""
     early_steps: int = 20_000
@@ -150,6 +161,9 @@ class Study:
     x: str = ""
     """AgentConfig field the summary plots on the x axis (e.g. ``planning_steps``); empty:
     the variants side by side."""
+    seeds_given: bool = False
+    """Whether :attr:`seeds` was asked for (``get_study(..., seeds=...)``, ``study
+    --seeds``): then every variant runs over them, its own seeds aside."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "variants", tuple(self.variants))
@@ -308,7 +322,7 @@ def get_study(name: str | Study, seeds: Sequence[int] | None = None,
     else:
         raise ConfigError(f"study must be one of {', '.join(map(repr, STUDIES))}; got {name!r}")
     if seeds is not None:
-        study = dataclasses.replace(study, seeds=tuple(seeds))
+        study = dataclasses.replace(study, seeds=tuple(seeds), seeds_given=True)
     if steps is not None:
         study = dataclasses.replace(study, budget=int(steps))
     return study
@@ -341,20 +355,85 @@ def _resolve_agent(study: Study, variant: Variant) -> tuple[dict[str, Any], str]
     return agent, ""
 
 
-def _variant_configs(study: Study, variant: Variant) -> tuple[list[TrainConfig], str]:
-    from replication.pipeline.experiments import train_configs
+def _variant_profile(study: Study, variant: Variant) -> tuple[Any, str]:
+    """The variant's profile (seeds aside), or why it is skipped."""
     from replication.profiles import get_profile
 
     agent, skipped = _resolve_agent(study, variant)
     if skipped:
-        return [], skipped
+        return None, skipped
     try:
         p = get_profile(study.base_profile, dict(variant.env), agent)
     except ConfigError as exc:
         raise ConfigError(f"study {study.name!r}, variant {variant.name!r}: {exc}") from exc
-    p = dataclasses.replace(p, algos=(variant.algo,), seeds=study.seeds,
-                            train_steps=study.budget, checkpoint_every=study.checkpoint_every)
-    return train_configs(p), ""
+    return dataclasses.replace(p, algos=(variant.algo,), train_steps=study.budget,
+                               checkpoint_every=study.checkpoint_every), ""
+
+
+def _variant_configs(study: Study, variant: Variant) -> tuple[list[TrainConfig], str]:
+    from replication.pipeline.experiments import train_configs
+
+    p, skipped = _variant_profile(study, variant)
+    if skipped:
+        return [], skipped
+    return train_configs(dataclasses.replace(p, seeds=variant_seeds(study, variant))), ""
+
+
+def _run_key(study: Study, variant: Variant) -> str | None:
+    """What a variant trains, its seed aside (the config hash of its seed-0 run); None when
+    skipped. Two arms with the same key are the same runs."""
+    return _cached_run_key(study, variant, frozenset(_agent_fields()),
+                           tuple(sorted(PENDING_FIELDS.items())))
+
+
+@functools.cache
+def _cached_run_key(study: Study, variant: Variant, _fields: frozenset,
+                    _pending: tuple) -> str | None:
+    """:func:`_run_key`, cached by what it depends on beyond the arm."""
+    from replication.pipeline.experiments import train_configs
+
+    p, skipped = _variant_profile(study, variant)
+    return None if skipped else config_hash(train_configs(dataclasses.replace(p, seeds=(0,)))[0])
+
+
+def variant_seeds(study: Study, variant: Variant) -> tuple[int, ...]:
+    """The seeds a variant of ``study`` runs over.
+
+    Its own (:attr:`Variant.seeds`), else the study's; in a registered study
+    (:data:`STUDIES`), the union of the seeds declared for the same runs anywhere in the
+    registry, so that a run shared between studies has the same seeds in each (issue 20:
+    the ten seeds of Dyna-Q N = 5 count wherever it appears). A study whose seeds were asked
+    for (``get_study(..., seeds=...)``) uses those for every variant.
+    """
+    if study.seeds_given:
+        return study.seeds
+    own = variant.seeds if variant.seeds is not None else study.seeds
+    if STUDIES.get(study.name) != study or _run_key(study, variant) is None:
+        return own
+    key, seeds = _run_key(study, variant), set(own)
+    for other in STUDIES.values():
+        for v in other.variants:
+            if _run_key(other, v) == key:
+                seeds |= set(v.seeds if v.seeds is not None else other.seeds)
+    return tuple(sorted(seeds))
+
+
+def _span(seeds: Sequence[int]) -> str:
+    s = sorted(seeds)
+    if len(s) > 2 and s == list(range(s[0], s[-1] + 1)):
+        return f"{s[0]}-{s[-1]}"
+    return ", ".join(map(str, s))
+
+
+def seeds_text(study: Study) -> str:
+    """The study's seeds, and those of the variants with their own (``0, 1, 2; 0-9: N=5``)."""
+    own: dict[tuple[int, ...], list[str]] = {}
+    for v in study.variants:
+        seeds = variant_seeds(study, v)
+        if seeds != study.seeds:
+            own.setdefault(seeds, []).append(v.name)
+    return "; ".join([", ".join(map(str, study.seeds))] + [f"{_span(k)}: {', '.join(names)}"
+                                             for k, names in own.items()])
 
 
 def study_runs(study: str | Study, only: Iterable[str] | None = None) -> list[StudyRun]:
@@ -383,7 +462,8 @@ def study_runs(study: str | Study, only: Iterable[str] | None = None) -> list[St
     for name in names:
         cfgs, skipped = built[name]
         if skipped:
-            runs.extend(StudyRun(name, s, None, skipped) for s in study.seeds)
+            runs.extend(StudyRun(name, s, None, skipped)
+                        for s in variant_seeds(study, study.variant(name)))
         else:
             runs.extend(StudyRun(name, c.seed, c) for c in cfgs)
     return runs
@@ -424,13 +504,13 @@ def describe_runs(study: str | Study, only: Iterable[str] | None = None) -> str:
     runs = study_runs(study, only)
     lines = [f"study {study.name}: {study.question}",
              f"base profile {study.base_profile}, budget {study.budget} real steps, seeds "
-             f"{', '.join(map(str, study.seeds))}"]
+             f"{seeds_text(study)}"]
     todo = skipped_cost = 0.0
     seen: set[Path] = set()
     for r in runs:
         if r.cfg is None:
             skipped_cost += _variant_cost_s(study, study.variant(r.variant))
-            if r.seed == study.seeds[0]:
+            if r.seed == variant_seeds(study, study.variant(r.variant))[0]:
                 lines.append(f"  SKIP  {r.variant:32s} all seeds: {r.skipped}")
             continue
         cost = estimate_cost_s(r.cfg)
@@ -487,7 +567,7 @@ def run_study(name: str | Study, workers: int = 1, only: Iterable[str] | None = 
     study = get_study(name, seeds, steps)
     runs = study_runs(study, only)
     for r in runs:
-        if r.cfg is None and r.seed == study.seeds[0]:
+        if r.cfg is None and r.seed == variant_seeds(study, study.variant(r.variant))[0]:
             print(f"[study {study.name}] skipping variant {r.variant!r}: {r.skipped}")
     todo, seen = [], set()
     for r in runs:
@@ -655,7 +735,7 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
 
         plot_study(curves_df, summary, out / f"fig_{study.name}.png", x=study.x,
                    title=f"study {study.name}: {study.budget} real steps, seeds "
-                         f"{', '.join(map(str, study.seeds))}")
+                         f"{seeds_text(study)}")
     if verdicts:
         from replication.pipeline.verdicts import write_verdicts
 
@@ -920,7 +1000,9 @@ def _study_spec(study: Study, runs: list) -> dict[str, Any]:
         "budget": study.budget, "seeds": list(study.seeds),
         "checkpoint_every": study.checkpoint_every, "early_steps": study.early_steps,
         "variants": [{"name": v.name, "algo": v.algo, "agent": dict(v.agent),
-                      "env": dict(v.env), "note": v.note} for v in study.variants],
+                      "env": dict(v.env), "note": v.note,
+                      **({"seeds": list(variant_seeds(study, v))} if v.seeds else {})}
+                     for v in study.variants],
         "runs": [{"variant": r.variant, "seed": r.seed,
                   "run_dir": str(r.run_dir.relative_to(data_dir())) if r.cfg else None,
                   "config_hash": config_hash(r.cfg) if r.cfg else None,

@@ -39,7 +39,7 @@ from replication.config import ConfigError, EnvConfig, TrainConfig
 from replication.io import atomic_to_csv
 
 __all__ = ["PolicyEval", "PolicyEvaluator", "EVAL_COLUMNS", "EVAL_FILE", "HELD_OUT_SEED_OFFSET",
-           "held_out_env", "evaluate_policy_file", "load_policy_eval"]
+           "held_out_env", "evaluate_policy_file", "load_policy_eval", "backfill_policy_eval"]
 
 HELD_OUT_SEED_OFFSET = 1000
 """The held-out states' scenario seed offset: the evaluation's
@@ -237,3 +237,70 @@ def load_policy_eval(run_dir: str | Path) -> pd.DataFrame | None:
             return None
         return pd.read_csv(io.BytesIO(finished_bytes(Path(run_dir), EVAL_FILE)))
     return pd.read_csv(path) if path.exists() else None
+
+
+def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | Path
+                         ) -> pd.DataFrame:
+    """Give a finished run that was trained without it its greedy learning curve.
+
+    The run is trained again from its own ``config.json`` in ``scratch`` with ``spec``
+    (the same seed gives the same run), and the curve is adopted only if the retrained run
+    is the committed one: ``policy.pt`` and ``model_params.npz`` equal to the bit and
+    ``metrics.csv`` equal except for its ``wall_time`` column. Then ``policy_eval.csv`` is
+    copied into the run folder and recorded in its manifest; nothing else of the folder
+    changes. A run that already has a curve is returned as it is.
+
+    Args:
+        run_dir: a finished run folder (``done.json``, verified manifest).
+        spec: the evaluation points and held-out states.
+        scratch: an empty or missing folder for the retraining (left in place).
+
+    Returns:
+        The adopted ``policy_eval.csv``.
+
+    Raises:
+        ConfigError: the run is not finished, or its retraining differs from it (the
+            message names the file).
+    """
+    import io
+    import json
+
+    from replication.config import from_dict
+    from replication.training.runfolder import (
+        FINISHED_FILES,
+        check_finished,
+        finished_bytes,
+        read_manifest,
+        record_finished,
+        run_lock,
+        sha256_file,
+    )
+    from replication.training.train import run_training
+
+    run_dir, scratch = Path(run_dir), Path(scratch)
+    if not (run_dir / "done.json").exists():
+        raise ConfigError(f"run_dir must be a finished run (with done.json): {run_dir}")
+    check_finished(run_dir)
+    have = load_policy_eval(run_dir)
+    if have is not None:
+        return have
+    cfg = from_dict(TrainConfig, json.loads(finished_bytes(run_dir, "config.json")))
+    spec.check(cfg)
+    redo = run_training(cfg, scratch, progress=False, policy_eval=spec)
+    files = read_manifest(run_dir)["files"]
+    for name in ("policy.pt", "model_params.npz"):
+        if name in files and sha256_file(redo / name) != files[name]:
+            raise ConfigError(f"the retrained {redo / name} differs from {run_dir / name}; "
+                              f"the run cannot be given a curve it did not have")
+    old, new = (pd.read_csv(io.BytesIO(b)).drop(columns="wall_time") for b in
+                (finished_bytes(run_dir, "metrics.csv"), (redo / "metrics.csv").read_bytes()))
+    if not old.equals(new):
+        raise ConfigError(f"the retrained {redo / 'metrics.csv'} differs from "
+                          f"{run_dir / 'metrics.csv'} (beyond wall_time)")
+    assert EVAL_FILE in FINISHED_FILES
+    with run_lock(run_dir):
+        shutil.copyfile(redo / EVAL_FILE, run_dir / f"{EVAL_FILE}.tmp")
+        (run_dir / f"{EVAL_FILE}.tmp").replace(run_dir / EVAL_FILE)
+        record_finished(run_dir)
+    check_finished(run_dir)
+    return load_policy_eval(run_dir)
