@@ -437,12 +437,17 @@ class RewardConfig:
     """Part of r_ot per metre the platoon's front is short of the end of the road."""
     acc_weight: float = 0.1
     """r_acc = -acc_weight * a^2 with a the commanded acceleration in m/s^2."""
+    road_weight: float = field(default=0.0, metadata={"omit_if_default": True})
+    """A reward of the road (issue 21, not the paper's): r_road = -road_weight * dt * (the
+    human-driven vehicles on the controlled road after the step, sum of rho'), the road's
+    time spent in vehicle-seconds; 0 (the paper's reward) leaves it out. Declared
+    ``omit_if_default``, so the runs without it keep their folder names."""
 
     def __post_init__(self) -> None:
         _normalise_all(self)
         _check_choice("fuel_mode", self.fuel_mode, FUEL_MODES)
         for name in ("fuel_weight", "bonus_cell", "bonus_end", "timeout_base", "timeout_per_m",
-                     "acc_weight"):
+                     "acc_weight", "road_weight"):
             _check(name, getattr(self, name), 0.0, 1e6)
 
 

@@ -67,12 +67,13 @@ def test_fuel_modes() -> None:
         step_fuel(s, "bogus", 1.0)
 
 
-@pytest.mark.parametrize("fuel_mode", ["network_mean", "platoon", "vehicles"])
-def test_reward_one_equals_batched_reward_bit_for_bit(fuel_mode):
+@pytest.mark.parametrize("fuel_mode,road_weight", [("network_mean", 0.0), ("platoon", 0.0),
+                                                   ("vehicles", 0.0), ("network_mean", 0.011)])
+def test_reward_one_equals_batched_reward_bit_for_bit(fuel_mode, road_weight):
     """The environment's one-transition path (issue 12) gives reward()'s numbers exactly."""
     from replication.core.reward import reward_one
 
-    cfg = EnvConfig.from_kwargs(fuel_mode=fuel_mode)
+    cfg = EnvConfig.from_kwargs(fuel_mode=fuel_mode, road_weight=road_weight)
     sc = cfg.scenario
     rng = np.random.default_rng(1)
     n = sc.n_cells
@@ -88,3 +89,27 @@ def test_reward_one_equals_batched_reward_bit_for_bit(fuel_mode):
         term, trunc = bool(rng.random() < 0.3), bool(rng.random() < 0.3)
         want = {key: float(v) for key, v in reward(s, a, s2, term, trunc, cfg).items()}
         assert reward_one(s, a, s2, term, trunc, cfg) == want
+
+
+def test_road_term_is_the_roads_vehicle_seconds_and_absent_by_default() -> None:
+    """r_road = -road_weight * dt * sum(rho') (issue 21); at road_weight 0 the reward and the
+    config's hash are the paper's."""
+    from replication.config import RewardConfig, config_hash, to_dict
+    from replication.core.reward import road_term
+
+    base, road = EnvConfig.from_kwargs(), EnvConfig.from_kwargs(road_weight=0.5)
+    n = base.scenario.n_cells
+    s = np.zeros((2, 2 + 2 * n))
+    s[:, 0], s[:, 2 + n:] = 300.0, 10.0
+    s2 = s.copy()
+    s2[0, 2:2 + n], s2[1, 2:2 + n] = 3.0, 0.0
+    args = (np.zeros(2), s2, np.zeros(2, bool), np.zeros(2, bool))
+    r0, r1 = reward(s, *args[:1], *args[1:], cfg=base), reward(s, *args, cfg=road)
+    dt = base.scenario.dt
+    np.testing.assert_array_equal(r1["reward"] - r0["reward"], [-0.5 * dt * 3.0 * n, 0.0])
+    np.testing.assert_array_equal(road_term(s2[:, 2:2 + n], 0.5, dt), [-1.5 * dt * n, -0.0])
+    assert "road_weight" not in to_dict(RewardConfig())  # the committed runs keep their names
+    assert config_hash(EnvConfig.from_kwargs(road_weight=0.0)) == config_hash(base)
+    assert config_hash(road) != config_hash(base)
+    with pytest.raises(Exception, match="road_weight"):
+        RewardConfig(road_weight=-1.0)

@@ -23,7 +23,7 @@ from replication.config import EnvConfig, RewardConfig
 from replication.core.state import StateLayout
 
 __all__ = ["FUEL_COEFFS", "fuel_rate", "step_fuel", "split_state", "cell_index", "reward",
-           "reward_one", "REWARD_KEYS"]
+           "reward_one", "road_term", "REWARD_KEYS"]
 
 # Sec. 3.1 (after Ramadan et al. 2017): k(v) in L/s, highest power first (for np.polyval)
 FUEL_COEFFS = np.array([5.7e-12, -3.6e-9, 7.6e-7, -6.1e-5, 1.9e-3, 1.6e-2, 0.99])
@@ -111,13 +111,15 @@ def reward(s: ArrayLike, a: ArrayLike, s_next: ArrayLike, terminated: ArrayLike,
            truncated: ArrayLike, cfg: EnvConfig) -> dict[str, NDArray[np.float64]]:
     """Reward components of Sec. 3.1 for a batch of transitions.
 
-    r = r_fc + r_bonus + r_ot + r_acc, with (constants in :class:`RewardConfig`)
+    r = r_fc + r_bonus + r_ot + r_acc (+ r_road), with (constants in :class:`RewardConfig`)
 
     - r_fc = -fuel_weight * fuel of the step (:func:`step_fuel`);
     - r_bonus = bonus_cell * (cell boundaries crossed by the platoon's front)
       + bonus_end * terminated;
     - r_ot = -(timeout_base + timeout_per_m * (road_length - x_p')) if truncated, else 0;
-    - r_acc = -acc_weight * a^2 (a: commanded acceleration, m/s^2).
+    - r_acc = -acc_weight * a^2 (a: commanded acceleration, m/s^2);
+    - r_road = -road_weight * dt * sum(rho') (the road's vehicle-seconds on the controlled
+      road), added to the total only when ``road_weight`` > 0 (not the paper's; issue 21).
 
     Args:
         s: states before the step, shape (B, 2 + 2n) or (2 + 2n,).
@@ -151,8 +153,25 @@ def reward(s: ArrayLike, a: ArrayLike, s_next: ArrayLike, terminated: ArrayLike,
                     -(rc.timeout_base + rc.timeout_per_m * remaining), 0.0)
     r_acc = -rc.acc_weight * a**2
     total = r_fc + r_bonus + r_ot + r_acc
+    if rc.road_weight:
+        _, _, rho_next, _ = split_state(s_next)
+        total = total + road_term(rho_next, rc.road_weight, sc.dt)
     return {"r_fc": r_fc, "r_bonus": np.asarray(r_bonus, dtype=np.float64), "r_ot": r_ot,
             "r_acc": r_acc, "reward": total, "fuel": fuel}
+
+
+def road_term(rho_next: ArrayLike, road_weight: float, dt: float) -> NDArray[np.float64]:
+    """r_road = -road_weight * dt * sum over cells of rho' (issue 21's reward of the road).
+
+    Args:
+        rho_next: vehicles per cell after the step, shape (B, n) or (n,).
+        road_weight: reward per vehicle-second on the controlled road.
+        dt: step length, s.
+
+    Returns:
+        Shape (B,) or ().
+    """
+    return -road_weight * dt * np.asarray(rho_next, dtype=np.float64).sum(axis=-1)
 
 
 _COEFFS = tuple(float(c) for c in FUEL_COEFFS)
@@ -203,5 +222,7 @@ def reward_one(s: NDArray, a: float, s_next: NDArray, terminated: bool, truncate
     a = float(a)
     r_acc = -rc.acc_weight * (a * a)  # numpy's a**2 is a*a
     total = r_fc + r_bonus + r_ot + r_acc
+    if rc.road_weight:
+        total = total + float(road_term(s_next[lay.rho], rc.road_weight, sc.dt))
     return {"r_fc": r_fc, "r_bonus": r_bonus, "r_ot": r_ot, "r_acc": r_acc, "reward": total,
             "fuel": fuel}

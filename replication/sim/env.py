@@ -82,7 +82,9 @@ class PlatoonEnv(gym.Env):
     ``r_fc = -fuel_weight * fuel`` with the fuel of the step from the polynomial k(v);
     ``r_bonus = bonus_cell`` per cell boundary crossed, ``+ bonus_end`` on reaching the end;
     ``r_ot = -(timeout_base + timeout_per_m * metres left)`` when truncated;
-    ``r_acc = -acc_weight * a^2`` (``a`` commanded; realised under Krauss control).
+    ``r_acc = -acc_weight * a^2`` (``a`` commanded; realised under Krauss control). With
+    ``road_weight`` > 0 (not the paper's) the total also has ``r_road = -road_weight * dt *
+    sum(rho')``, the road's vehicle-seconds on the controlled road (issue 21).
     ``info`` holds each component under its name, the step's ``fuel`` in L, ``time`` (s),
     ``accel`` and ``speed_cmd``.
 
