@@ -68,9 +68,11 @@ def test_the_report_figures_from_the_tables(tmp_path) -> None:
     studies = tmp_path / "studies" / "planning_steps"
     studies.mkdir(parents=True)
     (studies / "fig_planning_steps.png").write_bytes(made[0].read_bytes())
+    (studies / "fig_planning_steps_policy.png").write_bytes(made[1].read_bytes())
     copies = plots.copy_study_figures(tmp_path / "studies", tmp_path / "figs")
-    assert [c.name for c in copies] == ["study_planning_steps.png"]
-    assert copies[0].read_bytes() == made[0].read_bytes()
+    assert [c.name for c in copies] == ["study_planning_steps.png",
+                                        "study_planning_steps_policy.png"]
+    assert [c.read_bytes() for c in copies] == [m.read_bytes() for m in made[:2]]
 
 
 def test_one_style_for_every_controller() -> None:

@@ -748,9 +748,10 @@ def plot_fuel_decomposition(summary: pd.DataFrame | str | Path, path: str | Path
 
 
 def copy_study_figures(studies: Path, figures: Path) -> list[Path]:
-    """Copy every study's ``fig_<study>.png`` into ``figures/`` as ``study_<study>.png``,
-    so the report links them from the figures folder; a copy that is already the same is
-    left alone.
+    """Copy every study's figures ``fig_<name>.png`` into ``figures/`` as
+    ``study_<name>.png`` (``fig_<study>.png`` and, where runs have greedy learning curves,
+    ``fig_<study>_policy.png``), so the report links them from the figures folder; a copy
+    that is already the same is left alone.
 
     Args:
         studies: the studies folder (``data/results/studies``).
@@ -763,7 +764,7 @@ def copy_study_figures(studies: Path, figures: Path) -> list[Path]:
 
     out = []
     for src in sorted(Path(studies).glob("*/fig_*.png")):
-        dst = Path(figures) / f"study_{src.parent.name}.png"
+        dst = Path(figures) / f"study_{src.stem.removeprefix('fig_')}.png"
         if not dst.exists() or dst.read_bytes() != src.read_bytes():
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)
@@ -773,10 +774,12 @@ def copy_study_figures(studies: Path, figures: Path) -> list[Path]:
 
 def plot_policy_curves(curves: pd.DataFrame | str | Path, path: str | Path,
                        title: str = "") -> Path:
-    """The greedy policy's held-out timed-out share against real steps, in Fig. 4's style.
+    """The greedy policy's held-out timed-out share (left) and reward (right) against real
+    steps, in Fig. 4's style.
 
     One line per variant: the mean over seeds of each run's share of held-out episodes that
-    time out at each evaluation point, with its 95 % bootstrap band over seeds.
+    time out, and of their mean reward, at each evaluation point, with 95 % bootstrap bands
+    over seeds.
 
     Args:
         curves: a study's ``policy_curves.csv`` (columns ``variant``, ``step``,
@@ -786,19 +789,30 @@ def plot_policy_curves(curves: pd.DataFrame | str | Path, path: str | Path,
         title: figure title.
     """
     c = _read(curves)
-    fig = _new_figure(6.5, 4.0)
-    ax = fig.subplots()
+    fig = _new_figure(10.0, 4.0)
+    ax, ax_r = fig.subplots(1, 2)
     for variant, g in c.groupby("variant", sort=False):
         g = g.sort_values("step")
-        line, = ax.plot(g["step"], 100 * g["timeout_share_mean"], lw=1.2, label=str(variant))
+        n = f"{int(g['seeds'].min())}" if "seeds" in g else "?"
+        if "seeds" in g and g["seeds"].max() != g["seeds"].min():
+            n += f"-{int(g['seeds'].max())}"
+        line, = ax.plot(g["step"], 100 * g["timeout_share_mean"], lw=1.2,
+                        label=f"{variant} ({n} seeds)")
         ax.fill_between(g["step"], 100 * g["timeout_share_ci_low"],
                         100 * g["timeout_share_ci_high"], color=line.get_color(), alpha=0.2,
                         lw=0)
+        if "reward_mean" in g:
+            ax_r.plot(g["step"], g["reward_mean"], lw=1.2, color=line.get_color())
+            ax_r.fill_between(g["step"], g["reward_ci_low"], g["reward_ci_high"],
+                              color=line.get_color(), alpha=0.2, lw=0)
     ax.set_xlabel("real training steps")
     ax.set_ylabel("held-out episodes timed out, %\n(greedy policy, mean and 95 % CI over seeds)")
     ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    ax_r.set_xlabel("real training steps")
+    ax_r.set_ylabel("held-out episode reward\n(greedy policy, mean and 95 % CI over seeds)")
+    ax_r.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
