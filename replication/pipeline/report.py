@@ -583,7 +583,54 @@ def row_f4_studies(ctx: Context) -> Row | None:
                rule=VERDICT_RULE,
                rests_on="A4, A5, A21, A24, A25, A26, A27, docs/studies.md",
                figure=ctx.figure("study_planning_steps"),
-               why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails))
+               why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails)
+               + _policy_why(ctx, found.get("reward_density")))
+
+
+POLICY_ARMS = (("reward_density", "dqn default", "DQN"),
+               ("reward_density", "dyna default", "Dyna-Q N = 5"))
+"""The arms whose greedy learning curves (``policy_curves.csv``) row F4 explained reads."""
+
+
+def _policy_why(ctx: Any, summary: pd.DataFrame | None) -> str:
+    """What the greedy policy itself does during training (issue 20), measured on held-out
+    states: its timed-out share at the first evaluation point, the point from which no
+    held-out episode times out, and its reward at the end; empty without curves. Where every
+    arm's greedy policy is timeout-free before its training episodes' mean last timeout
+    (``summary``, the study's), the sentence says what F4's measure counts."""
+    parts, earlier = [], []
+    for study, variant, label in POLICY_ARMS:
+        path = ctx.art.studies / study / "policy_curves.csv"
+        if not path.exists():
+            continue
+        c = pd.read_csv(path)
+        c = c[c["variant"] == variant].sort_values("eval")
+        if c.empty:
+            continue
+        first, last = c.iloc[0], c.iloc[-1]
+        later_free = c["timeout_share_mean"][::-1].eq(0).cummin()[::-1]
+        free_step = c.loc[later_free, "step"].min() if later_free.any() else np.inf
+        free = (f"none from {free_step / 1000:.1f}k steps on" if later_free.any()
+                else "still timing out at the end")
+        train = (summary.loc[variant, f"{STUDY_METRIC}_mean"]
+                 if summary is not None and variant in summary.index else np.nan)
+        earlier.append(bool(free_step < train))
+        n = (f"{int(c['seeds'].min())}" if c["seeds"].min() == c["seeds"].max()
+             else f"{int(c['seeds'].min())}-{int(c['seeds'].max())}")
+        parts.append(f"{label} ({n} seeds): {100 * first['timeout_share_mean']:.0f} % of the "
+                     f"held-out episodes timed out at {first['step'] / 1000:.1f}k steps, {free}; "
+                     f"final reward {last['reward_mean']:.0f} [95 % CI "
+                     f"{last['reward_ci_low']:.0f}, {last['reward_ci_high']:.0f}]")
+    if not parts:
+        return ""
+    link = ctx.figure("study_reward_density_policy")
+    txt = ("; the greedy policy itself, evaluated on held-out states during training "
+           f"([figure]({link})): " + "; ".join(parts))
+    if all(earlier):
+        txt += (". Each greedy policy is timeout-free before its training episodes' last "
+                "timeout (mean over seeds): the timed-out training episodes that F4 counts "
+                "measure the exploration of epsilon-greedy training more than the policy")
+    return txt
 
 
 def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> str:
