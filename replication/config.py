@@ -711,11 +711,22 @@ class TrainConfig:
 # Evaluation of the road (issue 10)
 # --------------------------------------------------------------------------------------
 
-REFERENCE_CONTROLLERS = ("krauss", "random", "no_platoon", "max_accel", "speed_hold")
+REFERENCE_CONTROLLERS = ("krauss", "random", "no_platoon", "max_accel", "speed_hold",
+                         "stand_entry")
 """Controllers that need no learning: SUMO's Krauss car-following drives the platoon; a
 seeded uniformly random policy; no platoon at all (removed when it enters the three-lane
-section); constant maximum acceleration; and holding ``hold_speed`` in the three-lane section,
-then accelerating at the maximum."""
+section); constant maximum acceleration; holding ``hold_speed`` in the three-lane section,
+then accelerating at the maximum; and standing just past the entry until the time limit
+(``stand_entry``, issue 21: the strongest braking from the entry, then SUMO's car-following
+after the timeout)."""
+DEFAULT_REFERENCES = REFERENCE_CONTROLLERS[:5]
+"""The references every evaluation drives by default (``stand_entry`` only in the trip-set
+evaluation of the held-out states, :attr:`EvalConfig.trip_references`)."""
+
+
+_ENTRY_MARGIN = 60.0
+"""Seconds allowed for the platoon to reach the three-lane section after its departure
+(the trip-set rollout must end before the demand does)."""
 
 
 @dataclass(frozen=True)
@@ -727,7 +738,7 @@ class EvalConfig:
     """Seconds SUMO runs from the platoon's entry into the three-lane section, whatever the
     platoon does (the episode may end earlier: the road is still measured); at least the
     longest episode, ``time_limit * dt``."""
-    references: tuple[str, ...] = REFERENCE_CONTROLLERS
+    references: tuple[str, ...] = DEFAULT_REFERENCES
     """Reference controllers evaluated beside the trained policies (names of
     :data:`REFERENCE_CONTROLLERS`); ``krauss`` is the baseline of every comparison."""
     hold_speed: float = 8.0
@@ -740,6 +751,18 @@ class EvalConfig:
     """The platoon stands when its speed is below this, m/s."""
     confidence: float = 0.95
     """Confidence level of every paired bootstrap interval."""
+    long_windows: tuple[float, ...] = field(default=(900.0, 1200.0),
+                                            metadata={"omit_if_default": True})
+    """Longer windows of the road's measures, s (issue 21), each a multiple of ``dt`` and at
+    least ``window``: read from one longer rollout per controller and held-out state whose
+    first ``window`` seconds are exactly the window's (``()``: none)."""
+    trip_cap: float = field(default=1500.0, metadata={"omit_if_default": True})
+    """The longest that rollout runs for the fixed trip set (every vehicle loaded during the
+    window, followed until it leaves the road), s from the platoon's entry; at least the
+    longest window. Trips not finished by then are counted (``trip_unfinished``)."""
+    trip_references: tuple[str, ...] = field(default=("stand_entry",),
+                                             metadata={"omit_if_default": True})
+    """References driven in the trip-set evaluation beside those of ``references``."""
 
     def __post_init__(self) -> None:
         _normalise_all(self)
@@ -765,6 +788,20 @@ class EvalConfig:
         _check_int("sweep_states", self.sweep_states, 2, 10_000)
         _check("standing_speed", self.standing_speed, 0.0, 70.0, unit="m/s")
         _check("confidence", self.confidence, 0.5, 1.0, hi_open=True)
+        if not isinstance(self.long_windows, tuple):
+            raise ConfigError(f"long_windows must be a tuple, got {self.long_windows!r}")
+        for w in self.long_windows:
+            _check("long_windows", w, self.window, 86_400.0, unit="s (at least window)")
+        if list(self.long_windows) != sorted(set(self.long_windows)):
+            raise ConfigError(f"long_windows must be increasing without repeats, got "
+                              f"{list(self.long_windows)!r}")
+        longest = max((self.window, *self.long_windows))
+        _check("trip_cap", self.trip_cap, longest, 86_400.0,
+               unit="s (at least the longest window)")
+        if not isinstance(self.trip_references, tuple):
+            raise ConfigError(f"trip_references must be a tuple, got {self.trip_references!r}")
+        for name in self.trip_references:
+            _check_choice("trip_references", name, REFERENCE_CONTROLLERS)
 
     def check_env(self, env: EnvConfig, n_states: int) -> None:
         """Raise :class:`ConfigError` unless the window covers the longest episode of ``env``,
@@ -781,6 +818,20 @@ class EvalConfig:
         if self.hold_speed > env.scenario.speed_limit:
             raise ConfigError(f"hold_speed must be in (0, {env.scenario.speed_limit:g}] m/s "
                               f"(the speed limit), got {self.hold_speed:g}")
+        dt = env.scenario.dt
+        for name, values in (("window", (self.window,)), ("long_windows", self.long_windows),
+                             ("trip_cap", (self.trip_cap,))):
+            for w in values:
+                if abs(w / dt - round(w / dt)) > 1e-9:
+                    raise ConfigError(f"{name} must be a multiple of dt = {dt:g} s, got {w:g}")
+        # the demand runs until replication.sim.scenario.sim_end_time (this sum); the platoon
+        # enters after control_start_time
+        demand = env.scenario.control_start_time + 3.0 * env.time_limit + 600.0
+        most = demand - env.scenario.control_start_time - _ENTRY_MARGIN
+        if self.trip_cap > most:
+            raise ConfigError(f"trip_cap must be in [{max((self.window, *self.long_windows)):g}, "
+                              f"{most:g}] s (the demand ends {demand:g} s into the simulation),"
+                              f" got {self.trip_cap:g}")
         if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 2:
             raise ConfigError(f"eval_states (the number of held-out evaluation states) must be "
                               f">= 2 for paired intervals, got {n_states!r}")

@@ -37,6 +37,7 @@ METHODS: dict[str, MethodStyle] = {
     "max_accel": MethodStyle("max. acceleration", "tab:red", "v"),
     "speed_hold": MethodStyle("speed hold", "tab:purple", "P"),
     "random": MethodStyle("random", "tab:gray", "X"),
+    "stand_entry": MethodStyle("stand at the entry", "tab:olive", "*"),
     "sb3 dqn": MethodStyle("Stable-Baselines3 DQN", "tab:brown", "<"),
 }
 """Every controller by its key in the result tables (``method`` column)."""

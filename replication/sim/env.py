@@ -301,6 +301,23 @@ class PlatoonEnv(gym.Env):
         (:class:`replication.sim.sumo_sim.NetworkMeasures` as a dict)."""
         return dict(vars(self._live_sim().network_measures()))
 
+    # -- the fixed trip set (issue 21): :meth:`replication.sim.sumo_sim.Simulation.begin_trips`
+    def begin_trips(self) -> None:
+        """Vehicles loaded from the next step on join the trip set (after :meth:`reset`)."""
+        self._live_sim().begin_trips()
+
+    def end_trip_loading(self) -> None:
+        """Vehicles loaded from the next step on do not join the trip set."""
+        self._live_sim().end_trip_loading()
+
+    def trips_left(self) -> int:
+        """Trip-set vehicles not yet off the road."""
+        return self._live_sim().trips_left()
+
+    def trip_measures(self) -> dict[str, float]:
+        """The trip set in the last step (:class:`replication.sim.sumo_sim.TripMeasures`)."""
+        return dict(vars(self._live_sim().trip_measures()))
+
 
 def _warmup_main(arg: str) -> None:
     """Entry point of the warm-up worker process (see :meth:`PlatoonEnv.warmup_state`).

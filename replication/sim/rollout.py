@@ -27,7 +27,7 @@ from replication.io import atomic_path, atomic_to_csv
 from replication.sim.env import PlatoonEnv
 
 __all__ = ["rollout", "record_episodes", "record_missing", "state_columns", "states_from_table",
-           "window_rollout", "episode_rows", "NETWORK_KEYS", "RECORDING_SUFFIX",
+           "window_rollout", "episode_rows", "NETWORK_KEYS", "TRIP_KEYS", "RECORDING_SUFFIX",
            "RecordingError", "write_recording", "read_recording", "recording_ok", "shared_env",
            "close_shared_env"]
 
@@ -37,6 +37,11 @@ _FORMAT = 1
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
 """Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
+
+TRIP_KEYS = ("trip_loaded", "trip_pending", "trip_road", "trip_fuel", "trip_arrived")
+"""Columns of :func:`window_rollout` with ``trips`` (the fixed trip set, issue 21), from
+:class:`replication.sim.sumo_sim.TripMeasures` (``loaded``, ``n_pending``, ``n_road``,
+``fuel``, ``arrived``)."""
 
 Policy = Callable[[np.ndarray], int]
 
@@ -349,7 +354,8 @@ def close_shared_env() -> None:
 
 
 def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, warmup_index: int,
-                   seed: int | None = None, remove_platoon: bool = False) -> pd.DataFrame:
+                   seed: int | None = None, remove_platoon: bool = False,
+                   trips: tuple[int, int] | None = None) -> pd.DataFrame:
     """One episode and the whole road over a fixed window from the platoon's entry.
 
     SUMO runs ``window_steps`` steps from the reset whatever the platoon does: while the
@@ -365,20 +371,31 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
         warmup_index: warm-up state to start from.
         seed: seed passed to ``reset``.
         remove_platoon: the "no platoon" reference.
+        trips: ``(collect_steps, cap_steps)``: also follow the fixed trip set, every vehicle
+            SUMO loads in steps ``1..collect_steps`` (:meth:`PlatoonEnv.begin_trips`), and
+            run on after ``window_steps`` until all of them have left the road or
+            ``cap_steps`` steps have run. Reading the trip set changes nothing in SUMO, so the
+            first ``window_steps + 1`` rows equal those of the same call without ``trips``.
 
     Returns:
-        ``window_steps + 1`` rows: the columns of :func:`rollout` (NaN outside the episode),
-        ``in_episode`` (the step belongs to the episode) and :data:`NETWORK_KEYS` (the step's
-        network measures; row 0 holds those of the warm-up's last step).
+        ``window_steps + 1`` rows (with ``trips``: up to ``cap_steps + 1``): the columns of
+        :func:`rollout` (NaN outside the episode), ``in_episode`` (the step belongs to the
+        episode) and :data:`NETWORK_KEYS` (the step's network measures; row 0 holds those of
+        the warm-up's last step); with ``trips`` also :data:`TRIP_KEYS` (0 in row 0).
     """
     if window_steps < env.config.time_limit:
         raise ValueError(f"window_steps must be >= time_limit = {env.config.time_limit}, "
                          f"got {window_steps}")
+    if trips is not None and not 1 <= trips[0] <= window_steps <= trips[1]:
+        raise ValueError(f"trips must be (collect_steps, cap_steps) with 1 <= collect_steps <= "
+                         f"window_steps = {window_steps} <= cap_steps, got {trips}")
     obs, info = env.reset(seed=seed, options={"warmup_index": warmup_index})
     if remove_platoon:
         env.remove_platoon()
+    if trips is not None:
+        env.begin_trips()
     cols = state_columns(env.config.scenario.n_cells)
-    n_rows = window_steps + 1
+    n_rows = (window_steps if trips is None else trips[1]) + 1
     # column by column (the values of one row per step as a dict would give, and the same
     # dtypes: the float32 observations exactly as float64, NaN outside the episode)
     states = np.empty((n_rows, len(cols)), dtype=np.float32)
@@ -390,15 +407,24 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
     in_episode = np.zeros(n_rows, dtype=bool)
     times = [info["time"]]
     net: dict[str, list] = {key: [] for key in NETWORK_KEYS}
+    trip: dict[str, list] = {key: [0] for key in TRIP_KEYS}
 
     def measure() -> None:
         for key, value in env.network_measures().items():
             net[key].append(value)
+        if trips is not None:
+            for key, value in zip(TRIP_KEYS, env.trip_measures().values(), strict=True):
+                trip[key].append(value)
 
-    measure()
+    net0 = env.network_measures()
+    for key, value in net0.items():
+        net[key].append(value)
     running = not remove_platoon
     dt = env.config.scenario.dt
+    last = n_rows - 1
     for k in range(1, n_rows):
+        if trips is not None and k == trips[0] + 1:
+            env.end_trip_loading()
         if running:
             action = 0 if policy is None else int(policy(obs))
             obs, r, term, trunc, info = env.step(action)
@@ -416,6 +442,14 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
             times.append(times[-1] + dt)
         states[k] = obs
         measure()
+        if trips is not None and k >= window_steps and env.trips_left() == 0:
+            last = k
+            break
+    if last < n_rows - 1:  # every trip ended before the cap
+        n_rows = last + 1
+        states, in_episode = states[:n_rows], in_episode[:n_rows]
+        per_step = {name: values[:n_rows] for name, values in per_step.items()}
+        flags = {name: values[:n_rows] for name, values in flags.items()}
     data: dict[str, Any] = {"step": np.arange(n_rows), "time": np.asarray(times, dtype=float),
                             "in_episode": in_episode}
     full = states.astype(np.float64)
@@ -426,6 +460,9 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
     data.update({key: np.asarray(values) for key, values in net.items()})
     columns = ["step", "time", "in_episode", *cols, "action", "accel", "speed_cmd", "reward",
                *REWARD_KEYS, "fuel", "terminated", "truncated", *NETWORK_KEYS]
+    if trips is not None:
+        data.update({key: np.asarray(values) for key, values in trip.items()})
+        columns += list(TRIP_KEYS)
     return pd.DataFrame({c: data[c] for c in columns}, columns=columns)
 
 

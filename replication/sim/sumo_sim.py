@@ -10,18 +10,30 @@ simulation is closed and can be started again.
 
 from __future__ import annotations
 
+import functools
+import json
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from replication.config import ScenarioConfig
 from replication.sim.caches import sumo_error_text, sumo_messages
-from replication.sim.scenario import PLATOON_ID, ScenarioFiles, sumo_binary
+from replication.sim.scenario import (
+    EMISSION_CLASS,
+    HDV_TYPE,
+    PLATOON_ID,
+    ScenarioFiles,
+    sumo_binary,
+)
 from replication.sim.simslot import check_free
 
-__all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "SPEED_MODE_SAFE"]
+__all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "TripMeasures",
+           "SPEED_MODE_SAFE", "idle_fuel_rate_ml_s"]
 
 SPEED_MODE_SAFE = 31
 """SUMO speed mode with every safety check on (safe speed, max accel/decel, right of way)."""
@@ -77,6 +89,27 @@ class NetworkMeasures:
     n_hdv_drop: int
 
 
+@dataclass
+class TripMeasures:
+    """The fixed trip set in the last step (issue 21): the human-driven vehicles loaded while
+    :meth:`Simulation.begin_trips` collects (their desired departure in the window), followed
+    until they leave the road.
+
+    Attributes:
+        loaded: trip-set vehicles loaded in the step (their desired departure).
+        n_pending: trip-set vehicles waiting to be inserted (SUMO's insertion backlog).
+        n_road: trip-set vehicles on the road.
+        fuel: their fuel in the step, ml (SUMO's emission model, on the road only).
+        arrived: trip-set vehicles that left the end of the road in the step.
+    """
+
+    loaded: int
+    n_pending: int
+    n_road: int
+    fuel: float
+    arrived: int
+
+
 def _libsumo():  # imported lazily so that nothing loads SUMO at import time
     import libsumo
 
@@ -94,7 +127,9 @@ _GETTERS = {"edge_fuel": ("edge_getFuelConsumption", "edge", "getFuelConsumption
             "arrived": ("simulation_getArrivedIDList", "simulation", "getArrivedIDList"),
             "edge_n": ("edge_getLastStepVehicleNumber", "edge", "getLastStepVehicleNumber"),
             "road": ("vehicle_getRoadID", "vehicle", "getRoadID"),
-            "pending": ("simulation_getPendingVehicles", "simulation", "getPendingVehicles")}
+            "pending": ("simulation_getPendingVehicles", "simulation", "getPendingVehicles"),
+            "loaded": ("simulation_getLoadedIDList", "simulation", "getLoadedIDList"),
+            "departed": ("simulation_getDepartedIDList", "simulation", "getDepartedIDList")}
 """The getters of :meth:`Simulation.network_measures`: (compiled name, domain, name)."""
 
 
@@ -116,6 +151,7 @@ class Simulation:
         self._speed_mode_set = False
         self._arrived: tuple[str, ...] | None = None
         self._getters: dict | None = None
+        self._trips: dict[str, Any] | None = None
 
     # -- lifecycle ------------------------------------------------------------------------
     def start(self, seed: int | None = None, state: Path | None = None) -> None:
@@ -162,6 +198,7 @@ class Simulation:
         self.platoon_arrived = False
         self._speed_mode_set = False
         self._arrived = None
+        self._trips = None
         ids = set(ls.vehicle.getIDList()) if state is not None else set()
         self.platoon_departed = PLATOON_ID in ids
         if self not in _ACTIVE:
@@ -314,6 +351,58 @@ class Simulation:
             fuel_hdv=float(fuel - fuel_p), fuel_platoon=float(fuel_p),
             arrived_hdv=len(arrived) - (PLATOON_ID in arrived), n_hdv_drop=int(n_drop))
 
+    # -- the fixed trip set (issue 21) ----------------------------------------------------------
+    def begin_trips(self) -> None:
+        """From the next step on, every human-driven vehicle SUMO loads (its desired departure
+        time reached) joins the trip set, until :meth:`end_trip_loading`; each is followed
+        until it leaves the road. Call :meth:`trip_measures` after every step."""
+        self._trips = {"collect": True, "pending": set(), "road": set()}
+
+    def end_trip_loading(self) -> None:
+        """Vehicles loaded from the next step on do not join the trip set."""
+        if self._trips is None:
+            raise RuntimeError("begin_trips() first")
+        self._trips["collect"] = False
+
+    def trips_left(self) -> int:
+        """Trip-set vehicles not yet off the road (waiting to be inserted or on it)."""
+        t = self._trips
+        return 0 if t is None else len(t["pending"]) + len(t["road"])
+
+    def trip_measures(self) -> TripMeasures:
+        """The trip set in the last step (:class:`TripMeasures`); once after every step."""
+        t = self._trips
+        if t is None:
+            raise RuntimeError("begin_trips() first")
+        ls = _libsumo()
+        g = self._getters
+        if g is None:
+            g = self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
+        pending, road = t["pending"], t["road"]
+        try:
+            loaded = 0
+            if t["collect"]:
+                new = [v for v in g["loaded"]() if v != PLATOON_ID]
+                pending.update(new)
+                loaded = len(new)
+            for v in g["departed"]():
+                if v in pending:
+                    pending.discard(v)
+                    road.add(v)
+            arrived = 0
+            for v in (self._arrived if self._arrived is not None else g["arrived"]()):
+                if v in road:
+                    road.discard(v)
+                    arrived += 1
+            fuel = 0.0
+            for v in sorted(road):  # a fixed order of additions
+                fuel += g["veh_fuel"](v)
+        except Exception as exc:
+            self.close()
+            raise SumoError(str(exc)) from exc
+        return TripMeasures(loaded=loaded, n_pending=len(pending), n_road=len(road),
+                            fuel=float(fuel * self.cfg.dt), arrived=arrived)
+
     def remove_platoon(self) -> None:
         """Take the platoon off the road now (the "no platoon" reference of the evaluation);
         afterwards the simulation reports it as arrived."""
@@ -326,3 +415,72 @@ class Simulation:
         """Hand the platoon back to SUMO's own car-following (no commanded speed)."""
         if self.platoon_departed and not self.platoon_arrived:
             self._call(_libsumo().vehicle.setSpeed, PLATOON_ID, -1.0)
+
+
+# -- SUMO's idling fuel rate (issue 21) ---------------------------------------------------------
+_IDLE_PROBE = "idle_probe"
+_IDLE_STEPS = 5
+
+
+def idle_fuel_rate_ml_s(files: ScenarioFiles) -> float:
+    """SUMO's fuel rate of a human-driven vehicle standing still, ml per vehicle-second.
+
+    A vehicle of the human-driven vType (emission class :data:`EMISSION_CLASS`) is added at
+    rest 100 m from the start of the scenario's road, held at speed 0 with zero
+    acceleration, and its ``getFuelConsumption`` read after a few steps, with
+    ``--emissions.volumetric-fuel true`` as every simulation of the project runs (SUMO 1.28,
+    HBEFA4/PC_petrol_Euro-4: 0.6646 ml/s, docs/assumptions.md, issue 21). The evaluation charges
+    it to every vehicle waiting in SUMO's insertion backlog, which SUMO itself charges nothing.
+
+    It is measured in a child process (libsumo runs one simulation per process, and the caller
+    may have one open) and cached per process: it is a constant of the emission class and the
+    SUMO version, whatever the scenario's demand.
+
+    Args:
+        files: a generated scenario (its network and vType), from
+            :func:`replication.sim.scenario.build_scenario`.
+
+    Raises:
+        SumoError: if SUMO fails, with its message.
+    """
+    import sumo
+
+    return _idle_rate(str(files.sumocfg), EMISSION_CLASS, str(getattr(sumo, "__version__", "")))
+
+
+@functools.cache
+def _idle_rate(sumocfg: str, emission_class: str, version: str) -> float:
+    """The measurement behind :func:`idle_fuel_rate_ml_s` (cached by class and version)."""
+    del emission_class, version  # part of the cache's key only
+    proc = subprocess.run([sys.executable, "-c", "import sys; from replication.sim.sumo_sim "
+                           "import _idle_main; _idle_main(sys.argv[1])", sumocfg],
+                          capture_output=True, text=True, check=False)
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        err = proc.stderr.strip().splitlines()
+        raise SumoError(f"measuring the idle fuel rate on {sumocfg} failed: "
+                        f"{err[-1] if err else proc.returncode}")
+    return float(json.loads(lines[-1])["idle_fuel_ml_s"])
+
+
+def _idle_main(sumocfg: str) -> None:
+    """Child process of :func:`idle_fuel_rate_ml_s`: prints ``{"idle_fuel_ml_s": rate}``."""
+    ls = _libsumo()
+    ls.start([sumo_binary("sumo"), "-c", sumocfg, "--no-step-log", "true", "--no-warnings",
+              "true", "--emissions.volumetric-fuel", "true"])
+    try:
+        ls.vehicle.add(_IDLE_PROBE, "r0", typeID=HDV_TYPE, depart="now", departLane="0",
+                       departPos="100", departSpeed="0")
+        rates = []
+        for _ in range(_IDLE_STEPS):
+            ls.simulationStep()
+            ls.vehicle.setSpeed(_IDLE_PROBE, 0.0)
+            if ls.vehicle.getSpeed(_IDLE_PROBE) != 0.0 or \
+                    ls.vehicle.getAcceleration(_IDLE_PROBE) != 0.0:
+                raise SumoError("the idle probe moved")
+            rates.append(ls.vehicle.getFuelConsumption(_IDLE_PROBE))
+        if ls.vehicle.getEmissionClass(_IDLE_PROBE) != EMISSION_CLASS or len(set(rates)) != 1:
+            raise SumoError(f"the idle probe's fuel rate is not constant: {rates}")
+    finally:
+        ls.close()
+    print(json.dumps({"idle_fuel_ml_s": float(rates[-1])}))

@@ -35,6 +35,7 @@ from replication.core.state import StateLayout
 from replication.io import atomic_write_text
 from replication.sim.rollout import (
     RECORDING_SUFFIX,
+    TRIP_KEYS,
     RecordingError,
     episode_rows,
     read_recording,
@@ -42,6 +43,7 @@ from replication.sim.rollout import (
     recording_ok,
     states_from_table,
     window_rollout,
+    write_recording,
 )
 from replication.sim.scenario import data_dir
 from replication.studies.baseline import krauss_config
@@ -50,9 +52,11 @@ from replication.studies.calibration import congestion_stats
 __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_policy",
            "record_controller", "evaluate", "episode_metrics", "summarise", "fuel_reduction",
            "reduction_intervals", "random_policy", "speed_hold_policy", "NETWORK_MEASURES",
-           "RANDOM", "BASELINE", "Aggregates", "episode_steps", "record_windows", "load_window",
-           "default_workers", "recording_path", "recording_key", "full_traces", "UNREAD_COLUMNS",
-           "PolicyError", "checked_policy"]
+           "RANDOM", "BASELINE", "STAND_ENTRY", "BACKLOG_MEASURES", "Aggregates",
+           "episode_steps", "record_windows", "load_window", "default_workers", "recording_path",
+           "recording_key", "full_traces", "UNREAD_COLUMNS", "PolicyError", "checked_policy",
+           "stand_entry_policy", "idle_rate", "backlog_fuel_L", "trips_recording_path",
+           "trips_recording_key"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -60,9 +64,15 @@ BASELINE = "krauss"
 """The controller every other one is compared with (SUMO's car-following, Sec. 4.4)."""
 RANDOM = "random"
 """Controller name of the uniformly random policy (how hard is it not to time out?)."""
+STAND_ENTRY = "stand_entry"
+"""Controller name of the "stand at the entry" rule (:func:`stand_entry_policy`)."""
 
 NETWORK_MEASURES = ("tts_vehh", "fuel_all_L", "fuel_hdv_L", "kv_window_L", "discharged")
 """Per-episode measures of the whole road over the window (see :func:`episode_metrics`)."""
+BACKLOG_MEASURES = ("fuel_all_backlog_L",)
+"""Network measures added by issue 21 (SUMO's fuel plus the idling of the insertion backlog),
+compared with Krauss like :data:`NETWORK_MEASURES`; their columns come after every older one
+so the older columns of a table stay where they were."""
 PAIRED_DIFFERENCES = ("fuel_rate_mean", "share_congested", "peak_density",
                       "window_share_congested", "stand_two")
 """Measures compared with Krauss as the mean of the paired differences (``<col>_diff``)."""
@@ -159,6 +169,15 @@ def speed_hold_policy(cfg: EnvConfig, hold_speed: float) -> Policy:
     return policy
 
 
+def stand_entry_policy(cfg: EnvConfig) -> Policy:
+    """Stand just past the entry until the time limit (issue 21's "stand at the entry" rule):
+    always the strongest deceleration, action 0 (``a_min``; a commanded speed never goes below
+    0), so the platoon brakes to a stop within ``v^2 / (2 |a_min|)`` of its entry and stands;
+    after the timeout the window hands it back to SUMO's car-following."""
+    del cfg  # action 0 is a_min in every action table (EnvConfig.action_to_accel)
+    return lambda obs: 0
+
+
 def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
                 loaded: dict[str, Policy] | None = None) -> Policy | None:
     """The policy ``ctrl`` drives episode ``episode`` with (``None`` under Krauss or with no
@@ -173,6 +192,8 @@ def make_policy(ctrl: Controller, cfg: EnvConfig, ev: EvalConfig, episode: int,
         return lambda obs: cfg.n_actions - 1
     if ctrl.name == "speed_hold":
         return speed_hold_policy(cfg, ev.hold_speed)
+    if ctrl.name == STAND_ENTRY:
+        return stand_entry_policy(cfg)
     from replication.training.train import load_policy
 
     cache = loaded if loaded is not None else {}
@@ -276,14 +297,21 @@ def _check_episodes(cfg: EnvConfig, episodes: Sequence[int]) -> None:
 
 
 def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
-                      ev: EvalConfig, root: Path | None = None, keep_open: bool = False
-                      ) -> list[Path]:
+                      ev: EvalConfig, root: Path | None = None, keep_open: bool = False,
+                      trips: bool = False) -> list[Path]:
     """Record ``ctrl`` on the warm-up states ``episodes`` over the window, in this process,
     reusing intact recordings (missing or damaged ones are simulated again).
 
+    With ``trips`` the recordings are the longer ones of the trip-set evaluation (issue 21,
+    :func:`trips_recording_path`): one rollout of the longest of ``ev.long_windows``, run on
+    until every vehicle loaded during ``ev.window`` has left the road or ``ev.trip_cap``;
+    its first ``ev.window`` seconds are written as the ordinary window recording too (when
+    that one is missing), the same to the byte as a rollout of the window alone.
+
     Returns:
         One recording path per episode (columns: the identity of :meth:`Controller.identity`,
-        ``episode``, then those of :func:`replication.sim.rollout.window_rollout`).
+        ``episode``, then those of :func:`replication.sim.rollout.window_rollout`; with
+        ``trips`` also :data:`replication.sim.rollout.TRIP_KEYS`).
     """
     from replication.sim.env import PlatoonEnv
 
@@ -295,18 +323,58 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
     env_cfg = krauss_config(cfg) if ctrl.kind == "krauss" else dataclasses.replace(
         cfg, platoon_control="agent")
     steps = round(ev.window / cfg.scenario.dt)
+    horizon, cap = _trip_steps(cfg, ev)
 
     def record(env: PlatoonEnv, i: int) -> pd.DataFrame:
-        df = window_rollout(env, make_policy(ctrl, cfg, ev, i, _LOADED), steps, i, seed=i,
-                            remove_platoon=ctrl.kind == "removed")
+        policy = make_policy(ctrl, cfg, ev, i, _LOADED)
+        if trips:
+            df = window_rollout(env, policy, horizon, i, seed=i,
+                                remove_platoon=ctrl.kind == "removed", trips=(steps, cap))
+        else:
+            df = window_rollout(env, policy, steps, i, seed=i,
+                                remove_platoon=ctrl.kind == "removed")
         if not full_traces():
             df = df.drop(columns=list(UNREAD_COLUMNS))
         for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
             df.insert(k, col, value)
+        if trips:  # the window is the rollout's first steps: written too if missing
+            path, key = recording_path(cfg, ctrl, i, ev, root), recording_key(cfg, ctrl, i, ev)
+            if not recording_ok(path, key):
+                write_recording(df.iloc[:steps + 1].drop(columns=list(TRIP_KEYS))
+                                .reset_index(drop=True), path, key)
         return df
 
+    if trips:
+        return record_missing(env_cfg, episodes,
+                              lambda i: trips_recording_path(cfg, ctrl, i, ev, root), record,
+                              lambda i: trips_recording_key(cfg, ctrl, i, ev), keep_open)
     return record_missing(env_cfg, episodes, lambda i: recording_path(cfg, ctrl, i, ev, root),
                           record, lambda i: recording_key(cfg, ctrl, i, ev), keep_open)
+
+
+def _trip_steps(cfg: EnvConfig, ev: EvalConfig) -> tuple[int, int]:
+    """Steps of the trip-set rollout: at least (the longest window), at most (the cap)."""
+    dt = cfg.scenario.dt
+    return round(max((ev.window, *ev.long_windows)) / dt), round(ev.trip_cap / dt)
+
+
+def trips_recording_path(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig,
+                         root: Path | None = None) -> Path:
+    """Where the trip-set rollout of ``ctrl`` on warm-up state ``episode`` is recorded
+    (beside the windows; ``-trips<longest window>-cap<cap>`` in its name)."""
+    longest = max((ev.window, *ev.long_windows))
+    return _folder(cfg, root) / (f"{ctrl.stem}-w{ev.window:g}-trips{longest:g}-cap"
+                                 f"{ev.trip_cap:g}-ep{episode}{RECORDING_SUFFIX}")
+
+
+def trips_recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig
+                        ) -> dict[str, Any]:
+    """The key of a trip-set recording: the window's (:func:`recording_key`) plus its kind,
+    longest window and cap, so that no window recording is ever read as one, nor the
+    reverse."""
+    return {**recording_key(cfg, ctrl, episode, ev), "recording": "trips",
+            "long_windows": [float(w) for w in ev.long_windows],
+            "trip_cap": float(ev.trip_cap)}
 
 
 _LOADED: dict[str, Policy] = {}
@@ -361,11 +429,11 @@ def _warm_task(cfg: EnvConfig, i: int, data: tuple[str, str] | None) -> None:
 
 
 def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
-                 root: str | None, data: tuple[str, str] | None) -> None:
+                 root: str | None, data: tuple[str, str] | None, trips: bool = False) -> None:
     """Worker: record one window, keeping the process's SUMO open between tasks."""
     _in_data(data)
     record_controller(cfg, ctrl, [i], ev, Path(root) if root is not None else None,
-                      keep_open=True)
+                      keep_open=True, trips=trips)
 
 
 def _worker_init() -> None:
@@ -413,7 +481,7 @@ def _shutdown_pools() -> None:
 
 def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalConfig,
                    root: Path | None = None, workers: int | None = None,
-                   label: str = "evaluation") -> int:
+                   label: str = "evaluation", trips: bool = False) -> int:
     """Record every (environment, controller, warm-up state) window that is missing or
     damaged, spread over ``workers`` processes (one SUMO each; default
     :func:`default_workers`); first the warm-up states they need, once per scenario and
@@ -421,7 +489,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
 
     Every window is a function of its warm-up state, seed and controller alone, so which
     process records it does not change a number (``tests/test_evaluation.py`` compares a
-    parallel run with a serial one).
+    parallel run with a serial one). ``trips``: the trip-set rollouts instead
+    (:func:`record_controller`).
 
     Returns:
         How many windows were simulated.
@@ -430,11 +499,13 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
 
     for cfg, _, i in tasks:
         _check_episodes(cfg, [i])
+    path_of, key_of = ((trips_recording_path, trips_recording_key) if trips
+                       else (recording_path, recording_key))
     unique: dict[Path, tuple[EnvConfig, Controller, int]] = {}
     for cfg, c, i in tasks:  # a run in two studies is one window
-        unique.setdefault(recording_path(cfg, c, i, ev, root), (cfg, c, i))
+        unique.setdefault(path_of(cfg, c, i, ev, root), (cfg, c, i))
     todo = [(cfg, c, i) for path, (cfg, c, i) in unique.items()
-            if not recording_ok(path, recording_key(cfg, c, i, ev))]
+            if not recording_ok(path, key_of(cfg, c, i, ev))]
     if not todo:
         return 0
     n = max(1, min(workers if workers is not None else default_workers(), len(todo)))
@@ -443,7 +514,7 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
     if n == 1:
         with _bar(label, len(todo)) as bar:
             for cfg, c, i in todo:
-                record_controller(cfg, c, [i], ev, root)
+                record_controller(cfg, c, [i], ev, root, trips=trips)
                 bar.update()
         return len(todo)
     from replication.sim.scenario import data_dir
@@ -458,7 +529,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
           f"states they need)", file=sys.stderr, flush=True)
     for f in as_completed([pool.submit(_warm_task, cfg, i, data) for cfg, i in warm.values()]):
         f.result()
-    futures = [pool.submit(_window_task, cfg, c, i, ev, root_s, data) for cfg, c, i in todo]
+    futures = [pool.submit(_window_task, cfg, c, i, ev, root_s, data, trips)
+               for cfg, c, i in todo]
     with _bar(label, len(todo)) as bar:
         for f in as_completed(futures):
             f.result()
@@ -499,7 +571,9 @@ def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
         inserted included, veh h), tts_road_vehh (on the road only), pending_mean,
         discharged (vehicles that crossed the lane drop), fuel_hdv_L, fuel_platoon_L,
         fuel_all_L (SUMO's emission model), kv_window_L (k(v) summed over the window),
-        window_share_congested.
+        window_share_congested; last (issue 21) fuel_backlog_L (the insertion backlog at SUMO's
+        idling rate) and fuel_all_backlog_L (fuel_all_L plus it: the fuel a controller cannot
+        lower by keeping vehicles off the road).
     """
     first = df.iloc[0]
     out: dict[str, Any] = {k: first[k] for k in ("controller", "method", "algo", "seed",
@@ -510,7 +584,40 @@ def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
     else:  # no platoon: no episode
         out.update({"steps": 0, "arrived": False, "timed_out": False})
     out.update(_window_measures(df, cfg, threshold))
+    out.update(_backlog_measures(df, cfg))
     return out
+
+
+_IDLE: dict[str, float] = {}
+
+
+def idle_rate(cfg: EnvConfig) -> float:
+    """SUMO's idling fuel rate of the human-driven vehicles, ml/s
+    (:func:`replication.sim.sumo_sim.idle_fuel_rate_ml_s` on ``cfg``'s scenario, once per
+    process and scenario)."""
+    key = config_hash(cfg.scenario)
+    if key not in _IDLE:
+        from replication.sim.scenario import build_scenario
+        from replication.sim.sumo_sim import idle_fuel_rate_ml_s
+
+        _IDLE[key] = idle_fuel_rate_ml_s(build_scenario(cfg.scenario, cfg.time_limit))
+    return _IDLE[key]
+
+
+def backlog_fuel_L(n_pending: np.ndarray, cfg: EnvConfig) -> float:
+    """Fuel charged to the insertion backlog: SUMO's idling rate per waiting vehicle-second,
+    L (``n_pending``: vehicles waiting after each step, shape (T,))."""
+    return float(np.sum(n_pending, dtype=np.float64)) * cfg.scenario.dt * idle_rate(cfg) / 1000.0
+
+
+def _backlog_measures(df: pd.DataFrame, cfg: EnvConfig) -> dict[str, float]:
+    """Issue 21's corrected network fuel over the window: ``fuel_backlog_L`` (the vehicles
+    waiting to be inserted, at SUMO's idling rate, :func:`idle_rate`) and
+    ``fuel_all_backlog_L`` (``fuel_all_L`` plus it)."""
+    win = df[df["step"] > 0]
+    backlog = backlog_fuel_L(win["n_pending"].to_numpy(), cfg)
+    fuel_all = (float(win["fuel_hdv"].sum()) / 1000.0 + float(win["fuel_platoon"].sum()) / 1000.0)
+    return {"fuel_backlog_L": backlog, "fuel_all_backlog_L": fuel_all + backlog}
 
 
 def _paper_measures(ep: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig, threshold: float
@@ -586,8 +693,11 @@ def evaluate(cfg: EnvConfig, controllers: Iterable[Controller], episodes: Sequen
             df = load_window(cfg, ctrl, i, ev, root)
             # the identity of the controller evaluated now (a recording made in another clone
             # or before a move may carry another path)
-            rows.append({**episode_metrics(df, cfg, ev), **ctrl.identity(),
-                         "inflow": cfg.scenario.inflow})
+            row = {**episode_metrics(df, cfg, ev), **ctrl.identity(),
+                   "inflow": cfg.scenario.inflow}
+            late = [c for c in _LATE_COLUMNS if c in row]  # issue 21's after the older ones
+            rows.append({**{k: v for k, v in row.items() if k not in late},
+                         **{k: row[k] for k in late}})
             if on_episode is not None:
                 on_episode(ctrl, df)
     return pd.DataFrame(rows)
@@ -623,10 +733,20 @@ def fuel_reduction(metrics: pd.DataFrame, baseline: str = BASELINE) -> pd.DataFr
         if col in metrics:
             b = paired(col)
             out[f"reduction_pct_{mode}"] = 100.0 * (b - out[col]) / b
-    for col in (*NETWORK_MEASURES, *PAIRED_DIFFERENCES):
+    for col in (*NETWORK_MEASURES, *PAIRED_DIFFERENCES, *BACKLOG_MEASURES):
         if col in out:  # fuel_rate_mean exists only after the decomposition above
             out[f"{col}_baseline"] = paired(col, out)
-    return out
+    return _issue21_last(out)
+
+
+_LATE_COLUMNS = ("fuel_backlog_L", "fuel_all_backlog_L", "fuel_all_backlog_L_baseline")
+"""Columns of issue 21, written after every older one (a committed table gains them at its
+end; the older columns stay byte for byte what they were)."""
+
+
+def _issue21_last(df: pd.DataFrame) -> pd.DataFrame:
+    late = [c for c in _LATE_COLUMNS if c in df]
+    return df[[c for c in df.columns if c not in late] + late] if late else df
 
 
 def _decompose(m: pd.DataFrame) -> pd.DataFrame:
@@ -728,15 +848,33 @@ def summarise(metrics: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
     for method, g in m.groupby("method"):
         for key, value in _intervals(g, confidence).items():
             agg.loc[method, key] = value
+    # issue 21's columns after every older one (a committed table gains columns at its end)
+    extra = [c for c in BACKLOG_MEASURES if c in m]
+    if extra:
+        more = m.groupby("method")[extra].agg(["mean", "std", "median"])
+        more.columns = [f"{a}_{b}" for a, b in more.columns]
+        agg = agg.join(more)
+        for method, g in m.groupby("method"):
+            for key, value in _intervals(g, confidence, BACKLOG_MEASURES).items():
+                agg.loc[method, key] = value
     return agg.reset_index()
 
 
-def _intervals(g: pd.DataFrame, confidence: float) -> dict[str, float]:
-    """Every paired comparison of one method's episodes with Krauss's, with its interval."""
+def _intervals(g: pd.DataFrame, confidence: float,
+               only: tuple[str, ...] | None = None) -> dict[str, float]:
+    """Every paired comparison of one method's episodes with Krauss's, with its interval
+    (``only``: just the reductions of these network measures)."""
     out: dict[str, float] = {}
 
     def put(key: str, v: float, lo: float, hi: float) -> None:
         out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = v, lo, hi
+
+    if only is not None:
+        for col in only:
+            if f"{col}_baseline" in g:
+                x, b = g[col].to_numpy(dtype=float), g[f"{col}_baseline"].to_numpy(dtype=float)
+                put(f"{col}_reduction_pct", *_bootstrap(_reduction_of_means, x, b, confidence, 0))
+        return out
 
     if "fuel_baseline" in g and g["fuel"].notna().all() and len(g):
         iv = reduction_intervals(g["fuel"].to_numpy(), g["fuel_baseline"].to_numpy(),
