@@ -57,6 +57,12 @@ TABLES: dict[str, Artifact] = {
                               "the road's measures per demand and method, vs Krauss"),
     "network_sweep_episodes": Artifact("network_sweep_episodes.csv", "04_evaluation",
                                        "one row per demand, controller and state"),
+    "network_windows": Artifact("network_windows.csv", "04_evaluation",
+                                "the road at 600/900/1200 s and the fixed trip set, vs Krauss "
+                                "(issue 21)"),
+    "network_windows_episodes": Artifact("network_windows_episodes.csv", "04_evaluation",
+                                         "one row per controller and held-out state: the road "
+                                         "at every window and the trip set (issue 21)"),
     "table1_policy": Artifact("table1_policy.csv", "04_evaluation",
                               "Table 1 on the Dyna-Q policies' episodes"),
     "errors_policy": Artifact("errors_policy.csv", "04_evaluation",

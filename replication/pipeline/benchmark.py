@@ -91,6 +91,7 @@ class BenchmarkResult:
 _TABLE = (("fuel_reduction_of_means_pct", "fuel_vs_krauss_%"),
           ("tts_vehh_reduction_pct", "tts_vs_krauss_%"),
           ("fuel_all_L_reduction_pct", "sumo_fuel_vs_krauss_%"),
+          ("fuel_all_backlog_L_reduction_pct", "sumo_fuel_backlog_vs_krauss_%"),
           ("kv_window_L_reduction_pct", "kv_window_vs_krauss_%"),
           ("discharged_diff", "discharge_vs_krauss_veh"))
 """Comparisons with Krauss that :meth:`BenchmarkResult.table` prints (reductions: positive is
@@ -310,6 +311,8 @@ LEADERBOARD_END = "<!-- leaderboard:end -->"
 _BOARD = (("fuel_reduction_of_means_pct", "episode fuel vs Krauss (%)"),
           ("tts_vehh_reduction_pct", "total time spent vs Krauss (%)"),
           ("fuel_all_L_reduction_pct", "SUMO fuel, all vehicles, vs Krauss (%)"),
+          ("fuel_all_backlog_L_reduction_pct",
+           "SUMO fuel with the insertion backlog idling, vs Krauss (%)"),
           ("kv_window_L_reduction_pct", "k(v) over the window vs Krauss (%)"),
           ("discharged_diff", "discharge vs Krauss (veh)"))
 

@@ -269,9 +269,12 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
     else:
         cfg, episodes = env_config(p), list(p.eval_episodes)
     cfg = _eval_states_config(cfg, len(episodes))
+    ctrls = evaluation_controllers(p, runs)
+    if held_out:  # first the longer rollouts: they write the windows too (issue 21)
+        ev.check_env(cfg, len(episodes))
+        windows = network_windows(p, cfg, ctrls, episodes)
     agg = Aggregates(cfg.scenario.n_cells)
-    metrics = fuel_reduction(evaluate(cfg, evaluation_controllers(p, runs), episodes, ev,
-                                      on_episode=agg.add))
+    metrics = fuel_reduction(evaluate(cfg, ctrls, episodes, ev, on_episode=agg.add))
     summary = summarise(metrics, ev.confidence)
     art = artifacts(p)
     if not held_out:
@@ -281,7 +284,28 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
     art.write("evaluation_summary", summary)
     art.write("fuel_rate", agg.fuel_rate())
     art.write("density_mean", agg.density())
+    art.write("network_windows_episodes", windows[0])
+    art.write("network_windows", windows[1])
     return metrics, summary
+
+
+def network_windows(profile: Profile | str, cfg: EnvConfig, ctrls: list,
+                    episodes: list[int]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Issue 21 on the held-out states only (not the demand sweep, not the training states):
+    every controller of the evaluation and ``evaluation.trip_references`` rolled out once to
+    the longest of ``evaluation.long_windows`` and on until the fixed trip set has left the
+    road (:func:`replication.studies.trips.evaluate_trips`); the windows' recordings are its
+    first ``evaluation.window`` seconds.
+
+    Returns:
+        (one row per controller and state, the summary of
+        :func:`replication.studies.trips.window_summary`).
+    """
+    from replication.studies.trips import evaluate_trips, trip_controllers, window_summary
+
+    ev = get_profile(profile).evaluation
+    eps = evaluate_trips(cfg, trip_controllers(ctrls, ev), episodes, ev)
+    return eps, window_summary(eps, ev)
 
 
 def network_sweep(profile: Profile | str, runs: dict[str, Path]) -> pd.DataFrame:

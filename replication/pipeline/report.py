@@ -1033,6 +1033,60 @@ def _per_method(ctx: Context, key: str) -> list[str]:
     return [f"{_LABELS[m]} {_change(r, key)}" for m, r in _methods(ctx) if _finite(r, key)]
 
 
+def _window_row(ctx: Context, method: str, measure: str, window: float | None = None
+                ) -> dict[str, Any] | None:
+    """``network_windows.csv``'s row of ``method`` and ``measure`` (at ``window``; default
+    the evaluation's), as a dict with the change under ``change`` (None if absent)."""
+    if not ctx.has("network_windows"):
+        return None
+    t = ctx.read("network_windows")
+    w = ctx.profile.evaluation.window if window is None else window
+    rows = t[(t["method"] == method) & (t["measure"] == measure) & np.isclose(t["window"], w)]
+    if rows.empty:
+        return None
+    r = rows.iloc[0]
+    return {"mean": r["mean"], "krauss_mean": r["krauss_mean"], "change": r["change"],
+            "change_ci_low": r["ci_low"], "change_ci_high": r["ci_high"],
+            "unfinished_mean": r["unfinished_mean"]}
+
+
+_WINDOW_METHODS = (*_ORDER, "stand_entry")
+"""The methods of the window and trip-set rows (the stand-at-the-entry rule too)."""
+
+
+def _per_method_windows(ctx: Context, measure: str, window: float | None = None) -> list[str]:
+    """``Dyna-Q 1.2 % more [...]`` for every method of ``network_windows.csv``."""
+    out = []
+    for m in _WINDOW_METHODS:
+        r = _window_row(ctx, m, measure, window)
+        if _finite(r, "change"):
+            out.append(f"{_LABELS.get(m, m)} {_change(r, 'change')}")
+    return out
+
+
+def _window_sensitivity(ctx: Context) -> str:
+    """How the road's time spent against Krauss moves with the window (issue 21)."""
+    ev = ctx.profile.evaluation
+    if not ev.long_windows or _window_row(ctx, "dyna", "tts_vehh") is None:
+        return ""
+    parts = []
+    for m in ("dyna", "dqn", "no_platoon", "stand_entry"):
+        cells = []
+        for w in (ev.window, *ev.long_windows):
+            r = _window_row(ctx, m, "tts_vehh", w)
+            if _finite(r, "change"):
+                cells.append(f"{w:g} s {_change(r, 'change')}")
+        if cells:
+            parts.append(f"{_LABELS.get(m, m)}: " + ", ".join(cells))
+    trip = _window_row(ctx, "dyna", "trip_tts_vehh")
+    tail = (f"; over the fixed trip set (every vehicle loaded in the {ev.window:g} s window, "
+            f"followed until it leaves the road, its wait to enter included) Dyna-Q "
+            f"{_change(trip, 'change')}" if _finite(trip, "change") else "")
+    return ("the window's length (the road's time spent against Krauss, from one rollout per "
+            "controller and state whose first " f"{ev.window:g} s are the window): "
+            + "; ".join(parts) + tail)
+
+
 def row_n_tts(ctx: Context) -> Row | None:
     """N-TTS: the road's total time spent over the window, every controller against Krauss."""
     dy = ctx.method("evaluation_summary", "dyna")
@@ -1052,10 +1106,18 @@ def row_n_tts(ctx: Context) -> Row | None:
     if _standing(ctx):
         why.append(f"platoon steps standing past the lane drop per episode (one of the two "
                    f"remaining lanes blocked): {_standing(ctx)}")
+    if _window_sensitivity(ctx):
+        why.append(_window_sensitivity(ctx))
+    trips = _per_method_windows(ctx, "trip_tts_vehh")
+    kr_trip = _window_row(ctx, "krauss", "trip_tts_vehh")
+    trip_text = (f"; the fixed trip set's time spent (every vehicle loaded in the window, from "
+                 f"its desired departure until it leaves the road): Krauss "
+                 f"{kr_trip['mean']:.1f} veh h; " + "; ".join(trips)
+                 if trips and kr_trip is not None else "")
     return Row(id="N-TTS", paper=_paper("N-road") + " (congestion)",
                ours=f"total time spent by all human-driven vehicles (those waiting to enter "
                     f"included) {_window_text(ctx)}: Krauss {kr['tts_vehh_mean']:.1f} veh h; "
-                    + "; ".join(parts),
+                    + "; ".join(parts) + trip_text,
                verdict=verdict,
                rule="reduction of the mean total time spent against Krauss; agree if Dyna-Q's "
                     "95 % paired bootstrap interval is above 0",
@@ -1067,26 +1129,44 @@ def row_n_tts(ctx: Context) -> Row | None:
 
 
 def row_n_fuel(ctx: Context) -> Row | None:
-    """N-fuel: SUMO's fuel of every vehicle over the window, against Krauss."""
+    """N-fuel: SUMO's fuel of every vehicle over the window, against Krauss; with issue 21's
+    tables, the verdict is on the fuel that cannot be gamed (the insertion backlog charged at
+    SUMO's idling rate), beside the old number and the fixed trip set's fuel."""
     dy = ctx.method("evaluation_summary", "dyna")
     if not _finite(dy, "fuel_all_L_reduction_pct"):
         return None
     kr = ctx.method("evaluation_summary", "krauss")
-    verdict, _ = _sign_verdict(dy, "fuel_all_L_reduction_pct",
-                               "the road burns more fuel under Dyna-Q than under Krauss")
+    corrected = _finite(dy, "fuel_all_backlog_L_reduction_pct")
+    key = "fuel_all_backlog_L_reduction_pct" if corrected else "fuel_all_L_reduction_pct"
+    verdict, _ = _sign_verdict(dy, key, "the road burns more fuel under Dyna-Q than under Krauss")
     parts = _per_method(ctx, "fuel_all_L_reduction_pct")
     kv = _per_method(ctx, "kv_window_L_reduction_pct")
-    return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)",
-               ours=f"fuel of all vehicles from SUMO's emission model {_window_text(ctx)}: "
-                    f"Krauss {kr['fuel_all_L_mean']:.1f} L; " + "; ".join(parts)
-                    + "; the paper's k(v) summed over the same window: " + "; ".join(kv),
-               verdict=verdict,
-               rule="reduction of the mean fuel of all vehicles against Krauss; agree if "
-                    "Dyna-Q's 95 % paired bootstrap interval is above 0",
-               rests_on="A17 (emission class), A18", figure=ctx.figure("forest"),
-               headline=f"Dyna-Q {_change(dy, 'fuel_all_L_reduction_pct')} than Krauss's "
-                        f"{kr['fuel_all_L_mean']:.1f} L",
-               why=_n_fuel_why(ctx, kr))
+    ours = (f"fuel of all vehicles from SUMO's emission model {_window_text(ctx)}: "
+            f"Krauss {kr['fuel_all_L_mean']:.1f} L; " + "; ".join(parts))
+    rule = ("reduction of the mean fuel of all vehicles against Krauss; agree if Dyna-Q's "
+            "95 % paired bootstrap interval is above 0")
+    headline = (f"Dyna-Q {_change(dy, 'fuel_all_L_reduction_pct')} than Krauss's "
+                f"{kr['fuel_all_L_mean']:.1f} L")
+    if corrected:
+        ours += (f"; with the vehicles waiting to enter charged SUMO's idling rate (issue 21, "
+                 f"the measure of the verdict): Krauss {kr['fuel_all_backlog_L_mean']:.1f} L; "
+                 + "; ".join(_per_method(ctx, "fuel_all_backlog_L_reduction_pct")))
+        rule = ("reduction of the mean fuel of all vehicles, those waiting to enter charged "
+                "SUMO's idling rate, against Krauss; agree if Dyna-Q's 95 % paired bootstrap "
+                "interval is above 0 (the fuel without the backlog is shown beside it)")
+        headline = (f"Dyna-Q {_change(dy, 'fuel_all_backlog_L_reduction_pct')} than "
+                    f"Krauss's {kr['fuel_all_backlog_L_mean']:.1f} L (backlog charged; "
+                    f"without: {_change(dy, 'fuel_all_L_reduction_pct')})")
+    trips = _per_method_windows(ctx, "trip_fuel_all_L")
+    kr_trip = _window_row(ctx, "krauss", "trip_fuel_all_L")
+    if trips and kr_trip is not None:
+        ours += (f"; the fixed trip set's fuel (every vehicle loaded in the window, followed "
+                 f"until it leaves the road, its wait at the idling rate, and the platoon's): "
+                 f"Krauss {kr_trip['mean']:.1f} L; " + "; ".join(trips))
+    ours += "; the paper's k(v) summed over the same window: " + "; ".join(kv)
+    return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)", ours=ours, verdict=verdict,
+               rule=rule, rests_on="A17 (emission class), A18, issue 21 (idling rate)",
+               figure=ctx.figure("forest"), headline=headline, why=_n_fuel_why(ctx, kr))
 
 
 def _n_fuel_why(ctx: Context, kr: dict[str, Any]) -> str:
@@ -1099,7 +1179,22 @@ def _n_fuel_why(ctx: Context, kr: dict[str, Any]) -> str:
         txt += (f"; they go with the road's time spent: Dyna-Q "
                 f"{_change(dy, 'tts_vehh_reduction_pct')} time and "
                 f"{_change(dy, 'fuel_all_L_reduction_pct')} fuel (N-TTS)")
+    txt += _stand_entry_text(ctx)
     return txt
+
+
+def _stand_entry_text(ctx: Context) -> str:
+    """What the stand-at-the-entry rule scores under each fuel (issue 21's loophole)."""
+    old = _window_row(ctx, "stand_entry", "fuel_all_L")
+    new = _window_row(ctx, "stand_entry", "fuel_all_backlog_L")
+    trip = _window_row(ctx, "stand_entry", "trip_fuel_all_L")
+    if not (_finite(old, "change") and _finite(new, "change") and _finite(trip, "change")):
+        return ""
+    return (f"; SUMO burns no fuel for a vehicle waiting to enter, so a platoon that stands "
+            f"just past the entry until the time limit moves vehicles off the road and scores "
+            f"{_change(old, 'change')} fuel without the backlog, but "
+            f"{_change(new, 'change')} with it and {_change(trip, 'change')} over the fixed "
+            f"trip set")
 
 
 def row_n_discharge(ctx: Context) -> Row | None:

@@ -139,11 +139,15 @@ class Simulation:
     Args:
         files: the scenario files from :func:`replication.sim.scenario.build_scenario`.
         cfg: the scenario config (geometry for road positions).
+        extra_args: further SUMO options for every start, e.g. ``("--summary-output",
+            path)`` (outputs only: an option that changes the dynamics changes every result).
     """
 
-    def __init__(self, files: ScenarioFiles, cfg: ScenarioConfig) -> None:
+    def __init__(self, files: ScenarioFiles, cfg: ScenarioConfig,
+                 extra_args: tuple[str, ...] = ()) -> None:
         self.files = files
         self.cfg = cfg
+        self.extra_args = tuple(str(a) for a in extra_args)
         self._edge_pos_cache: dict[str, list[tuple[str, float]]] = {}
         self.running = False
         self.platoon_arrived = False
@@ -172,6 +176,7 @@ class Simulation:
             args += ["--seed", str(int(seed))]
         if state is not None:
             args += ["--load-state", str(state)]
+        args += list(self.extra_args)
         check_free(self, _ACTIVE)  # one open owner per process (replication.sim.simslot)
         reuse = bool(_ACTIVE) and _ACTIVE[-1].running
         for other in list(_ACTIVE):
