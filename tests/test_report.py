@@ -129,6 +129,40 @@ def test_network_rows_follow_the_intervals(tmp_path) -> None:
     assert "2.5 % more [95 % CI 1.0, 4.0]" in report.row_n_tts(ctx).ours
 
 
+def test_n_fuel_decides_on_the_fuel_that_counts_the_backlog(tmp_path) -> None:
+    """Issue 21: with the corrected fuel in the summary, N-fuel's verdict is on it (the old
+    fuel beside it); the trip set, the window sensitivity and the stand-at-the-entry rule's
+    loophole appear once network_windows.csv exists."""
+    s = _summary(10.0)
+    for col, (lo, hi) in (("tts_vehh", (-1.0, 2.0)), ("fuel_all_L", (0.5, 2.0)),
+                          ("kv_window_L", (0.1, 0.3)), ("fuel_all_backlog_L", (-3.0, -1.0))):
+        s[f"{col}_reduction_pct"] = [0.0, (lo + hi) / 2]
+        s[f"{col}_reduction_pct_ci_low"] = [0.0, lo]
+        s[f"{col}_reduction_pct_ci_high"] = [0.0, hi]
+    s["tts_vehh_mean"], s["pending_mean_mean"], s["stand_two_mean"] = 30.0, 40.0, 1.0
+    s["fuel_all_L_mean"], s["fuel_platoon_L_mean"], s["fuel_all_backlog_L_mean"] = 70.0, 0.2, 90.0
+    old = report.row_n_fuel(_ctx(tmp_path, evaluation_summary=s.drop(
+        columns=[c for c in s if c.startswith("fuel_all_backlog")])))
+    assert old.verdict == "agree"  # without issue 21's columns: the old measure decides
+    row = report.row_n_fuel(_ctx(tmp_path, evaluation_summary=s))
+    assert row.verdict.startswith("differ (the road burns more fuel")
+    assert "2.0 % more [95 % CI 1.0, 3.0]" in row.headline and "1.2 % less" in row.headline
+    windows = pd.DataFrame([
+        {"method": m, "measure": meas, "window": w, "n": 4, "mean": 100.0, "krauss_mean": 100.0,
+         "change": c, "ci_low": c - 1.0, "ci_high": c + 1.0, "unfinished_mean": 0.0}
+        for m in ("krauss", "dyna", "stand_entry")
+        for meas, w, c in (("tts_vehh", 600.0, -1.0), ("tts_vehh", 900.0, -2.0),
+                           ("tts_vehh", 1200.0, -3.0), ("fuel_all_L", 600.0, 11.0),
+                           ("fuel_all_backlog_L", 600.0, -3.0), ("trip_tts_vehh", 600.0, -1.5),
+                           ("trip_fuel_all_L", 600.0, -2.5))])
+    ctx = _ctx(tmp_path, evaluation_summary=s, network_windows=windows)
+    row = report.row_n_fuel(ctx)
+    assert "fixed trip set's fuel" in row.ours and "2.5 % more [95 % CI 1.5, 3.5]" in row.ours
+    assert "11.0 % less" in row.why and "3.0 % more" in row.why  # the loophole, closed
+    tts = report.row_n_tts(ctx)
+    assert "1200 s 3.0 % more" in tts.why and "fixed trip set's time spent" in tts.ours
+
+
 def test_sweep_row_says_where_a_controller_helps(tmp_path) -> None:
     rows = []
     for q, dy_lo in ((2800.0, -3.0), (3600.0, 0.5)):
