@@ -818,23 +818,33 @@ class EvalConfig:
         if self.hold_speed > env.scenario.speed_limit:
             raise ConfigError(f"hold_speed must be in (0, {env.scenario.speed_limit:g}] m/s "
                               f"(the speed limit), got {self.hold_speed:g}")
-        dt = env.scenario.dt
-        for name, values in (("window", (self.window,)), ("long_windows", self.long_windows),
-                             ("trip_cap", (self.trip_cap,))):
-            for w in values:
-                if abs(w / dt - round(w / dt)) > 1e-9:
-                    raise ConfigError(f"{name} must be a multiple of dt = {dt:g} s, got {w:g}")
-        # the demand runs until replication.sim.scenario.sim_end_time (this sum); the platoon
-        # enters after control_start_time
-        demand = env.scenario.control_start_time + 3.0 * env.time_limit + 600.0
-        most = demand - env.scenario.control_start_time - _ENTRY_MARGIN
-        if self.trip_cap > most:
-            raise ConfigError(f"trip_cap must be in [{max((self.window, *self.long_windows)):g}, "
-                              f"{most:g}] s (the demand ends {demand:g} s into the simulation),"
-                              f" got {self.trip_cap:g}")
         if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 2:
             raise ConfigError(f"eval_states (the number of held-out evaluation states) must be "
                               f">= 2 for paired intervals, got {n_states!r}")
+
+
+    def check_trips(self, env: EnvConfig) -> None:
+        """Raise :class:`ConfigError` unless the trip-set rollout (issue 21) can run on
+        ``env``: ``long_windows`` and ``trip_cap`` multiples of ``dt``, and the cap before the
+        scenario's demand ends (before any simulation)."""
+        dt = env.scenario.dt
+        for name, values in (("long_windows", self.long_windows), ("trip_cap", (self.trip_cap,))):
+            for w in values:
+                if abs(w / dt - round(w / dt)) > 1e-9:
+                    raise ConfigError(f"{name} must be a multiple of dt = {dt:g} s, got {w:g}")
+        most = self.trip_cap_limit(env)
+        if self.trip_cap > most:
+            raise ConfigError(f"trip_cap must be in [{max((self.window, *self.long_windows)):g}, "
+                              f"{most:g}] s (the scenario's demand ends "
+                              f"{most + _ENTRY_MARGIN:g} s after the platoon departs), got "
+                              f"{self.trip_cap:g}")
+
+    @staticmethod
+    def trip_cap_limit(env: EnvConfig) -> float:
+        """The longest trip-set rollout ``env``'s demand allows, s from the platoon's entry."""
+        # the demand runs until replication.sim.scenario.sim_end_time = control_start_time +
+        # 3 time_limit + 600; the platoon departs at control_start_time and enters soon after
+        return 3.0 * env.time_limit + 600.0 - _ENTRY_MARGIN
 
 
 # --------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -270,9 +271,16 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
         cfg, episodes = env_config(p), list(p.eval_episodes)
     cfg = _eval_states_config(cfg, len(episodes))
     ctrls = evaluation_controllers(p, runs)
+    windows = None
     if held_out:  # first the longer rollouts: they write the windows too (issue 21)
         ev.check_env(cfg, len(episodes))
-        windows = network_windows(p, cfg, ctrls, episodes)
+        if ev.trip_cap <= ev.trip_cap_limit(cfg):
+            windows = network_windows(p, cfg, ctrls, episodes)
+        else:  # a shorter time limit: the demand ends before the cap (docs/assumptions.md)
+            print(f"evaluation: no trip set or longer windows (the demand ends "
+                  f"{ev.trip_cap_limit(cfg):g} s after the platoon's entry, before trip_cap = "
+                  f"{ev.trip_cap:g} s; set trip_cap and long_windows below it to have them)",
+                  file=sys.stderr)
     agg = Aggregates(cfg.scenario.n_cells)
     metrics = fuel_reduction(evaluate(cfg, ctrls, episodes, ev, on_episode=agg.add))
     summary = summarise(metrics, ev.confidence)
@@ -284,8 +292,9 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
     art.write("evaluation_summary", summary)
     art.write("fuel_rate", agg.fuel_rate())
     art.write("density_mean", agg.density())
-    art.write("network_windows_episodes", windows[0])
-    art.write("network_windows", windows[1])
+    if windows is not None:
+        art.write("network_windows_episodes", windows[0])
+        art.write("network_windows", windows[1])
     return metrics, summary
 
 

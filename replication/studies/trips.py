@@ -140,6 +140,7 @@ def evaluate_trips(cfg: EnvConfig, controllers: Iterable[Controller], episodes: 
             any simulation).
     """
     ev.check_env(cfg, len(episodes))
+    ev.check_trips(cfg)
     controllers = list(controllers)
     _check_episodes(cfg, episodes)
     record_windows([(cfg, c, i) for c in controllers for i in episodes], ev, root, workers,
