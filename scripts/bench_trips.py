@@ -50,7 +50,7 @@ def main() -> None:
         try:
             for i in range(args.states):  # warm-up states and a first SUMO start, untimed
                 env.warmup_state(i)
-            window_rollout(env, policy, 10, 0, seed=0)
+            window_rollout(env, policy, env_cfg.time_limit, 0, seed=0)
             times: dict[str, list[float]] = {"window": [], "long": [], "trips": []}
             steps = {}
             for _ in range(args.rounds):

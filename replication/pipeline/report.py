@@ -1165,7 +1165,8 @@ def row_n_fuel(ctx: Context) -> Row | None:
                  f"Krauss {kr_trip['mean']:.1f} L; " + "; ".join(trips))
     ours += "; the paper's k(v) summed over the same window: " + "; ".join(kv)
     return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)", ours=ours, verdict=verdict,
-               rule=rule, rests_on="A17 (emission class), A18, issue 21 (idling rate)",
+               rule=rule, rests_on="A17 (emission class), A18"
+               + (", A-21a-c (idling rate, trip set)" if corrected else ""),
                figure=ctx.figure("forest"), headline=headline, why=_n_fuel_why(ctx, kr))
 
 
