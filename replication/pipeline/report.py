@@ -1072,7 +1072,7 @@ def _window_sensitivity(ctx: Context) -> str:
     parts = []
     for m in ("dyna", "dqn", "no_platoon", "stand_entry"):
         cells = []
-        for w in (ev.window, *ev.long_windows):
+        for w in sorted({ev.window, *ev.long_windows}):
             r = _window_row(ctx, m, "tts_vehh", w)
             if _finite(r, "change"):
                 cells.append(f"{w:g} s {_change(r, 'change')}")
@@ -1731,6 +1731,7 @@ COLUMNS: dict[str, str] = {
     "fuel_all_L_reduction_pct": "road fuel saved (%)",
     "fuel_all_L_reduction_pct_ci_low": "road fuel saved: CI low",
     "fuel_all_L_reduction_pct_ci_high": "road fuel saved: CI high",
+    "fuel_all_backlog_L_reduction_pct": "road fuel with backlog saved (%)",
     "kv_window_L_reduction_pct": "road k(v) fuel saved (%)",
     "discharged_diff": "discharged - Krauss (veh)",
     "discharged_diff_ci_low": "discharged: CI low",

@@ -50,12 +50,17 @@ from replication.studies.evaluation import (
 )
 
 __all__ = ["trip_controllers", "trip_metrics", "evaluate_trips", "window_summary",
-           "WINDOW_MEASURES", "TRIP_MEASURES", "load_trips"]
+           "WINDOW_MEASURES", "TRIP_MEASURES", "load_trips", "windows"]
 
 WINDOW_MEASURES = ("tts_vehh", "fuel_all_L", "fuel_all_backlog_L", "discharged")
 """The road's measures at every window: ``<measure>_w<seconds>`` in :func:`trip_metrics`."""
 TRIP_MEASURES = ("trip_tts_vehh", "trip_fuel_all_L")
 """The fixed trip set's measures compared with Krauss (:func:`trip_metrics`)."""
+
+
+def windows(ev: EvalConfig) -> tuple[float, ...]:
+    """The windows measured, s: ``ev.window`` and ``ev.long_windows``, each once, in order."""
+    return tuple(sorted({float(ev.window), *map(float, ev.long_windows)}))
 
 
 def trip_controllers(controllers: Iterable[Controller], ev: EvalConfig) -> list[Controller]:
@@ -105,7 +110,7 @@ def trip_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig) -> dict[str, 
                                                  "run_dir", "episode")}
     out["episode"], out["seed"] = int(out["episode"]), int(out["seed"])
     body = df[df["step"] > 0]
-    for w in (ev.window, *ev.long_windows):
+    for w in windows(ev):
         win = body[body["step"] <= round(w / dt)]
         tag = f"w{w:g}"
         fuel_all = float(win["fuel_hdv"].sum()) / 1000.0 + float(win["fuel_platoon"].sum()) / 1000.0
@@ -166,7 +171,7 @@ def window_summary(metrics: pd.DataFrame, ev: EvalConfig) -> pd.DataFrame:
         vehicles still on the road at the cap, mean per state).
     """
     base = metrics[metrics["controller"] == BASELINE].set_index("episode")
-    specs = [(f"{m}_w{w:g}", m, w) for w in (ev.window, *ev.long_windows)
+    specs = [(f"{m}_w{w:g}", m, w) for w in windows(ev)
              for m in WINDOW_MEASURES] + [(m, m, ev.window) for m in TRIP_MEASURES]
     rows = []
     for method, g in metrics.groupby("method", sort=False):
