@@ -27,4 +27,5 @@ dependencies:
       - libsumo==1.28.0
       - sumolib==1.28.0
       - stable-baselines3==2.9.2
+      - optuna>=5.0
       - -e .

@@ -1,0 +1,245 @@
+"""The limit's tables and report row, from the committed search alone (issue 21, items 3, 5).
+
+:func:`state_table` reads the per-state files of :mod:`replication.pipeline.limit_search`
+(``data/results/limit/state-*.json``) into one row per state, window and measure;
+:func:`summary_table` pairs them against Krauss, no platoon and the trained policies with
+paired bootstrap intervals; :func:`row_limit` builds the report's row "N-limit". Nothing here
+simulates: the README's main command regenerates the row without searching again.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replication.io import atomic_to_csv
+from replication.studies.limit import Plan, corrected_fuel
+
+__all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_limit",
+           "LIMIT_ROW_ID", "LIMIT_FINDING", "plan_kinds"]
+
+LIMIT_ROW_ID = "N-limit"
+LIMIT_FINDING = "the best any controller of the platoon could do for the road"
+"""The row's id and its words in the findings table (``report.FINDINGS``)."""
+
+
+def read_states(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The search's ``config.json`` and its finished states (those of its ``search_hash``),
+    in state order.
+
+    Raises:
+        FileNotFoundError: no ``config.json`` in ``folder``.
+    """
+    folder = Path(folder)
+    conf = json.loads((folder / "config.json").read_text())
+    states = []
+    for path in sorted(folder.glob("state-*.json")):
+        doc = json.loads(path.read_text())
+        if doc.get("search_hash") == conf["search_hash"]:
+            states.append(doc)
+    return conf, states
+
+
+def _method(name: str) -> str:
+    return name.split("-seed")[0]
+
+
+def _fuel(m: dict[str, float], rate: float) -> float:
+    return corrected_fuel(m["fuel_all_L"], m["pending_vs"], rate)
+
+
+def _values(m: dict[str, float], rate: float) -> dict[str, float]:
+    return {"tts_vehh": m["tts_vehh"], "fuel_all_L": m["fuel_all_L"],
+            "fuel_corrected_L": _fuel(m, rate), "discharged": m["discharged"]}
+
+
+def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFrame:
+    """One row per state, window and controller: tts_vehh, fuel_all_L, fuel_corrected_L
+    (network fuel plus ``idle_rate_ml_s`` per waiting vehicle-second; default: the rate of
+    the search's config) and discharged.
+
+    Controllers: each reference and trained policy (trained policies averaged over their
+    seeds, as ``dqn`` and ``dyna``), ``limit`` (the searched best of total time spent),
+    ``limit_perturbed`` (the mean of its perturbed replays), ``limit_fuel`` and
+    ``limit_fuel_perturbed`` (the same for the plan of least corrected fuel).
+    """
+    conf, states = read_states(folder)
+    rate = conf["search"]["idle_rate_ml_s"] if idle_rate_ml_s is None else idle_rate_ml_s
+    rows = []
+    for doc in states:
+        windows = list(doc["best"]["measures"])
+        for w in windows:
+            per: dict[str, list[dict[str, float]]] = {}
+            for name, by_w in doc["references"].items():
+                per.setdefault(_method(name), []).append(_values(by_w[w], rate))
+            for key, label in (("best", "limit"), ("best_fuel", "limit_fuel")):
+                per[label] = [_values(doc[key]["measures"][w], rate)]
+                reps = [_values(r["measures"][w], rate) for r in doc[key]["perturbed"]]
+                if reps:
+                    per[f"{label}_perturbed"] = reps
+            for ctrl, vals in per.items():
+                rows.append({"state": doc["state"], "window": float(w), "controller": ctrl,
+                             **{k: float(np.mean([v[k] for v in vals])) for k in vals[0]}})
+    return pd.DataFrame(rows)
+
+
+PLANS = ("limit", "limit_perturbed", "limit_fuel", "limit_fuel_perturbed")
+AGAINST = ("krauss", "no_platoon", "dqn", "dyna", "max_accel", "speed_hold")
+
+
+def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
+                  confidence: float = 0.95) -> pd.DataFrame:
+    """Paired comparisons of the limit with every other controller, per window and measure.
+
+    Returns:
+        One row per (window, measure, plan, against): ``n`` states, both means, and
+        ``reduction_pct`` (``100 * (1 - mean plan / mean against)``: positive, the plan is
+        lower) with its paired percentile bootstrap interval (9999 resamples, seeded:
+        :func:`replication.studies.evaluation.reduction_intervals`); ``discharged`` as the
+        mean paired difference in vehicles instead.
+    """
+    from replication.studies.evaluation import reduction_intervals
+
+    t = state_table(folder, idle_rate_ml_s)
+    rows = []
+    for w, tw in t.groupby("window"):
+        wide = {c: g.set_index("state") for c, g in tw.groupby("controller")}
+        for measure in ("tts_vehh", "fuel_corrected_L", "fuel_all_L"):
+            for plan in PLANS:
+                for against in AGAINST:
+                    if plan not in wide or against not in wide:
+                        continue
+                    idx = wide[plan].index.intersection(wide[against].index)
+                    x = wide[plan].loc[idx, measure].to_numpy(dtype=float)
+                    b = wide[against].loc[idx, measure].to_numpy(dtype=float)
+                    iv = reduction_intervals(x, b, confidence)
+                    rows.append({"window": w, "measure": measure, "plan": plan,
+                                 "against": against, "n": len(idx), "mean": x.mean(),
+                                 "mean_against": b.mean(), "reduction_pct": iv["of_means"],
+                                 "ci_low": iv["of_means_ci_low"],
+                                 "ci_high": iv["of_means_ci_high"]})
+    return pd.DataFrame(rows)
+
+
+def plan_kinds(folder: Path) -> pd.DataFrame:
+    """What each state's best plans do: one row per state and plan (``best``,
+    ``best_fuel``), with the stop (position, duration; NaN if none), the slowest knot
+    speed, and the plan in words."""
+    conf, states = read_states(folder)
+    limit = int(conf["env"]["time_limit"])
+    rows = []
+    for doc in states:
+        for key in ("best", "best_fuel"):
+            plan = Plan.from_dict(doc[key]["plan"])
+            pos, dur = plan.stops[0] if plan.stops else (np.nan, np.nan)
+            rows.append({"state": doc["state"], "plan": key, "trial": doc[key]["number"],
+                         "stop_position": pos, "stop_duration": dur,
+                         "stands_to_timeout": bool(plan.stops) and dur >= limit,
+                         "min_knot_speed": min(plan.knot_speeds),
+                         "describe": plan.describe(limit)})
+    return pd.DataFrame(rows)
+
+
+def write_summary(folder: Path) -> pd.DataFrame:
+    """Write ``summary.csv``, ``states.csv`` and ``plans.csv`` beside the state files."""
+    folder = Path(folder)
+    summary = summary_table(folder)
+    atomic_to_csv(summary, folder / "summary.csv")
+    atomic_to_csv(state_table(folder), folder / "states.csv")
+    atomic_to_csv(plan_kinds(folder), folder / "plans.csv")
+    return summary
+
+
+def _pick(s: pd.DataFrame, window: float, measure: str, plan: str, against: str
+          ) -> dict[str, Any] | None:
+    r = s[(s["window"] == window) & (s["measure"] == measure) & (s["plan"] == plan)
+          & (s["against"] == against)]
+    return None if r.empty else r.iloc[0].to_dict()
+
+
+def _pct(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "n/a"
+    return f"{r['reduction_pct']:+.1f} % [{r['ci_low']:+.1f}, {r['ci_high']:+.1f}]"
+
+
+def _share(s: pd.DataFrame, w: float, method: str) -> str:
+    """The share of the limit's gain over Krauss that ``method`` reaches (perturbed limit)."""
+    lim = _pick(s, w, "tts_vehh", "limit_perturbed", "krauss")
+    m = _pick(s, w, "tts_vehh", "limit_perturbed", method)
+    if lim is None or m is None or lim["mean_against"] - lim["mean"] <= 0:
+        return "n/a"
+    gain = lim["mean_against"] - lim["mean"]
+    return f"{100.0 * (lim['mean_against'] - m['mean_against']) / gain:.0f} %"
+
+
+def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str] | None:
+    """The row's texts (``ours``, ``headline``, ``verdict``, ``short``, ``rule``, ``why``),
+    or None if no state is finished."""
+    conf, states = read_states(folder)
+    if not states:
+        return None
+    s = summary_table(folder, idle_rate_ml_s)
+    kinds = plan_kinds(folder)
+    w = float(conf["search"]["window"])
+    short_w = min(float(x) for x in conf["search"]["report_windows"])
+    n = len(states)
+    best = kinds[kinds["plan"] == "best"]
+    stands = int(best["stands_to_timeout"].sum())
+    stops = int(best["stop_position"].notna().sum())
+    where = best.loc[best["stop_position"].notna(), "stop_position"]
+    stop_txt = (f"{stops} of {n} best plans stop (median at {where.median():.0f} m), "
+                f"{stands} stand until the timeout" if stops else "no best plan stops")
+    lim_k = _pick(s, w, "tts_vehh", "limit", "krauss")
+    per_k = _pick(s, w, "tts_vehh", "limit_perturbed", "krauss")
+    per_n = _pick(s, w, "tts_vehh", "limit_perturbed", "no_platoon")
+    lim_n = _pick(s, w, "tts_vehh", "limit", "no_platoon")
+    ours = (f"{n} held-out states, {conf['search']['trials']} plans searched each over a "
+            f"{w:g} s window: total time spent of the best plan against Krauss {_pct(lim_k)}, "
+            f"perturbed {_pct(per_k)}; against no platoon {_pct(lim_n)}, perturbed "
+            f"{_pct(per_n)}; over the first {short_w:g} s against Krauss "
+            f"{_pct(_pick(s, short_w, 'tts_vehh', 'limit', 'krauss'))}, perturbed "
+            f"{_pct(_pick(s, short_w, 'tts_vehh', 'limit_perturbed', 'krauss'))}; "
+            f"corrected fuel of the best fuel plan against Krauss "
+            f"{_pct(_pick(s, w, 'fuel_corrected_L', 'limit_fuel', 'krauss'))}, perturbed "
+            f"{_pct(_pick(s, w, 'fuel_corrected_L', 'limit_fuel_perturbed', 'krauss'))}; "
+            f"Dyna-Q reaches {_share(s, w, 'dyna')} and DQN {_share(s, w, 'dqn')} of the "
+            f"perturbed limit's gain over Krauss; {stop_txt}")
+    real = per_k is not None and per_k["ci_low"] > 0
+    verdict = (f"a real gain is possible: {per_k['reduction_pct']:.1f} % less time than Krauss "
+               f"under perturbation" if real else
+               "no controller of the platoon lowers the road's time reliably below Krauss's")
+    return {"ours": ours, "verdict": verdict,
+            "short": "bound above Krauss" if real else "no reliable gain to find",
+            "headline": f"best plan {_pct(lim_k)} vs Krauss, perturbed {_pct(per_k)} "
+                        f"({w:g} s window, n = {n})",
+            "rule": "per state, the plan of least total time spent among the searched ones "
+                    "(Optuna TPE, seeded) and the mean of its perturbed replays, against each "
+                    "controller on the same state: reduction of the means with a 95 % paired "
+                    "bootstrap interval; a real gain if the perturbed interval is above 0",
+            "why": "the searched best is an optimistic bound (the least of many noisy "
+                   "windows); what survives the perturbations is the road's"}
+
+
+def row_limit(ctx: Any, folder: Path | None = None) -> Any:
+    """The report's row "N-limit" (a :class:`replication.pipeline.report.Row`) for the
+    ``paper`` profile, from the committed search; None elsewhere or without results."""
+    from replication.pipeline.limit_search import limit_dir
+    from replication.pipeline.report import Row
+
+    if getattr(ctx.profile, "key", None) != "paper":
+        return None
+    folder = Path(folder) if folder is not None else limit_dir()
+    if not (folder / "config.json").is_file():
+        return None
+    text = row_text(folder)
+    if text is None:
+        return None
+    return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
+               verdict=text["verdict"], short=text["short"], headline=text["headline"],
+               rule=text["rule"], rests_on="docs/assumptions.md, Issue 21: the limit",
+               why=text["why"])
