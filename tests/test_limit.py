@@ -1,0 +1,155 @@
+"""The road's limit (issue 21, item 3): the plan family, its tracker, the search and the
+committed results (real SUMO on the quick profile's held-out states)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from replication.config import ConfigError
+from replication.io import repo_root
+from replication.pipeline.experiments import evaluation_env_config
+from replication.sim.env import PlatoonEnv
+from replication.sim.rollout import window_rollout
+from replication.studies.limit import (
+    Plan,
+    SearchConfig,
+    full_speed_plan,
+    perturb_plan,
+    plan_policy,
+    reference_policy,
+    search_state,
+    stand_plan,
+    window_measures,
+)
+
+COMMITTED = repo_root() / "data" / "results" / "limit"
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return dataclasses.replace(evaluation_env_config("quick"), platoon_control="agent")
+
+
+def _run(env: PlatoonEnv, policy, steps: int = 400) -> pd.DataFrame:
+    return window_rollout(env, policy, steps, 0, seed=0)
+
+
+@pytest.mark.slow
+def test_a_plan_replays_exactly_and_the_family_holds_its_extremes(cfg) -> None:
+    """The same plan twice gives the same actions and measures; the full-speed plan commands
+    what max_accel commands, step for step; standing at the entry stands until the timeout."""
+    plan = Plan((200.0, 450.0, 700.0, 1000.0), (9.0, 6.0, 12.0, 15.0), ((500.0, 30.0),))
+    env = PlatoonEnv(cfg)
+    try:
+        a, b = _run(env, plan_policy(plan, cfg)), _run(env, plan_policy(plan, cfg))
+        full, maxa = _run(env, plan_policy(full_speed_plan(cfg), cfg)), _run(env, lambda o: 8)
+        stand = _run(env, plan_policy(stand_plan(cfg, 200.0), cfg))
+    finally:
+        env.close()
+    pd.testing.assert_frame_equal(a, b)
+    assert window_measures(a, cfg, (400,)) == window_measures(b, cfg, (400,))
+    ep = a[a["in_episode"]]
+    stood = ep[(ep["x_p"] > 495.0) & (ep["x_p"] < 510.0) & (ep["v_p"] < 0.1)]
+    assert len(stood) >= 25  # the stop at 500 m was held (about 30 s)
+    assert np.array_equal(full["speed_cmd"].to_numpy(), maxa["speed_cmd"].to_numpy(),
+                          equal_nan=True)
+    assert window_measures(full, cfg, (400,)) == window_measures(maxa, cfg, (400,))
+    sep = stand[stand["in_episode"]]
+    assert bool(sep["truncated"].iloc[-1]) and len(sep) == cfg.time_limit
+    assert sep["x_p"].max() < 230.0 and (sep["v_p"].iloc[20:] < 0.1).all()
+
+
+def test_a_reference_plan_is_a_fresh_tracker_per_episode(cfg) -> None:
+    p1, p2 = reference_policy("stand_entry", cfg), reference_policy("stand_entry", cfg)
+    assert p1 is not p2
+    with pytest.raises(ConfigError, match="reference plan must be one of"):
+        reference_policy("nowhere", cfg)
+
+
+@pytest.mark.parametrize("plan, match", [
+    (Plan((200.0, 1000.0), (-1.0, 15.0)), r"knot_speeds must be in \[0, 15\] m/s, got -1"),
+    (Plan((200.0, 1000.0), (10.0, 15.0), ((1200.0, 10.0),)),
+     r"stop position must be in \[200, 1000\) m, got 1200"),
+    (Plan((200.0, 1000.0), (10.0, 15.0), ((500.0, -5.0),)),
+     r"stop duration must be in \[0, inf\] s, got -5"),
+    (Plan((100.0, 1000.0), (10.0, 15.0)), r"knot_positions must be in \[200, 1000\] m"),
+    (Plan((700.0, 500.0), (10.0, 15.0)), r"knot_positions must be strictly increasing"),
+    (Plan((200.0, 1000.0), (10.0,)), r"knot_speeds must be a tuple of 2 speeds"),
+])
+def test_a_bad_plan_is_refused_before_anything_runs(cfg, plan, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        plan_policy(plan, cfg)
+
+
+@pytest.mark.parametrize("search, match", [
+    (SearchConfig(trials=0), r"trials \(the search budget per state\) must be in \[1, inf\]"),
+    (SearchConfig(perturbations=-1), r"perturbations must be in \[0, inf\]"),
+    (SearchConfig(window=300.0), r"window must be in \[400, inf\] s"),
+    (SearchConfig(speed_range=(-2.0, 15.0)), r"speed_range low must be in \[0, 15\] m/s"),
+    (SearchConfig(knots=(200.0, 1500.0)), r"knot_positions must be in \[200, 1000\] m"),
+])
+def test_bad_search_settings_are_refused_before_sumo(cfg, search, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        search_state(cfg, 0, search)
+
+
+def test_perturbations_stay_in_the_family(cfg) -> None:
+    rng = np.random.default_rng(0)
+    search = SearchConfig()
+    for plan in (stand_plan(cfg, 200.0), Plan((200.0, 1000.0), (0.0, 15.0), ((990.0, 5.0),))):
+        for _ in range(50):
+            p = perturb_plan(plan, search, cfg, rng)  # checks itself
+            assert p.knot_positions == plan.knot_positions
+            assert len(p.stops) == len(plan.stops)
+    entry = [perturb_plan(stand_plan(cfg, 200.0), search, cfg, rng).stops[0] for _ in range(5)]
+    assert all(s[1] == 400.0 for s in entry) and len({s[0] for s in entry}) == 5
+
+
+@pytest.mark.slow
+def test_a_tiny_search_is_seeded_and_no_worse_than_the_krauss_like_plan(cfg) -> None:
+    """Seven plans on one quick state over 400 s (five seed plans and two of TPE's): the best
+    is no worse than the full-speed plan, and a second search gives the same plans."""
+    search = SearchConfig(trials=7, perturbations=1, window=400.0, report_windows=(),
+                          idle_rate_ml_s=0.66)
+    a = search_state(cfg, 0, search)
+    b = search_state(cfg, 0, search)
+    assert [t["plan"] for t in a["trials"]] == [t["plan"] for t in b["trials"]]
+    assert a["best"] == b["best"]
+    env = PlatoonEnv(cfg)
+    try:
+        krauss_like = window_measures(_run(env, plan_policy(full_speed_plan(cfg), cfg)), cfg,
+                                      (400,))["400"]["tts_vehh"]
+    finally:
+        env.close()
+    assert a["best"]["measures"]["400"]["tts_vehh"] <= krauss_like
+    assert len(a["best"]["perturbed"]) == 1
+    assert len({json.dumps(t["plan"]) for t in a["trials"]}) == 7
+
+
+@pytest.mark.skipif(not (COMMITTED / "config.json").is_file(), reason="no committed limit")
+def test_the_committed_limit_regenerates_its_tables_and_row() -> None:
+    """summary.csv is what the per-state files give; the references were measured as the
+    evaluation measures them (Krauss over the first 600 s = the committed evaluation)."""
+    from replication.pipeline.limit_report import read_states, row_text, summary_table
+
+    conf, states = read_states(COMMITTED)
+    assert len(states) >= 16
+    fresh = summary_table(COMMITTED)
+    stored = pd.read_csv(COMMITTED / "summary.csv")
+    pd.testing.assert_frame_equal(fresh.reset_index(drop=True), stored, check_dtype=False,
+                                  rtol=1e-12)
+    ev = pd.read_csv(repo_root() / "data" / "results" / conf["profile"]
+                     / "evaluation_episodes.csv")
+    for doc in states:
+        for ctrl in ("krauss", "no_platoon"):
+            row = ev[(ev["controller"] == ctrl) & (ev["episode"] == doc["state"])].iloc[0]
+            ours = doc["references"][ctrl]["600"]
+            assert ours["tts_vehh"] == pytest.approx(row["tts_vehh"], rel=1e-12)
+            assert ours["fuel_all_L"] == pytest.approx(row["fuel_all_L"], rel=1e-12)
+    text = row_text(COMMITTED)
+    assert text is not None and f"{len(states)} held-out states" in text["ours"]
