@@ -23,6 +23,7 @@ import pandas as pd
 
 from replication.io import read_paper_numbers, repo_root
 from replication.pipeline.artifacts import Artifacts
+from replication.pipeline.limit_report import LIMIT_FINDING, LIMIT_ROW_ID, row_limit
 from replication.pipeline.style import METHOD_ORDER, METHODS
 from replication.pipeline.verdicts import (
     KALMAN_VS_PERSISTENCE,
@@ -1272,7 +1273,7 @@ ROWS: list[Callable[[Context], Row | None]] = [
     row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
-    row_n_sweep, row_behaviour, row_standing_studies,
+    row_n_sweep, row_limit, row_behaviour, row_standing_studies,
 ]
 """The report's rows in order; each returns None where it does not apply to the profile."""
 
@@ -1321,6 +1322,7 @@ FINDINGS: dict[str, str] = {
     "N-sweep": "the road's time at other demands",
     "B-standing": "where the platoon stands",
     "B-standing in the studies": "standing of the ablations' policies",
+    LIMIT_ROW_ID: LIMIT_FINDING,
 }
 """Findings that are not claims of the paper (rows of the second table), by row id."""
 
