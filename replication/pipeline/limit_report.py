@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from replication.io import atomic_to_csv
-from replication.studies.limit import Plan, corrected_fuel
+from replication.studies.limit import SEED_PLAN_NAMES, Plan, corrected_fuel
 
 __all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_limit",
            "LIMIT_ROW_ID", "LIMIT_FINDING", "plan_kinds"]
@@ -65,7 +65,9 @@ def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFra
     Controllers: each reference and trained policy (trained policies averaged over their
     seeds, as ``dqn`` and ``dyna``), ``limit`` (the searched best of total time spent),
     ``limit_perturbed`` (the mean of its perturbed replays), ``limit_fuel`` and
-    ``limit_fuel_perturbed`` (the same for the plan of least corrected fuel).
+    ``limit_fuel_perturbed`` (the same for the plan of least corrected fuel), and
+    ``rule_<name>`` for each fixed rule the search starts with (``SEED_PLAN_NAMES``: the same
+    plan on every state, so no hindsight).
     """
     conf, states = read_states(folder)
     rate = conf["search"]["idle_rate_ml_s"] if idle_rate_ml_s is None else idle_rate_ml_s
@@ -76,6 +78,8 @@ def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFra
             per: dict[str, list[dict[str, float]]] = {}
             for name, by_w in doc["references"].items():
                 per.setdefault(_method(name), []).append(_values(by_w[w], rate))
+            for t in doc["trials"][:len(SEED_PLAN_NAMES)]:  # the fixed rules
+                per[f"rule_{SEED_PLAN_NAMES[t['number']]}"] = [_values(t["measures"][w], rate)]
             for key, label in (("best", "limit"), ("best_fuel", "limit_fuel")):
                 per[label] = [_values(doc[key]["measures"][w], rate)]
                 reps = [_values(r["measures"][w], rate) for r in doc[key]["perturbed"]]
@@ -87,7 +91,8 @@ def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
-PLANS = ("limit", "limit_perturbed", "limit_fuel", "limit_fuel_perturbed")
+PLANS = ("limit", "limit_perturbed", "limit_fuel", "limit_fuel_perturbed",
+         *(f"rule_{n}" for n in SEED_PLAN_NAMES))
 AGAINST = ("krauss", "no_platoon", "dqn", "dyna", "max_accel", "speed_hold")
 
 

@@ -37,7 +37,7 @@ from replication.config import ConfigError, EnvConfig, EvalConfig, _check, _chec
 __all__ = ["Plan", "SearchConfig", "plan_policy", "full_speed_plan", "stand_plan",
            "perturb_plan", "plan_from_params", "window_measures", "corrected_fuel",
            "search_state", "REFERENCE_PLANS", "reference_policy", "APPROACH_DECEL",
-           "STOP_REACH", "WINDOW_KEYS", "reference_measures"]
+           "STOP_REACH", "WINDOW_KEYS", "reference_measures", "SEED_PLAN_NAMES", "seed_plan"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -196,6 +196,11 @@ def stand_plan(cfg: EnvConfig, position: float, duration: float | None = None) -
     plan = dataclasses.replace(base, stops=((float(position), dur),))
     plan.check(cfg)
     return plan
+
+
+SEED_PLAN_NAMES = ("full_speed", "hold_8", "crawl_4", "stand_entry", "stand_before_drop")
+"""Names of :meth:`SearchConfig.seed_plans`, in their order (trials 0-4 of every search): each
+is a fixed rule, the same on every state, so its trial is that rule's evaluation."""
 
 
 @dataclass(frozen=True)
@@ -478,11 +483,27 @@ def reference_measures(cfg: EnvConfig, state: int, search: SearchConfig,
             for c in controllers}
 
 
+def seed_plan(name: str, cfg: EnvConfig, search: SearchConfig | None = None) -> Plan:
+    """The fixed rule ``name`` of :data:`SEED_PLAN_NAMES` as the search tries it (trial
+    ``SEED_PLAN_NAMES.index(name)`` of every state)."""
+    search = search if search is not None else SearchConfig()
+    if name not in SEED_PLAN_NAMES:
+        raise ConfigError(f"seed plan must be one of {', '.join(map(repr, SEED_PLAN_NAMES))}; "
+                          f"got {name!r}")
+    params = dataclasses.replace(search, trials=len(SEED_PLAN_NAMES)).seed_plans(cfg)
+    return plan_from_params(params[SEED_PLAN_NAMES.index(name)], search, cfg)
+
+
 REFERENCE_PLANS: dict[str, Callable[[EnvConfig], Plan]] = {
-    "stand_entry": lambda cfg: stand_plan(cfg, float(cfg.scenario.preheat_length)),
+    "stand_entry": lambda cfg: seed_plan("stand_entry", cfg),
+    "crawl_three": lambda cfg: seed_plan("crawl_4", cfg),
 }
-"""Reference controllers defined by a plan (name -> plan of an environment); each joins the
-evaluation through :func:`reference_policy`. The limit's findings add entries here."""
+"""Reference controllers the limit's search suggests, each a fixed plan (name -> plan of an
+environment), joining the evaluation through :func:`reference_policy`: ``stand_entry`` stands
+just past the entry until the timeout (what most best plans do: data/results/limit/plans.csv),
+``crawl_three`` drives 4 m/s through the three-lane section's first 250 m, rising to the speed
+limit at the lane drop. Both are trials 3 and 2 of every state's search, so their measures on
+the searched states are in the committed results."""
 
 
 def reference_policy(name: str, cfg: EnvConfig) -> Policy:
