@@ -19,7 +19,7 @@ import pandas as pd
 from replication.io import atomic_to_csv
 from replication.studies.limit import SEED_PLAN_NAMES, Plan, corrected_fuel
 
-__all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_limit",
+__all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_limit", "row_text",
            "LIMIT_ROW_ID", "LIMIT_FINDING", "plan_kinds"]
 
 LIMIT_ROW_ID = "N-limit"
@@ -94,6 +94,8 @@ def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFra
 PLANS = ("limit", "limit_perturbed", "limit_fuel", "limit_fuel_perturbed",
          *(f"rule_{n}" for n in SEED_PLAN_NAMES))
 AGAINST = ("krauss", "no_platoon", "dqn", "dyna", "max_accel", "speed_hold")
+COMPARED = ("no_platoon", "dqn", "dyna")
+"""Controllers also compared with the others (as ``plan``), for the row's context."""
 
 
 def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
@@ -114,9 +116,9 @@ def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
     for w, tw in t.groupby("window"):
         wide = {c: g.set_index("state") for c, g in tw.groupby("controller")}
         for measure in ("tts_vehh", "fuel_corrected_L", "fuel_all_L"):
-            for plan in PLANS:
+            for plan in (*PLANS, *COMPARED):
                 for against in AGAINST:
-                    if plan not in wide or against not in wide:
+                    if plan not in wide or against not in wide or plan == against:
                         continue
                     idx = wide[plan].index.intersection(wide[against].index)
                     x = wide[plan].loc[idx, measure].to_numpy(dtype=float)
@@ -173,13 +175,26 @@ def _pct(r: dict[str, Any] | None) -> str:
 
 
 def _share(s: pd.DataFrame, w: float, method: str) -> str:
-    """The share of the limit's gain over Krauss that ``method`` reaches (perturbed limit)."""
-    lim = _pick(s, w, "tts_vehh", "limit_perturbed", "krauss")
-    m = _pick(s, w, "tts_vehh", "limit_perturbed", method)
+    """``method``'s gain over Krauss as a share of the searched limit's (negative: it loses
+    time where the limit gains)."""
+    lim = _pick(s, w, "tts_vehh", "limit", "krauss")
+    m = _pick(s, w, "tts_vehh", method, "krauss")
     if lim is None or m is None or lim["mean_against"] - lim["mean"] <= 0:
         return "n/a"
-    gain = lim["mean_against"] - lim["mean"]
-    return f"{100.0 * (lim['mean_against'] - m['mean_against']) / gain:.0f} %"
+    return (f"{100.0 * (m['mean_against'] - m['mean']) / (lim['mean_against'] - lim['mean']):.0f}"
+            " %")
+
+
+def _stops(folder: Path, n: int) -> str:
+    kinds = plan_kinds(folder)
+    best = kinds[kinds["plan"] == "best"]
+    stops = best[best["stop_position"].notna()]
+    entry = int((stops["stop_position"] < 250.0).sum())
+    slow = int(((best["stop_position"].isna() | (best["stop_position"] >= 250.0))
+                & (best["min_knot_speed"] < 5.0)).sum())
+    long = int((stops["stop_duration"] >= 300.0).sum())
+    return (f"what the best plans do: {len(stops)} of {n} stop ({entry} within 50 m of the "
+            f"entry, {long} for 300 s or more), {slow} more crawl below 5 m/s somewhere")
 
 
 def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str] | None:
@@ -189,45 +204,59 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
     if not states:
         return None
     s = summary_table(folder, idle_rate_ml_s)
-    kinds = plan_kinds(folder)
     w = float(conf["search"]["window"])
     short_w = min(float(x) for x in conf["search"]["report_windows"])
     n = len(states)
-    best = kinds[kinds["plan"] == "best"]
-    stands = int(best["stands_to_timeout"].sum())
-    stops = int(best["stop_position"].notna().sum())
-    where = best.loc[best["stop_position"].notna(), "stop_position"]
-    stop_txt = (f"{stops} of {n} best plans stop (median at {where.median():.0f} m), "
-                f"{stands} stand until the timeout" if stops else "no best plan stops")
+
+    def pct(plan: str, against: str = "krauss", window: float = w,
+            measure: str = "tts_vehh") -> str:
+        return _pct(_pick(s, window, measure, plan, against))
+
     lim_k = _pick(s, w, "tts_vehh", "limit", "krauss")
+    rule_k = _pick(s, w, "tts_vehh", "rule_stand_entry", "krauss")
     per_k = _pick(s, w, "tts_vehh", "limit_perturbed", "krauss")
-    per_n = _pick(s, w, "tts_vehh", "limit_perturbed", "no_platoon")
-    lim_n = _pick(s, w, "tts_vehh", "limit", "no_platoon")
     ours = (f"{n} held-out states, {conf['search']['trials']} plans searched each over a "
-            f"{w:g} s window: total time spent of the best plan against Krauss {_pct(lim_k)}, "
-            f"perturbed {_pct(per_k)}; against no platoon {_pct(lim_n)}, perturbed "
-            f"{_pct(per_n)}; over the first {short_w:g} s against Krauss "
-            f"{_pct(_pick(s, short_w, 'tts_vehh', 'limit', 'krauss'))}, perturbed "
-            f"{_pct(_pick(s, short_w, 'tts_vehh', 'limit_perturbed', 'krauss'))}; "
-            f"corrected fuel of the best fuel plan against Krauss "
-            f"{_pct(_pick(s, w, 'fuel_corrected_L', 'limit_fuel', 'krauss'))}, perturbed "
-            f"{_pct(_pick(s, w, 'fuel_corrected_L', 'limit_fuel_perturbed', 'krauss'))}; "
-            f"Dyna-Q reaches {_share(s, w, 'dyna')} and DQN {_share(s, w, 'dqn')} of the "
-            f"perturbed limit's gain over Krauss; {stop_txt}")
-    real = per_k is not None and per_k["ci_low"] > 0
-    verdict = (f"a real gain is possible: {per_k['reduction_pct']:.1f} % less time than Krauss "
-               f"under perturbation" if real else
-               "no controller of the platoon lowers the road's time reliably below Krauss's")
+            f"{w:g} s window; total time spent against Krauss: the searched best "
+            f"{pct('limit')}, perturbed {pct('limit_perturbed')}; the fixed rule \"stand at "
+            f"the entry until the timeout\" (no hindsight) {pct('rule_stand_entry')}; no "
+            f"platoon {pct('no_platoon')}; against no platoon: the searched best "
+            f"{pct('limit', 'no_platoon')}, perturbed {pct('limit_perturbed', 'no_platoon')}; "
+            f"over the first {short_w:g} s against Krauss: searched "
+            f"{pct('limit', window=short_w)}, perturbed "
+            f"{pct('limit_perturbed', window=short_w)}; corrected fuel "
+            f"(idling charged to the waiting vehicles) of the fuel-best plan against Krauss "
+            f"{pct('limit_fuel', measure='fuel_corrected_L')}, perturbed "
+            f"{pct('limit_fuel_perturbed', measure='fuel_corrected_L')}; Dyna-Q "
+            f"{pct('dyna')} ({_share(s, w, 'dyna')} of the searched limit's gain), DQN "
+            f"{pct('dqn')} ({_share(s, w, 'dqn')}); {_stops(folder, n)}")
+    real = [r for r in (per_k, rule_k) if r is not None and r["ci_low"] > 0]
+    room = lim_k["reduction_pct"] if lim_k is not None else float("nan")
+    if real:
+        top = max(real, key=lambda r: r["reduction_pct"])
+        verdict = (f"room for at most {room:.1f} % less time than Krauss; "
+                   f"{top['reduction_pct']:.1f} % holds without luck "
+                   f"({'standing at the entry' if top is rule_k else 'perturbed best'})")
+    else:
+        verdict = (f"room for at most {room:.1f} % less time than Krauss, none of it reliable "
+                   f"under perturbation")
     return {"ours": ours, "verdict": verdict,
-            "short": "bound above Krauss" if real else "no reliable gain to find",
-            "headline": f"best plan {_pct(lim_k)} vs Krauss, perturbed {_pct(per_k)} "
-                        f"({w:g} s window, n = {n})",
+            "short": f"at most {room:.1f} % of the road's time to gain" + (
+                f", {max(r['reduction_pct'] for r in real):.1f} % reliably" if real else
+                ", none reliably"),
+            "headline": f"searched best {pct('limit')} vs Krauss, perturbed "
+                        f"{pct('limit_perturbed')}, standing at the entry "
+                        f"{pct('rule_stand_entry')} ({w:g} s, n = {n})",
             "rule": "per state, the plan of least total time spent among the searched ones "
-                    "(Optuna TPE, seeded) and the mean of its perturbed replays, against each "
-                    "controller on the same state: reduction of the means with a 95 % paired "
-                    "bootstrap interval; a real gain if the perturbed interval is above 0",
-            "why": "the searched best is an optimistic bound (the least of many noisy "
-                   "windows); what survives the perturbations is the road's"}
+                    "(Optuna TPE, seeded), the mean of its perturbed replays and the fixed "
+                    "rules the search starts with, against each controller on the same state: "
+                    "reduction of the means with a 95 % paired bootstrap interval; a gain holds "
+                    "without luck if the perturbed or a fixed rule's interval is above 0",
+            "why": "the searched best is an optimistic bound (the least of many noisy windows "
+                   "on one random stream); what survives the perturbations, or a fixed rule "
+                   "with no hindsight, is the road's; the only way to gain is to let the lane "
+                   "drop discharge earlier: a platoon standing at the entry keeps out of the "
+                   "lane drop's way much as removing it does (standing at the entry against no "
+                   f"platoon {pct('rule_stand_entry', 'no_platoon')})"}
 
 
 def row_limit(ctx: Any, folder: Path | None = None) -> Any:
