@@ -190,11 +190,12 @@ def _stops(folder: Path, n: int) -> str:
     best = kinds[kinds["plan"] == "best"]
     stops = best[best["stop_position"].notna()]
     entry = int((stops["stop_position"] < 250.0).sum())
-    slow = int(((best["stop_position"].isna() | (best["stop_position"] >= 250.0))
-                & (best["min_knot_speed"] < 5.0)).sum())
+    slow = int((best["stop_position"].isna() & (best["min_knot_speed"] < 5.0)).sum())
     long = int((stops["stop_duration"] >= 300.0).sum())
     return (f"what the best plans do: {len(stops)} of {n} stop ({entry} within 50 m of the "
-            f"entry, {long} for 300 s or more), {slow} more crawl below 5 m/s somewhere")
+            f"entry, {long} for 300 s or more; median position "
+            f"{stops['stop_position'].median():.0f} m), {slow} of the others crawl below 5 m/s "
+            f"somewhere")
 
 
 def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str] | None:
