@@ -131,6 +131,7 @@ def test_a_tiny_search_is_seeded_and_no_worse_than_the_krauss_like_plan(cfg) -> 
     assert len({json.dumps(t["plan"]) for t in a["trials"]}) == 7
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (COMMITTED / "config.json").is_file(), reason="no committed limit")
 def test_the_committed_limit_regenerates_its_tables_and_row() -> None:
     """summary.csv is what the per-state files give; the references were measured as the
@@ -153,3 +154,5 @@ def test_the_committed_limit_regenerates_its_tables_and_row() -> None:
             assert ours["fuel_all_L"] == pytest.approx(row["fuel_all_L"], rel=1e-12)
     text = row_text(COMMITTED)
     assert text is not None and f"{len(states)} held-out states" in text["ours"]
+    plans = pd.read_csv(COMMITTED / "plans.csv")
+    assert len(plans) == 2 * len(states) and plans["describe"].notna().all()

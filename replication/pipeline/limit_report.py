@@ -193,18 +193,21 @@ def _stops(folder: Path, n: int) -> str:
     slow = int((best["stop_position"].isna() & (best["min_knot_speed"] < 5.0)).sum())
     long = int((stops["stop_duration"] >= 300.0).sum())
     return (f"what the best plans do: {len(stops)} of {n} stop ({entry} within 50 m of the "
-            f"entry, {long} for 300 s or more; median position "
+            f"entry, {long} for 300 s or more, at a median of "
             f"{stops['stop_position'].median():.0f} m), {slow} of the others crawl below 5 m/s "
             f"somewhere")
 
 
 def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str] | None:
     """The row's texts (``ours``, ``headline``, ``verdict``, ``short``, ``rule``, ``why``),
-    or None if no state is finished."""
+    or None if no state is finished; from ``summary.csv`` (:func:`write_summary`) at the
+    search's idle rate, else from the state files at ``idle_rate_ml_s``."""
     conf, states = read_states(folder)
     if not states:
         return None
-    s = summary_table(folder, idle_rate_ml_s)
+    stored = Path(folder) / "summary.csv"
+    s = (pd.read_csv(stored) if idle_rate_ml_s is None and stored.is_file()
+         else summary_table(folder, idle_rate_ml_s))
     w = float(conf["search"]["window"])
     short_w = min(float(x) for x in conf["search"]["report_windows"])
     n = len(states)
@@ -219,7 +222,8 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
     ours = (f"{n} held-out states, {conf['search']['trials']} plans searched each over a "
             f"{w:g} s window; total time spent against Krauss: the searched best "
             f"{pct('limit')}, perturbed {pct('limit_perturbed')}; the fixed rule \"stand at "
-            f"the entry until the timeout\" (no hindsight) {pct('rule_stand_entry')}; no "
+            f"the entry until the timeout\" (no hindsight) {pct('rule_stand_entry')}, its "
+            f"corrected fuel {pct('rule_stand_entry', measure='fuel_corrected_L')}; no "
             f"platoon {pct('no_platoon')}; against no platoon: the searched best "
             f"{pct('limit', 'no_platoon')}, perturbed {pct('limit_perturbed', 'no_platoon')}; "
             f"over the first {short_w:g} s against Krauss: searched "
@@ -240,6 +244,7 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
     else:
         verdict = (f"room for at most {room:.1f} % less time than Krauss, none of it reliable "
                    f"under perturbation")
+    verdict += f"; Dyna-Q {pct('dyna')}"
     return {"ours": ours, "verdict": verdict,
             "short": f"at most {room:.1f} % of the road's time to gain" + (
                 f", {max(r['reduction_pct'] for r in real):.1f} % reliably" if real else
