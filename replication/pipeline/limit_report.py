@@ -151,12 +151,14 @@ def plan_kinds(folder: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_summary(folder: Path) -> pd.DataFrame:
-    """Write ``summary.csv``, ``states.csv`` and ``plans.csv`` beside the state files."""
+def write_summary(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFrame:
+    """Write ``summary.csv``, ``states.csv`` and ``plans.csv`` beside the state files (the
+    corrected fuel at ``idle_rate_ml_s``; default: the search's rate, ``config.json``; the
+    fuel-best plan stays the one the search chose at its rate)."""
     folder = Path(folder)
-    summary = summary_table(folder)
+    summary = summary_table(folder, idle_rate_ml_s)
     atomic_to_csv(summary, folder / "summary.csv")
-    atomic_to_csv(state_table(folder), folder / "states.csv")
+    atomic_to_csv(state_table(folder, idle_rate_ml_s), folder / "states.csv")
     atomic_to_csv(plan_kinds(folder), folder / "plans.csv")
     return summary
 
