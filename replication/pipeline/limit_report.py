@@ -177,14 +177,16 @@ def _pct(r: dict[str, Any] | None) -> str:
 
 
 def _share(s: pd.DataFrame, w: float, method: str) -> str:
-    """``method``'s gain over Krauss as a share of the searched limit's (negative: it loses
-    time where the limit gains)."""
+    """``method``'s gain over Krauss as a share of the searched limit's gain, or that it
+    loses time where the limit gains."""
     lim = _pick(s, w, "tts_vehh", "limit", "krauss")
     m = _pick(s, w, "tts_vehh", method, "krauss")
     if lim is None or m is None or lim["mean_against"] - lim["mean"] <= 0:
-        return "n/a"
-    return (f"{100.0 * (m['mean_against'] - m['mean']) / (lim['mean_against'] - lim['mean']):.0f}"
-            " %")
+        return "no limit's gain to compare with"
+    share = (m["mean_against"] - m["mean"]) / (lim["mean_against"] - lim["mean"])
+    if share < 0:
+        return "it loses time where the limit gains"
+    return f"{100.0 * share:.0f} % of the searched limit's gain"
 
 
 def _stops(folder: Path, n: int) -> str:
@@ -234,7 +236,7 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
             f"(idling charged to the waiting vehicles) of the fuel-best plan against Krauss "
             f"{pct('limit_fuel', measure='fuel_corrected_L')}, perturbed "
             f"{pct('limit_fuel_perturbed', measure='fuel_corrected_L')}; Dyna-Q "
-            f"{pct('dyna')} ({_share(s, w, 'dyna')} of the searched limit's gain), DQN "
+            f"{pct('dyna')} ({_share(s, w, 'dyna')}), DQN "
             f"{pct('dqn')} ({_share(s, w, 'dqn')}); {_stops(folder, n)}")
     real = [r for r in (per_k, rule_k) if r is not None and r["ci_low"] > 0]
     room = lim_k["reduction_pct"] if lim_k is not None else float("nan")
