@@ -107,6 +107,9 @@ FIGURES: dict[str, Artifact] = {
                        "every controller's change against Krauss, with intervals"),
     "fuel_decomposition": Artifact("fig_fuel_decomposition.png", "06_report",
                                    "episode fuel difference: length against rate"),
+    "limit": Artifact("fig_limit.png", "06_report",
+                      "the road's limit: searched plans, fixed rules and policies vs Krauss "
+                      "(paper profile)"),
 }
 """The figures of ``figures/`` (``figures/<profile key>/`` for any profile but ``paper``)."""
 

@@ -283,7 +283,20 @@ def row_limit(ctx: Any, folder: Path | None = None) -> Any:
     text = row_text(folder)
     if text is None:
         return None
+    fig = ctx.art.figures / "fig_limit.png"
     return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
                verdict=text["verdict"], short=text["short"], headline=text["headline"],
                rule=text["rule"], rests_on="docs/assumptions.md, Issue 21: the limit",
-               why=text["why"])
+               why=text["why"], figure=ctx.figure("limit") if fig.exists() else "")
+
+
+def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
+    """The figure of row N-limit (:func:`replication.pipeline.plots.plot_limit`) at ``path``
+    for the ``paper`` profile, from the committed search; None elsewhere or without it."""
+    from replication.pipeline.limit_search import limit_dir
+    from replication.pipeline.plots import plot_limit
+
+    folder = Path(folder) if folder is not None else limit_dir()
+    if getattr(profile, "key", None) != "paper" or not (folder / "summary.csv").is_file():
+        return None
+    return plot_limit(folder / "summary.csv", path)

@@ -639,6 +639,7 @@ def plot_study(curves: pd.DataFrame | str | Path, summary: pd.DataFrame | str | 
 # --------------------------------------------------------------------------------------
 
 __all__ += ["FOREST_MEASURES", "plot_forest", "plot_fuel_decomposition", "copy_study_figures",
+            "LIMIT_PLANS", "plot_limit",
             "lane_drop_cell", "sweep_positions"]
 
 FOREST_MEASURES: tuple[tuple[str, str, bool], ...] = (
@@ -815,4 +816,70 @@ def plot_policy_curves(curves: pd.DataFrame | str | Path, path: str | Path,
     ax_r.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
+    return _save(fig, path)
+
+
+LIMIT_PLANS = (("limit", "searched best (hindsight)"),
+               ("limit_perturbed", "searched best, perturbed"),
+               ("limit_fuel", "fuel-best (hindsight)"),
+               ("limit_fuel_perturbed", "fuel-best, perturbed"),
+               ("rule_stand_entry", "rule: stand at the entry"),
+               ("rule_stand_before_drop", "rule: stand before the drop"),
+               ("rule_crawl_4", "rule: crawl at 4 m/s"),
+               ("rule_hold_8", "rule: hold 8 m/s"),
+               ("rule_full_speed", "rule: full speed"),
+               ("no_platoon", "no platoon"),
+               ("dqn", "DQN"),
+               ("dyna", "Dyna-Q"))
+"""The rows of :func:`plot_limit` (``plan`` of the limit's ``summary.csv``) and their labels."""
+LIMIT_FLOOR_PCT = -8.0
+"""The left end of :func:`plot_limit`'s axes; a row below it is written out at the edge."""
+
+
+def plot_limit(summary: pd.DataFrame | str | Path, path: str | Path, window: float = 1200.0
+               ) -> Path:
+    """N-limit: what any controller of the platoon could do against Krauss, per plan of the
+    search (with hindsight, perturbed), the fixed rules it starts from, no platoon and the
+    trained policies: reduction of the road's total time spent and of its corrected fuel, with
+    95 % paired intervals over the searched states.
+
+    Args:
+        summary: the limit's ``summary.csv`` (columns ``window``, ``measure``, ``plan``,
+            ``against``, ``n``, ``reduction_pct``, ``ci_low``, ``ci_high``), or the table.
+        path: PNG file to write.
+        window: the window, s.
+    """
+    s = _read(summary)
+    s = s[(s["against"] == "krauss") & (s["window"] == window)]
+    plans = [(p, label) for p, label in LIMIT_PLANS if p in set(s["plan"])]
+    measures = (("tts_vehh", "total time spent, % less than Krauss"),
+                ("fuel_corrected_L", "fuel, backlog charged idling, % less than Krauss"))
+    fig = _new_figure(9.0, 0.38 * len(plans) + 1.6)
+    axes = fig.subplots(1, 2, sharey=True)
+    floor = LIMIT_FLOOR_PCT
+    y = np.arange(len(plans))[::-1]
+    for ax, (measure, label) in zip(axes, measures, strict=True):
+        g = s[s["measure"] == measure].set_index("plan")
+        for yi, (p, _) in zip(y, plans, strict=True):
+            if p not in g.index:
+                continue
+            r = g.loc[p]
+            colour = ("tab:purple" if p.startswith("limit") else "tab:grey"
+                      if p.startswith("rule") else st.method_style(p).colour)
+            mid = r["reduction_pct"]
+            if mid < floor:  # off the scale: its number at the edge
+                ax.annotate(f"\u2190 {mid:.1f} % [{r['ci_low']:.1f}, {r['ci_high']:.1f}]",
+                            (floor, yi), xytext=(2, 0), textcoords="offset points",
+                            va="center", fontsize=7, color=colour)
+                continue
+            ax.errorbar([mid], [yi], xerr=[[mid - r["ci_low"]], [r["ci_high"] - mid]],
+                        fmt="o", color=colour, ms=5, capsize=3, lw=1.3)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_xlim(floor, None)
+        ax.set_xlabel(label, fontsize=8)
+        ax.grid(alpha=0.3, axis="x")
+    axes[0].set_yticks(y, [label for _, label in plans])
+    n = int(s["n"].max()) if len(s) else 0
+    fig.suptitle(f"The road's limit: every plan against Krauss over {window:g} s "
+                 f"({n} held-out states, 95 % paired intervals)", fontsize=10)
     return _save(fig, path)
