@@ -290,6 +290,33 @@ def test_f4_why_tells_a_relapse_from_a_variant_that_learns() -> None:
     assert "replay_control replay N=20 (3 %, then 12 %)" in why
 
 
+def test_the_greedy_policys_curve_says_what_f4_counts_only_where_measured(tmp_path) -> None:
+    """F4 explained's sentence on the greedy policy (issue 20) reads policy_curves.csv, and
+    says the training timeouts measure exploration only where every greedy policy is
+    timeout-free before its runs' last timed-out training episode."""
+    from replication.pipeline.ablations import POLICY_CURVE_COLUMNS
+
+    ctx = _ctx(tmp_path)
+    folder = ctx.art.studies / "reward_density"
+    folder.mkdir(parents=True)
+    rows = [[v, k, 2500.0 * k, n, share, 0.0, min(1.0, 2 * share), -100.0 + k, -120.0, -80.0]
+            for v, n, shares in (("dqn default", 10, (0.25, 0.0, 0.0)),
+                                 ("dyna default", 7, (0.0, 0.0, 0.0)))
+            for k, share in zip((1, 2, 3), shares, strict=True)]
+    pd.DataFrame(rows, columns=POLICY_CURVE_COLUMNS).to_csv(folder / "policy_curves.csv",
+                                                           index=False)
+    summary = pd.DataFrame({"last_timeout_step_mean": [6000.0, 2600.0]},
+                           index=["dqn default", "dyna default"])
+    why = report._policy_why(ctx, summary)
+    assert "DQN (10 seeds): 25 % of the held-out episodes timed out at 2.5k steps" in why
+    assert "none from 5.0k steps on" in why and "Dyna-Q N = 5 (7 seeds): 0 %" in why
+    assert "final reward -97 [95 % CI -120, -80]" in why
+    assert "measure the exploration" in why  # free from 5.0k and 2.5k, before 6.0k and 2.6k
+    late = summary.assign(last_timeout_step_mean=[4000.0, 2600.0])  # DQN's greedy is later
+    assert "measure the exploration" not in report._policy_why(ctx, late)
+    assert report._policy_why(_ctx(tmp_path / "none"), summary) == ""
+
+
 def test_standing_in_the_studies_is_compared_with_each_studys_reference(tmp_path) -> None:
     def table(rows):
         return pd.DataFrame([{"variant": v, "algo": a, "standing_share_mean": m,
