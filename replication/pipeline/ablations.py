@@ -233,6 +233,12 @@ _SPARSE_REWARDS: tuple[tuple[str, dict[str, Any], str], ...] = (
      "140 steps, 99 % under 260)"),
 )
 
+TEN_SEEDS: dict[str, tuple[int, ...]] = {"kalman": tuple(range(10))}
+"""planning_model's N = 5 variants trained over seeds 0-9 (issue 20), by name; through
+:func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 is
+planning_steps' N=5, reward_density's and fuel_mode's default Dyna-Q). A variant joins
+once all its seeds are committed (a fresh clone's notebook 05 trains nothing)."""
+
 STUDIES: dict[str, Study] = {
     "planning_steps": Study(
         name="planning_steps",
@@ -262,7 +268,7 @@ STUDIES: dict[str, Study] = {
                  "N = 20, where replayed updates alone relapse, the Kalman model against "
                  "persistence. (issue 13 item 3)",
         variants=tuple(Variant(m, "dyna", {"planning_steps": 5, "planning_model": m},
-                               note=note)
+                               note=note, seeds=TEN_SEEDS.get(m))
                        for m, note in (
                            ("kalman", "the macroscopic model, Kalman-updated (the paper)"),
                            ("untrained", "the macroscopic model at its initial V and R"),
