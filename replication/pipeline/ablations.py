@@ -233,11 +233,14 @@ _SPARSE_REWARDS: tuple[tuple[str, dict[str, Any], str], ...] = (
      "140 steps, 99 % under 260)"),
 )
 
-TEN_SEEDS: dict[str, tuple[int, ...]] = {"kalman": tuple(range(10))}
-"""planning_model's N = 5 variants trained over seeds 0-9 (issue 20), by name; through
-:func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 is
-planning_steps' N=5, reward_density's and fuel_mode's default Dyna-Q). A variant joins
-once all its seeds are committed (a fresh clone's notebook 05 trains nothing)."""
+TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
+    ("planning_model", "kalman"): tuple(range(10)),
+}
+"""Registered variants (study, variant) trained over seeds 0-9 (issue 20); through
+:func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 with the Kalman
+model is planning_steps' N=5 and reward_density's and fuel_mode's default Dyna-Q). A
+variant joins once all its seeds are committed (a fresh clone's notebook 05 trains
+nothing)."""
 
 STUDIES: dict[str, Study] = {
     "planning_steps": Study(
@@ -268,7 +271,7 @@ STUDIES: dict[str, Study] = {
                  "N = 20, where replayed updates alone relapse, the Kalman model against "
                  "persistence. (issue 13 item 3)",
         variants=tuple(Variant(m, "dyna", {"planning_steps": 5, "planning_model": m},
-                               note=note, seeds=TEN_SEEDS.get(m))
+                               note=note)
                        for m, note in (
                            ("kalman", "the macroscopic model, Kalman-updated (the paper)"),
                            ("untrained", "the macroscopic model at its initial V and R"),
@@ -405,7 +408,8 @@ def _cached_run_key(study: Study, variant: Variant, _fields: frozenset,
 def variant_seeds(study: Study, variant: Variant) -> tuple[int, ...]:
     """The seeds a variant of ``study`` runs over.
 
-    Its own (:attr:`Variant.seeds`), else the study's; in a registered study
+    Its own (:attr:`Variant.seeds`), else :data:`TEN_SEEDS`' entry, else the study's; in a
+    registered study
     (:data:`STUDIES`), the union of the seeds declared for the same runs anywhere in the
     registry, so that a run shared between studies has the same seeds in each (issue 20:
     the ten seeds of Dyna-Q N = 5 count wherever it appears). A study whose seeds were asked
@@ -413,15 +417,25 @@ def variant_seeds(study: Study, variant: Variant) -> tuple[int, ...]:
     """
     if study.seeds_given:
         return study.seeds
-    own = variant.seeds if variant.seeds is not None else study.seeds
-    if STUDIES.get(study.name) != study or _run_key(study, variant) is None:
+    registered = STUDIES.get(study.name) == study
+    own = _declared(study, variant, registered)
+    if not registered or _run_key(study, variant) is None:
         return own
     key, seeds = _run_key(study, variant), set(own)
     for other in STUDIES.values():
         for v in other.variants:
             if _run_key(other, v) == key:
-                seeds |= set(v.seeds if v.seeds is not None else other.seeds)
+                seeds |= set(_declared(other, v, True))
     return tuple(sorted(seeds))
+
+
+def _declared(study: Study, variant: Variant, registered: bool) -> tuple[int, ...]:
+    """A variant's own seeds, else (registered) :data:`TEN_SEEDS`' entry, else the study's."""
+    if variant.seeds is not None:
+        return variant.seeds
+    if registered and (study.name, variant.name) in TEN_SEEDS:
+        return TEN_SEEDS[(study.name, variant.name)]
+    return study.seeds
 
 
 def _span(seeds: Sequence[int]) -> str:
