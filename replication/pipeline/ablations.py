@@ -236,6 +236,7 @@ _SPARSE_REWARDS: tuple[tuple[str, dict[str, Any], str], ...] = (
 TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("planning_model", "kalman"): tuple(range(10)),
     ("reward_density", "dqn no_cell_bonus"): tuple(range(10)),
+    ("planning_steps", "N=0"): tuple(range(10)),
 }
 """Registered variants (study, variant) trained over seeds 0-9 (issue 20); through
 :func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 with the Kalman
