@@ -253,9 +253,10 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
             "short": f"at most {room:.1f} % of the road's time to gain" + (
                 f", {max(r['reduction_pct'] for r in real):.1f} % reliably" if real else
                 ", none reliably"),
-            "headline": f"searched best {pct('limit')} vs Krauss, perturbed "
-                        f"{pct('limit_perturbed')}, standing at the entry "
-                        f"{pct('rule_stand_entry')} ({w:g} s, n = {n})",
+            "headline": f"the road's time spent, % less than under Krauss: searched best "
+                        f"{pct('limit')}, perturbed {pct('limit_perturbed')}, standing at "
+                        f"the entry {pct('rule_stand_entry')}, Dyna-Q {pct('dyna')} "
+                        f"({w:g} s, n = {n} states)",
             "rule": "per state, the plan of least total time spent among the searched ones "
                     "(Optuna TPE, seeded), the mean of its perturbed replays and the fixed "
                     "rules the search starts with, against each controller on the same state: "

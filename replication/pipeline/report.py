@@ -577,9 +577,10 @@ def row_f4_studies(ctx: Context) -> Row | None:
                ours="real step of the last timed-out episode, per comparison" + budget + ": "
                     + "; ".join(text.body),
                verdict=text.headline,
-               headline=f"of {len(claims)} comparisons{budget}: {n_f} faster with the "
-                        f"ingredient, {n_s} slower, {len(claims) - n_f - n_s} not "
-                        f"distinguishable (exact tests, Holm)",
+               headline=(f"{central}; " if (central := vd.central_text(table)) else "")
+               + f"of {len(claims)} comparisons{budget}: {n_f} faster with the "
+                 f"ingredient, {n_s} slower, {len(claims) - n_f - n_s} not "
+                 f"distinguishable (exact tests, Holm)",
                short=clip(text.headline, 200),
                rule=VERDICT_RULE,
                rests_on="A4, A5, A21, A24, A25, A26, A27, docs/studies.md",
@@ -1472,10 +1473,12 @@ FINDINGS: dict[str, str] = {
 VERDICTS = ("agree", "differ", "not testable")
 """The closed vocabulary of the claims table."""
 
-DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", "F4")
+DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", "N-limit", "F4",
+            "F4 explained")
 """The rows whose findings decide the summary's verdict, in the summary's order: the
 headline saving, what controllers that need no learning save, what the saving is made of,
-what the controllers do to the road, and the learning claim (its ablations: F4 explained)."""
+what the controllers do to the road, the best any controller could do for it, and the
+learning claim with its ten-seed test (F4 explained)."""
 
 CELL_MAX = 300
 """No cell of the two tables is longer than this many characters (a test checks it)."""

@@ -113,7 +113,7 @@ def f4_family() -> tuple[Pair | Trend, ...]:
             Pair("Dyna-Q N = 20 planning with persistence against 20 extra updates on "
                  "replayed real transitions", PERSISTENCE_VS_REPLAY, "N = 20", pm,
                  (pm, "persistence N=20"), ("replay_control", "replay N=20")),
-            Pair("Dyna-Q against DQN, default reward", "Dyna-Q under the default reward", "",
+            Pair(CENTRAL, "Dyna-Q under the default reward", "",
                  "reward_density", ("reward_density", "dyna default"),
                  ("reward_density", "dqn default")),
             Pair("our DQN against Stable-Baselines3's DQN with the same hyperparameters and "
@@ -354,7 +354,7 @@ def _sentence(r: pd.Series) -> str:
     m = r["metric"]
     name = _UNIT.get(m, (m,))[0]
     if r["test"] == stats.TREND_TEST:
-        head = (f"{r['comparison']} ({name}; {r['where']}, {_n(r)}): rho {r['effect']:+.2f} "
+        head = (f"{r['comparison']} ({name}, {r['where']}, {_n(r)}): rho {r['effect']:+.2f} "
                 f"[95 % CI {r['ci_low']:+.2f}, {r['ci_high']:+.2f}]")
     else:
         head = (f"{r['comparison']} ({name}): {_num(m, r['mean_a'])} vs {_num(m, r['mean_b'])} "
@@ -363,6 +363,27 @@ def _sentence(r: pd.Series) -> str:
     m_fam = int(r["family"])
     return (f"{head}, {r['test']} p {_eq(r['p'])}, Holm p {_eq(r['p_holm'])} over "
             f"{m_fam} comparison{'s' if m_fam != 1 else ''}: {r['verdict']}{_detectable(r)}")
+
+
+CENTRAL = "Dyna-Q against DQN, default reward"
+"""The comparison F4 is about, which row F4 explained and the summary lead with."""
+
+
+def central_text(source: str | Path | pd.DataFrame, metric: str | None = PRIMARY_METRIC
+                 ) -> str | None:
+    """F4's own comparison in a line: ``Dyna-Q against DQN, default reward: 3.1k vs 3.4k
+    (n = 10 vs 10), difference -0.2k [95 % CI -1.0k, +0.6k], Holm p = 1.00: not
+    distinguishable at n = 10``; None without it."""
+    t = _table_of(source, metric)
+    rows = t[t["comparison"] == CENTRAL] if len(t) else t
+    if not len(rows):
+        return None
+    r = rows.iloc[0]
+    m = r["metric"]
+    return (f"{CENTRAL} ({_UNIT.get(m, (m,))[0]}): {_num(m, r['mean_a'])} vs "
+            f"{_num(m, r['mean_b'])} ({_n(r)}), difference {_num(m, r['effect'], True)} "
+            f"[95 % CI {_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}], Holm p "
+            f"{_eq(r['p_holm'])}: {r['verdict']}")
 
 
 def _grouped(rows: pd.DataFrame) -> list[str]:
