@@ -156,3 +156,29 @@ def test_the_committed_limit_regenerates_its_tables_and_row() -> None:
     assert text is not None and f"{len(states)} held-out states" in text["ours"]
     plans = pd.read_csv(COMMITTED / "plans.csv")
     assert len(plans) == 2 * len(states) and plans["describe"].notna().all()
+
+
+def test_road_reward_runs_are_measured_against_the_limit_on_its_states(tmp_path) -> None:
+    """Issue 21 item 4: each road-reward run's reduction of the road's time against Krauss on
+    the limit's states, over seeds, beside the searched limit's gain (committed search)."""
+    import pandas as pd
+
+    from replication.pipeline.limit_report import road_reward_text
+
+    folder = COMMITTED
+    assert road_reward_text(folder, tmp_path) is None  # nothing evaluated: no sentence
+    from replication.pipeline import limit_report
+
+    st = limit_report.state_table(folder)
+    k = st[(st["window"] == 600.0) & (st["controller"] == "krauss")]
+    for seed, factor in ((0, 0.99), (1, 1.01)):  # 1 % less and 1 % more time than Krauss
+        name = f"road_dqn_s{seed}"
+        rows = [{"controller": "krauss", "episode": int(r.state), "tts_vehh": r.tts_vehh}
+                for r in k.itertuples()]
+        rows += [{"controller": name, "episode": int(r.state), "tts_vehh": r.tts_vehh * factor}
+                 for r in k.itertuples()]
+        (tmp_path / name).mkdir()
+        pd.DataFrame(rows).to_csv(tmp_path / name / "episodes.csv", index=False)
+    text = road_reward_text(folder, tmp_path)
+    assert text is not None and "on the same 16 states over 600 s" in text
+    assert "DQN +0.0 % [-1.0, +1.0] (2 seeds, 0 % of the searched limit's gain)" in text

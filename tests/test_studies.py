@@ -272,4 +272,5 @@ def test_regenerating_counts_the_runs_of_the_folder_it_reads(tmp_path, monkeypat
     status = ablations.regenerate_studies(tmp_path / "out", evaluate=False,
                                           source=repo_root() / "data", names=["planning_steps"])
     row = status.iloc[0]
-    assert row["runs"] == 18 and row["done"] == 18 and row["same_as_committed"]
+    runs = len(ablations.study_runs("planning_steps"))  # 6 variants, two of them over 10 seeds
+    assert runs > 18 and row["runs"] == runs and row["done"] == runs and row["same_as_committed"]

@@ -285,6 +285,12 @@ def row_limit(ctx: Any, folder: Path | None = None) -> Any:
     if text is None:
         return None
     fig = ctx.art.figures / "fig_limit.png"
+    from replication.pipeline.benchmark import controllers_dir
+
+    road = road_reward_text(folder, controllers_dir(ctx.profile))
+    if road:
+        text["ours"] += "; " + road
+        text["verdict"] += "; learning with a reward of the road: " + road.split(": ", 1)[1]
     return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
                verdict=text["verdict"], short=text["short"], headline=text["headline"],
                rule=text["rule"], rests_on="docs/assumptions.md, Issue 21: the limit",
@@ -301,3 +307,49 @@ def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path |
     if getattr(profile, "key", None) != "paper" or not (folder / "summary.csv").is_file():
         return None
     return plot_limit(folder / "summary.csv", path)
+
+
+ROAD_RUNS = (("DQN", "road_dqn"), ("Dyna-Q N = 5", "road_dyna"))
+"""The road-reward study's agents (issue 21 item 4) and the prefix of their evaluated names
+(``controllers/<prefix>_s<seed>/``, one per training seed)."""
+
+
+def road_reward_text(folder: Path, controllers: Path, window: float = 600.0) -> str | None:
+    """Can learning reach the limit? Each road-reward run's reduction of the road's total time
+    spent against Krauss on the limit's states over ``window`` (from its evaluation,
+    ``controllers/<name>/episodes.csv``), the mean over its training seeds with a 95 %
+    bootstrap interval over seeds, and the share of the searched limit's gain on the same
+    states; None without evaluated runs."""
+    from replication.pipeline.ablations import bootstrap_ci
+
+    st = state_table(folder)
+    st = st[st["window"] == window]
+    states = sorted(st["state"].unique())
+    per = st.pivot_table(index="state", columns="controller", values="tts_vehh")
+    if "limit" not in per or "krauss" not in per:
+        return None
+    k_sum = float(per["krauss"].sum())
+    limit_gain = 100.0 * (k_sum - float(per["limit"].sum())) / k_sum
+    parts = []
+    for label, prefix in ROAD_RUNS:
+        reds = []
+        for path in sorted(Path(controllers).glob(f"{prefix}_s*/episodes.csv")):
+            e = pd.read_csv(path)
+            e = e[e["episode"].isin(states)]
+            mine = e[e["controller"] == path.parent.name].set_index("episode")["tts_vehh"]
+            krauss = e[e["controller"] == "krauss"].set_index("episode")["tts_vehh"]
+            if len(mine) != len(states) or len(krauss) != len(states):
+                continue
+            reds.append(100.0 * (float(krauss.sum()) - float(mine.sum())) / float(krauss.sum()))
+        if not reds:
+            continue
+        mean, lo, hi = bootstrap_ci(reds)
+        share = mean / limit_gain if limit_gain > 0 else float("nan")
+        parts.append(f"{label} {mean:+.1f} % [{lo:+.1f}, {hi:+.1f}] ({len(reds)} seeds, "
+                     + (f"{100 * share:.0f} % of the searched limit's gain"
+                        if share >= 0 else "it loses time where the limit gains") + ")")
+    if not parts:
+        return None
+    return (f"trained with a reward of the road (A-21-R1), the road's time spent, % less than "
+            f"under Krauss on the same {len(states)} states over {window:g} s (searched limit "
+            f"{limit_gain:+.1f} %): " + ", ".join(parts))
