@@ -233,6 +233,11 @@ _SPARSE_REWARDS: tuple[tuple[str, dict[str, Any], str], ...] = (
      "140 steps, 99 % under 260)"),
 )
 
+ROAD_WEIGHT = 0.011
+"""The road-reward study's weight per vehicle-second on the controlled road: under Krauss on
+the paper profile's held-out states the road holds 105 vehicles per step against 1.15 of
+episode fuel per step, so the road's term weighs as much as the fuel's (A-21-R1)."""
+
 TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("planning_model", "kalman"): tuple(range(10)),
     ("reward_density", "dqn no_cell_bonus"): tuple(range(10)),
@@ -314,6 +319,18 @@ STUDIES: dict[str, Study] = {
                           note="Stable-Baselines3's DQN (replication.agents.peer; Huber "
                                "loss, A25)")),
         seeds=tuple(range(10))),  # issue 20: ten seeds, so that an exact test can decide
+    "road_reward": Study(
+        name="road_reward",
+        question="Can learning reach the road's limit? DQN and Dyna-Q N = 5 trained with the "
+                 "paper's reward plus a reward of the road, -road_weight x dt x the vehicles "
+                 "on the controlled road (A-21-R1), at a weight that makes it as large as the "
+                 "fuel term under Krauss; evaluated like every controller, against the "
+                 "limit's search (issue 21 item 4, row N-limit)",
+        variants=(Variant("dqn road", "dqn", {}, {"road_weight": ROAD_WEIGHT},
+                          note=f"DQN, road_weight {ROAD_WEIGHT:g}"),
+                  Variant("dyna road", "dyna", {"planning_steps": 5},
+                          {"road_weight": ROAD_WEIGHT},
+                          note=f"Dyna-Q N = 5, road_weight {ROAD_WEIGHT:g}"))),
 }
 """The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
 profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""
