@@ -1980,10 +1980,12 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
         spec = json.loads((path.parent / "study.json").read_text())
         prov = spec.get("provenance", {})
         run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
-        budget = f"{spec['budget'] / 1000:.0f}k x {len(spec['seeds'])} seeds"
+        planned = pd.Series([x["variant"] for x in spec.get("runs", [])]).value_counts()
         for _, r in summ.iterrows():
             if not r.get("seeds_done", 0):
                 continue
+            seeds = int(planned.get(r["variant"], len(spec["seeds"])))  # its own (TEN_SEEDS)
+            budget = f"{spec['budget'] / 1000:.0f}k x {seeds} seeds"
             lines.append(f"| {spec['name']} | {r['variant']} | {int(r['seeds_done'])} | "
                          f"{_mean_ci(r, 'timeout_free_step', 1, 1000.0)} | "
                          f"{_mean_ci(r, 'last_timeout_step', 1, 1000.0)} | "
