@@ -328,13 +328,17 @@ class Simulation:
                         float(p_speed), state)
 
     # -- the whole road (issue 10) -----------------------------------------------------------
+    def _getter_fns(self) -> dict[str, Any]:
+        """libsumo's compiled getters of :data:`_GETTERS`, looked up once per simulation."""
+        if self._getters is None:
+            ls = _libsumo()
+            self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
+        return self._getters
+
     def network_measures(self) -> NetworkMeasures:
         """Counts and fuel of the whole road in the last step (a few edge-level getters,
         called through libsumo's compiled functions)."""
-        ls = _libsumo()
-        g = self._getters
-        if g is None:
-            g = self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
+        g = self._getter_fns()
         try:
             fuel = 0  # the same order of additions as sum() over the edges
             for e, _ in self._edge_offsets(True):
@@ -379,10 +383,7 @@ class Simulation:
         t = self._trips
         if t is None:
             raise RuntimeError("begin_trips() first")
-        ls = _libsumo()
-        g = self._getters
-        if g is None:
-            g = self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
+        g = self._getter_fns()
         pending, road = t["pending"], t["road"]
         try:
             loaded = 0

@@ -55,8 +55,8 @@ __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_p
            "RANDOM", "BASELINE", "STAND_ENTRY", "BACKLOG_MEASURES", "Aggregates",
            "episode_steps", "record_windows", "load_window", "default_workers", "recording_path",
            "recording_key", "full_traces", "UNREAD_COLUMNS", "PolicyError", "checked_policy",
-           "stand_entry_policy", "idle_rate", "backlog_fuel_L", "trips_recording_path",
-           "trips_recording_key"]
+           "stand_entry_policy", "idle_rate", "backlog_fuel_L", "road_totals",
+           "trips_recording_path", "trips_recording_key"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -584,7 +584,7 @@ def episode_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig,
     else:  # no platoon: no episode
         out.update({"steps": 0, "arrived": False, "timed_out": False})
     out.update(_window_measures(df, cfg, threshold))
-    out.update(_backlog_measures(df, cfg))
+    out.update(_backlog_measures(df, cfg, out["fuel_all_L"]))
     return out
 
 
@@ -610,14 +610,13 @@ def backlog_fuel_L(n_pending: np.ndarray, cfg: EnvConfig) -> float:
     return float(np.sum(n_pending, dtype=np.float64)) * cfg.scenario.dt * idle_rate(cfg) / 1000.0
 
 
-def _backlog_measures(df: pd.DataFrame, cfg: EnvConfig) -> dict[str, float]:
+def _backlog_measures(df: pd.DataFrame, cfg: EnvConfig, fuel_all_L: float
+                      ) -> dict[str, float]:
     """Issue 21's corrected network fuel over the window: ``fuel_backlog_L`` (the vehicles
     waiting to be inserted, at SUMO's idling rate, :func:`idle_rate`) and
-    ``fuel_all_backlog_L`` (``fuel_all_L`` plus it)."""
-    win = df[df["step"] > 0]
-    backlog = backlog_fuel_L(win["n_pending"].to_numpy(), cfg)
-    fuel_all = (float(win["fuel_hdv"].sum()) / 1000.0 + float(win["fuel_platoon"].sum()) / 1000.0)
-    return {"fuel_backlog_L": backlog, "fuel_all_backlog_L": fuel_all + backlog}
+    ``fuel_all_backlog_L`` (``fuel_all_L``, the window's :func:`road_totals`, plus it)."""
+    backlog = backlog_fuel_L(df.loc[df["step"] > 0, "n_pending"].to_numpy(), cfg)
+    return {"fuel_backlog_L": backlog, "fuel_all_backlog_L": fuel_all_L + backlog}
 
 
 def _paper_measures(ep: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig, threshold: float
@@ -643,21 +642,32 @@ def _paper_measures(ep: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig, threshold:
             "stand_three": int((slow & ~past).sum()), "stand_two": int((slow & past).sum())}
 
 
-def _window_measures(df: pd.DataFrame, cfg: EnvConfig, threshold: float) -> dict[str, Any]:
-    """The road's measures over the whole window (every step after the reset)."""
-    sc = cfg.scenario
-    n = sc.n_cells
+def road_totals(df: pd.DataFrame, cfg: EnvConfig) -> dict[str, Any]:
+    """The road's totals over a recording (every step after the reset): ``tts_vehh``
+    (human-driven vehicles on the road and waiting to be inserted, veh h), ``tts_road_vehh``,
+    ``pending_mean``, ``discharged`` (vehicles past the lane drop), ``fuel_hdv_L``,
+    ``fuel_platoon_L`` and ``fuel_all_L`` (SUMO's emission model). The window's measures
+    (:func:`episode_metrics`) and every longer window's (:mod:`replication.studies.trips`,
+    on a recording's first steps) are these."""
     win = df[df["step"] > 0]
-    hours = sc.dt / 3600.0
+    hours = cfg.scenario.dt / 3600.0
     fuel_hdv = float(win["fuel_hdv"].sum()) / 1000.0
     fuel_p = float(win["fuel_platoon"].sum()) / 1000.0
-    rho = win[StateLayout(n).rho_columns()].to_numpy()
     return {"tts_vehh": float((win["n_hdv"] + win["n_pending"]).sum()) * hours,
             "tts_road_vehh": float(win["n_hdv"].sum()) * hours,
             "pending_mean": float(win["n_pending"].mean()),
             "discharged": int(win["arrived_hdv"].sum() + df["n_hdv_drop"].iloc[-1]
                               - df["n_hdv_drop"].iloc[0]),
-            "fuel_hdv_L": fuel_hdv, "fuel_platoon_L": fuel_p, "fuel_all_L": fuel_hdv + fuel_p,
+            "fuel_hdv_L": fuel_hdv, "fuel_platoon_L": fuel_p, "fuel_all_L": fuel_hdv + fuel_p}
+
+
+def _window_measures(df: pd.DataFrame, cfg: EnvConfig, threshold: float) -> dict[str, Any]:
+    """The road's measures over the whole window (every step after the reset)."""
+    sc = cfg.scenario
+    n = sc.n_cells
+    win = df[df["step"] > 0]
+    rho = win[StateLayout(n).rho_columns()].to_numpy()
+    return {**road_totals(df, cfg),
             "kv_window_L": float(step_fuel(states_from_table(win, n), cfg.reward.fuel_mode,
                                            sc.dt).sum()),
             "window_share_congested": float((rho > threshold).any(axis=1).mean()),

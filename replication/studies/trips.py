@@ -28,7 +28,6 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from replication.config import EnvConfig, EvalConfig
@@ -36,15 +35,16 @@ from replication.sim.rollout import read_recording
 from replication.studies.evaluation import (
     BASELINE,
     Controller,
+    _backlog_measures,
     _bootstrap,
     _check_episodes,
     _mean_difference,
     _reduction_of_means,
     backlog_fuel_L,
-    idle_rate,
     record_controller,
     record_windows,
     reference_controllers,
+    road_totals,
     trips_recording_key,
     trips_recording_path,
 )
@@ -103,26 +103,20 @@ def trip_metrics(df: pd.DataFrame, cfg: EnvConfig, ev: EvalConfig) -> dict[str, 
         ``trip_unfinished`` (still waiting or on the road at the cap) and ``rollout_s`` (the
         rollout's length, s).
     """
-    sc = cfg.scenario
-    dt, hours = sc.dt, sc.dt / 3600.0
+    dt, hours = cfg.scenario.dt, cfg.scenario.dt / 3600.0
     first = df.iloc[0]
     out: dict[str, Any] = {k: first[k] for k in ("controller", "method", "algo", "seed",
                                                  "run_dir", "episode")}
     out["episode"], out["seed"] = int(out["episode"]), int(out["seed"])
-    body = df[df["step"] > 0]
     for w in windows(ev):
-        win = body[body["step"] <= round(w / dt)]
-        tag = f"w{w:g}"
-        fuel_all = float(win["fuel_hdv"].sum()) / 1000.0 + float(win["fuel_platoon"].sum()) / 1000.0
-        last = win["n_hdv_drop"].iloc[-1]
-        out[f"tts_vehh_{tag}"] = float((win["n_hdv"] + win["n_pending"]).sum()) * hours
-        out[f"fuel_all_L_{tag}"] = fuel_all
-        out[f"fuel_all_backlog_L_{tag}"] = fuel_all + backlog_fuel_L(win["n_pending"].to_numpy(),
-                                                                     cfg)
-        out[f"discharged_{tag}"] = int(win["arrived_hdv"].sum() + last - df["n_hdv_drop"].iloc[0])
+        part = df[df["step"] <= round(w / dt)]  # the first w seconds: that window's recording
+        m = road_totals(part, cfg)
+        m.update(_backlog_measures(part, cfg, m["fuel_all_L"]))
+        out.update({f"{key}_w{w:g}": m[key] for key in WINDOW_MEASURES})
+    body = df[df["step"] > 0]
     wait = body["trip_pending"].to_numpy()
     fuel_hdv = float(body["trip_fuel"].sum()) / 1000.0
-    backlog = float(np.sum(wait, dtype=np.float64)) * dt * idle_rate(cfg) / 1000.0
+    backlog = backlog_fuel_L(wait, cfg)
     out.update({"trip_n": int(body["trip_loaded"].sum()),
                 "trip_tts_vehh": float((body["trip_pending"] + body["trip_road"]).sum()) * hours,
                 "trip_wait_vehh": float(wait.sum()) * hours,
