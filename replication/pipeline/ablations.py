@@ -101,6 +101,15 @@ def _pairs(value: Mapping[str, Any] | Iterable[tuple[str, Any]] | None
     return tuple(sorted(items.items()))
 
 
+def _checked_seeds(owner: str, seeds: Sequence[int]) -> tuple[int, ...]:
+    """``seeds`` as a tuple of ints; ConfigError naming ``owner`` unless they are distinct
+    integers >= 0 (and some)."""
+    out = tuple(int(s) for s in seeds)
+    if not out or len(set(out)) != len(out) or min(out) < 0:
+        raise ConfigError(f"{owner}: seeds must be distinct integers >= 0, got {out!r}")
+    return out
+
+
 @dataclass(frozen=True)
 class Variant:
     """One arm of a study: an algorithm and its overrides on top of the study's base."""
@@ -124,11 +133,8 @@ class Variant:
         object.__setattr__(self, "agent", _pairs(self.agent))
         object.__setattr__(self, "env", _pairs(self.env))
         if self.seeds is not None:
-            object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
-            if (not self.seeds or len(set(self.seeds)) != len(self.seeds)
-                    or min(self.seeds) < 0):
-                raise ConfigError(f"variant {self.name!r}: seeds must be distinct integers "
-                                  f">= 0, got {self.seeds!r}")
+            object.__setattr__(self, "seeds", _checked_seeds(f"variant {self.name!r}",
+                                                             self.seeds))
         if self.algo not in ALGOS:
             raise ConfigError(f"variant {self.name!r}: algo must be one of "
                               f"{', '.join(map(repr, ALGOS))}, got {self.algo!r}")
@@ -177,9 +183,7 @@ class Study:
         if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
             raise ConfigError(f"study {self.name!r}: budget must be an integer >= 1, got "
                               f"{self.budget!r}")
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
-            raise ConfigError(f"study {self.name!r}: seeds must be distinct integers >= 0, got "
-                              f"{self.seeds!r}")
+        _checked_seeds(f"study {self.name!r}", self.seeds)
 
     def variant(self, name: str) -> Variant:
         """The variant called ``name``."""

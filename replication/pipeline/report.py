@@ -1113,6 +1113,16 @@ def _per_method_windows(ctx: Context, measure: str, window: float | None = None)
     return out
 
 
+def _trip_set_text(ctx: Context, measure: str, what: str, unit: str) -> str:
+    """``; the fixed trip set's <what>: Krauss 37.2 veh h; Dyna-Q 6.1 % more [...]; ...`` for
+    a measure of ``network_windows.csv``; empty without it."""
+    trips = _per_method_windows(ctx, measure)
+    kr = _window_row(ctx, "krauss", measure)
+    if not trips or kr is None:
+        return ""
+    return f"; the fixed trip set's {what}: Krauss {kr['mean']:.1f} {unit}; " + "; ".join(trips)
+
+
 def _window_sensitivity(ctx: Context) -> str:
     """How the road's time spent against Krauss moves with the window (issue 21)."""
     ev = ctx.profile.evaluation
@@ -1155,14 +1165,11 @@ def row_n_tts(ctx: Context) -> Row | None:
     if _standing(ctx):
         why.append(f"platoon steps standing past the lane drop per episode (one of the two "
                    f"remaining lanes blocked): {_standing(ctx)}")
-    if _window_sensitivity(ctx):
-        why.append(_window_sensitivity(ctx))
-    trips = _per_method_windows(ctx, "trip_tts_vehh")
-    kr_trip = _window_row(ctx, "krauss", "trip_tts_vehh")
-    trip_text = (f"; the fixed trip set's time spent (every vehicle loaded in the window, from "
-                 f"its desired departure until it leaves the road): Krauss "
-                 f"{kr_trip['mean']:.1f} veh h; " + "; ".join(trips)
-                 if trips and kr_trip is not None else "")
+    if sensitivity := _window_sensitivity(ctx):
+        why.append(sensitivity)
+    trip_text = _trip_set_text(ctx, "trip_tts_vehh", "time spent (every vehicle loaded in the "
+                               "window, from its desired departure until it leaves the road)",
+                               "veh h")
     return Row(id="N-TTS", paper=_paper("N-road") + " (congestion)",
                ours=f"total time spent by all human-driven vehicles (those waiting to enter "
                     f"included) {_window_text(ctx)}: Krauss {kr['tts_vehh_mean']:.1f} veh h; "
@@ -1206,12 +1213,9 @@ def row_n_fuel(ctx: Context) -> Row | None:
         headline = (f"Dyna-Q {_change(dy, 'fuel_all_backlog_L_reduction_pct')} than "
                     f"Krauss's {kr['fuel_all_backlog_L_mean']:.1f} L (backlog charged; "
                     f"without: {_change(dy, 'fuel_all_L_reduction_pct')})")
-    trips = _per_method_windows(ctx, "trip_fuel_all_L")
-    kr_trip = _window_row(ctx, "krauss", "trip_fuel_all_L")
-    if trips and kr_trip is not None:
-        ours += (f"; the fixed trip set's fuel (every vehicle loaded in the window, followed "
-                 f"until it leaves the road, its wait at the idling rate, and the platoon's): "
-                 f"Krauss {kr_trip['mean']:.1f} L; " + "; ".join(trips))
+    ours += _trip_set_text(ctx, "trip_fuel_all_L", "fuel (every vehicle loaded in the window, "
+                           "followed until it leaves the road, its wait at the idling rate, "
+                           "and the platoon's)", "L")
     ours += "; the paper's k(v) summed over the same window: " + "; ".join(kv)
     return Row(id="N-fuel", paper=_paper("N-road") + " (fuel)", ours=ours, verdict=verdict,
                rule=rule, rests_on="A17 (emission class), A18"

@@ -357,9 +357,7 @@ def _sentence(r: pd.Series) -> str:
         head = (f"{r['comparison']} ({name}, {r['where']}, {_n(r)}): rho {r['effect']:+.2f} "
                 f"[95 % CI {r['ci_low']:+.2f}, {r['ci_high']:+.2f}]")
     else:
-        head = (f"{r['comparison']} ({name}): {_num(m, r['mean_a'])} vs {_num(m, r['mean_b'])} "
-                f"({_n(r)}), difference {_num(m, r['effect'], True)} [95 % CI "
-                f"{_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}]")
+        head = _pair_head(r)
     m_fam = int(r["family"])
     return (f"{head}, {r['test']} p {_eq(r['p'])}, Holm p {_eq(r['p_holm'])} over "
             f"{m_fam} comparison{'s' if m_fam != 1 else ''}: {r['verdict']}{_detectable(r)}")
@@ -379,11 +377,16 @@ def central_text(source: str | Path | pd.DataFrame, metric: str | None = PRIMARY
     if not len(rows):
         return None
     r = rows.iloc[0]
+    return f"{_pair_head(r)}, Holm p {_eq(r['p_holm'])}: {r['verdict']}"
+
+
+def _pair_head(r: pd.Series) -> str:
+    """``<comparison> (<measure>): 3.1k vs 3.4k (n = 10 vs 10), difference -0.2k [95 % CI
+    -1.0k, +0.6k]``: one pairwise comparison of a verdict table."""
     m = r["metric"]
-    return (f"{CENTRAL} ({_UNIT.get(m, (m,))[0]}): {_num(m, r['mean_a'])} vs "
+    return (f"{r['comparison']} ({_UNIT.get(m, (m,))[0]}): {_num(m, r['mean_a'])} vs "
             f"{_num(m, r['mean_b'])} ({_n(r)}), difference {_num(m, r['effect'], True)} "
-            f"[95 % CI {_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}], Holm p "
-            f"{_eq(r['p_holm'])}: {r['verdict']}")
+            f"[95 % CI {_num(m, r['ci_low'], True)}, {_num(m, r['ci_high'], True)}]")
 
 
 def _grouped(rows: pd.DataFrame) -> list[str]:

@@ -36,7 +36,7 @@ from typing import Any
 import pandas as pd
 
 from replication.config import ConfigError, EnvConfig, TrainConfig
-from replication.io import atomic_to_csv
+from replication.io import atomic_path, atomic_to_csv
 
 __all__ = ["PolicyEval", "PolicyEvaluator", "EVAL_COLUMNS", "EVAL_FILE", "HELD_OUT_SEED_OFFSET",
            "held_out_env", "evaluate_policy_file", "load_policy_eval", "backfill_policy_eval"]
@@ -299,8 +299,8 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
                           f"{run_dir / 'metrics.csv'} (beyond wall_time)")
     assert EVAL_FILE in FINISHED_FILES
     with run_lock(run_dir):
-        shutil.copyfile(redo / EVAL_FILE, run_dir / f"{EVAL_FILE}.tmp")
-        (run_dir / f"{EVAL_FILE}.tmp").replace(run_dir / EVAL_FILE)
+        with atomic_path(run_dir / EVAL_FILE) as tmp:
+            shutil.copyfile(redo / EVAL_FILE, tmp)
         record_finished(run_dir)
     check_finished(run_dir)
     return load_policy_eval(run_dir)
