@@ -136,6 +136,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     from replication.training.policy_eval import PolicyEval
 
     summary = ablations.run_study(study, workers=args.workers, only=only,
+                                  batch_seeds=args.batch_seeds,
                                   policy_eval=(PolicyEval(every=args.policy_eval)
                                                if args.policy_eval else None))
     print(f"summary: {ablations.study_dir(study)}")
@@ -350,6 +351,9 @@ def _add_study(sub: Any) -> None:
     p.add_argument("--workers", type=_count, default=1, help="parallel training processes")
     p.add_argument("--seeds", type=_seed, nargs="+", default=None,
                    help="seeds (default: study's)")
+    p.add_argument("--batch-seeds", type=_count, default=1,
+                   help="seeds of a variant trained together in one learner, one SUMO "
+                        "process each (the same runs as one at a time; docs/benchmarks.md)")
     p.add_argument("--steps", type=_count, default=None,
                    help="real steps per run (default: budget)")
     p.add_argument("--only", action="append", default=[], metavar="VARIANT",

@@ -1,4 +1,5 @@
-"""Train the missing seeds of chosen study variants, one run at a time, in a given order.
+"""Train the missing seeds of chosen study variants in a given order (one at a time, or K
+seeds of a variant together with ``--batch-seeds K``).
 
 The ten-seed runs of issue 20: each (study, variant) pair gets the seeds asked for, with
 the greedy policy's held-out learning curve (``policy_eval.csv``, every 2.5k real steps).
@@ -29,6 +30,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", required=True)
     ap.add_argument("--policy-eval", type=int, default=2_500, metavar="STEPS",
                     help="real steps between greedy-policy evaluations (0: off)")
+    ap.add_argument("--batch-seeds", type=int, default=1, metavar="K",
+                    help="seeds of a variant trained together in one learner (issue 23; "
+                         "the same runs as one at a time)")
     ap.add_argument("--backfill", action="store_true",
                     help="give finished runs without a curve theirs (retrained, checked)")
     args = ap.parse_args()
@@ -45,7 +49,7 @@ def main() -> None:
                 cfgs.append(r.cfg)
                 print(f"{arm} seed {r.seed}: {r.run_dir}", flush=True)
     ev = PolicyEval(every=args.policy_eval) if args.policy_eval else None
-    run_many(cfgs, n_workers=1, policy_eval=ev)
+    run_many(cfgs, n_workers=1, policy_eval=ev, batch_seeds=args.batch_seeds)
 
 
 def _backfill(args: argparse.Namespace) -> None:

@@ -145,3 +145,26 @@ def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> Non
     assert c["step"].tolist() == pytest.approx([1001.0, 2001.0, 3001.0])
     assert (c["timeout_share_ci_low"] <= c["timeout_share_mean"]).all()
     assert plot_policy_curves(c, tmp_path / "fig.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_seeds_trained_together_have_the_curves_of_seeds_trained_alone(tmp_path) -> None:
+    """The batched runner (issue 23) with the policy curve: each seed's policy_eval.csv (but
+    the CPU seconds) and training equal those of the same seed trained alone."""
+    from replication.training.batched import run_batched
+    from replication.training.parallel import run_many
+
+    spec = PolicyEval(every=150, episodes=(0,))
+    cfgs = [dataclasses.replace(_cfg(), seed=s) for s in (3, 4)]
+    together = run_batched(cfgs, [tmp_path / "k3", tmp_path / "k4"], progress=False,
+                           policy_eval=spec)
+    alone = run_many(cfgs[:1], n_workers=1, run_dirs=[tmp_path / "alone"], policy_eval=spec)[0]
+    a, b = load_policy_eval(together[0]), load_policy_eval(alone)
+    assert sorted(a["eval"].unique()) == [1, 2, 3]  # every 150 steps and the final policy
+    pd.testing.assert_frame_equal(a.drop(columns="cpu_s"), b.drop(columns="cpu_s"))
+    pd.testing.assert_frame_equal(load_metrics(together[0]).drop(columns="wall_time"),
+                                  load_metrics(alone).drop(columns="wall_time"))
+    assert _sha(together[0] / "policy.pt") == _sha(alone / "policy.pt")
+    assert "policy_eval.csv" in read_manifest(together[1])["files"]
+    assert check_finished(together[1]) and not (together[1] / ".policy_eval").exists()
+    assert not load_policy_eval(together[1]).drop(columns="cpu_s").equals(a.drop(columns="cpu_s"))

@@ -326,6 +326,7 @@ class _Seed:
     action: int = 0
     result: tuple = ()  # the last env.step reply
     wall: float = 0.0  # training seconds when the budget was reached
+    evaluator: Any = None  # its PolicyEvaluator (policy_eval.csv), or None
     active: bool = True
     error: BaseException | None = None
 
@@ -341,7 +342,7 @@ class _Seed:
 def run_batched(cfgs: Sequence[TrainConfig], run_dirs: Sequence[Path] | None = None,
                 env_fn: Callable[[Any], Any] | None = None,
                 model_fn: Callable[[Any, Any], Any] | None = None,
-                progress: bool = True) -> list[Path]:
+                progress: bool = True, policy_eval: Any = None) -> list[Path]:
     """Train the runs of ``cfgs`` (equal but for the seed) together; resumable.
 
     Args:
@@ -352,6 +353,10 @@ def run_batched(cfgs: Sequence[TrainConfig], run_dirs: Sequence[Path] | None = N
             pickle: a top-level function); default ``PlatoonEnv(cfg.env)``.
         model_fn: as for :func:`~replication.training.train.run_training`.
         progress: show one tqdm progress bar for the batch.
+        policy_eval: a :class:`~replication.training.policy_eval.PolicyEval`: every seed
+            evaluates its greedy policy on held-out states during training, in its own
+            evaluation worker, exactly as a run trained alone does (``policy_eval.csv``;
+            observation only: the runs' results are unchanged).
 
     Returns:
         The run folders, in the order of ``cfgs``. Finished runs are reused, not recomputed.
@@ -374,6 +379,9 @@ def run_batched(cfgs: Sequence[TrainConfig], run_dirs: Sequence[Path] | None = N
     if len(set(resolved)) != len(resolved):
         raise ValueError("cfgs/run_dirs give the same run folder more than once")
     check_memory(cfgs[0], len(cfgs))
+    if policy_eval is not None:
+        for c in cfgs:
+            policy_eval.check(c)
     for d in dirs:
         d.mkdir(parents=True, exist_ok=True)
     todo = []
@@ -396,23 +404,25 @@ def run_batched(cfgs: Sequence[TrainConfig], run_dirs: Sequence[Path] | None = N
                 check_unfinished(s.run_dir)
                 pending.append(s)
         if pending:
-            _train_batch(pending, env_fn, model_fn, progress)
+            _train_batch(pending, env_fn, model_fn, progress, policy_eval)
     return dirs
 
 
 def _train_batch(seeds: list[_Seed], env_fn: Callable | None, model_fn: Callable | None,
-                 progress: bool) -> None:
+                 progress: bool, policy_eval: Any = None) -> None:
     """Start the workers and agents, resume, run the loop, finish or report failures."""
     from tqdm.auto import tqdm
 
     from replication.agents.batched import BatchedLearner, torch_rng_state
     from replication.agents.dqn import seed_torch
+    from replication.training.policy_eval import PolicyEvaluator
 
     total = seeds[0].cfg.total_steps
     bar = learner = None
     try:
         for s in seeds:  # all workers start (and build their env) at once
             s.worker = EnvWorker(env_fn, s.cfg.env, f"of seed {s.cfg.seed} ({s.run_dir})")
+            s.evaluator = PolicyEvaluator.start(policy_eval, s.cfg, s.run_dir)
         for s in seeds:
             obs_space, act_space = s.worker.spaces()
             seed_torch(s.cfg.seed)  # as run_training: the agent's global torch state
@@ -429,12 +439,17 @@ def _train_batch(seeds: list[_Seed], env_fn: Callable | None, model_fn: Callable
                    disable=not progress, unit="step", smoothing=0.05,
                    desc=f"{seeds[0].cfg.algo} seeds {','.join(str(s.cfg.seed) for s in seeds)}")
         _loop(seeds, learner, bar, time.perf_counter())
+        for s in seeds:  # policy_eval.csv complete before the manifest, as run_training
+            if s.evaluator is not None and s.error is None and s.step >= total:
+                s.evaluator.finish(s.agent, s.step)
     finally:
         if bar is not None:
             bar.close()
         for s in seeds:
             if s.worker is not None:
                 s.worker.close()
+            if s.evaluator is not None:
+                s.evaluator.close()
         if learner is not None:
             learner.release()
     failed = [s for s in seeds if s.error is not None]
@@ -552,7 +567,11 @@ def _after_step(s: _Seed, out: dict[str, float], bar: Any, t0: float, draining: 
     s.rows.append(row)
     _append_metrics(s.run_dir / "metrics.csv", row)
     s.episode += 1
+    if s.evaluator is not None:
+        s.evaluator.after_episode(s.agent, s.step)
     if (s.step >= s.next_ckpt or draining) and s.step < cfg.total_steps:
+        if s.evaluator is not None:
+            s.evaluator.sync()  # evaluations up to here are in the file first
         state = detached_state(s.agent, s.torch_rng)
         save_checkpoint({"version": CHECKPOINT_VERSION, "config": to_json(cfg),
                          "agent": state, "metrics": s.rows, "step": s.step,

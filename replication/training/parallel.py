@@ -51,13 +51,14 @@ def _run_one(cfg: TrainConfig, run_dir: str | None, env_fn: Callable | None,
 
 
 def _run_batch(cfgs: list[TrainConfig], run_dirs: list[str], env_fn: Callable | None,
-               model_fn: Callable | None) -> list[Any]:
+               model_fn: Callable | None, policy_eval: Any = None) -> list[Any]:
     """Worker: one batch of seeds (:func:`run_batched`); per run its folder or its error."""
     from replication.training.batched import run_batched
 
     try:
         return [str(d) for d in run_batched(cfgs, [Path(d) for d in run_dirs], env_fn=env_fn,
-                                            model_fn=model_fn, progress=False)]
+                                            model_fn=model_fn, progress=False,
+                                            policy_eval=policy_eval)]
     except Exception as e:  # noqa: BLE001 - per run: the finished ones are kept
         return [d if (Path(d) / "done.json").exists() else e for d in run_dirs]
 
@@ -111,8 +112,8 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
             None: :func:`plan_batches`' choice.
         policy_eval: a :class:`replication.training.policy_eval.PolicyEval`: every run
             evaluates its greedy policy on held-out states during training
-            (``policy_eval.csv``; observation only, the run's results are unchanged); runs
-            trained together in a batch cannot (``ValueError``).
+            (``policy_eval.csv``; observation only, the run's results are unchanged), also
+            the seeds of a batch (each with its own evaluation worker).
 
     Returns:
         The run folders, in the order of ``cfgs``.
@@ -131,14 +132,12 @@ def run_many(cfgs: list[TrainConfig], n_workers: int | None = None, backend: str
     batches = plan_batches(cfgs, batch_seeds, n)
     _check_batches(cfgs, batches)
     if policy_eval is not None:
-        if any(len(b) > 1 for b in batches):
-            raise ValueError("policy_eval is not available for seeds trained together "
-                             "(batch_seeds > 1); use batch_seeds=1")
         for c in cfgs:
             policy_eval.check(c)
     jobs = [((_run_one, cfgs[b[0]], str(dirs[b[0]]), env_fn, model_fn, policy_eval)
              if len(b) == 1 else
-             (_run_batch, [cfgs[i] for i in b], [str(dirs[i]) for i in b], env_fn, model_fn))
+             (_run_batch, [cfgs[i] for i in b], [str(dirs[i]) for i in b], env_fn, model_fn,
+              policy_eval))
             for b in batches]
     if backend == "process":
         out = _run_processes(jobs, n)
