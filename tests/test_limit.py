@@ -181,4 +181,5 @@ def test_road_reward_runs_are_measured_against_the_limit_on_its_states(tmp_path)
         pd.DataFrame(rows).to_csv(tmp_path / name / "episodes.csv", index=False)
     text = road_reward_text(folder, tmp_path)
     assert text is not None and "on the same 16 states over 600 s" in text
-    assert "DQN +0.0 % [-1.0, +1.0] (2 seeds, 0 % of the searched limit's gain)" in text
+    assert ("DQN +0.0 % (seeds -1.0 to +1.0; 2 seeds, 0 % of the searched limit's gain)"
+            in text)

@@ -317,11 +317,10 @@ ROAD_RUNS = (("DQN", "road_dqn"), ("Dyna-Q N = 5", "road_dyna"))
 def road_reward_text(folder: Path, controllers: Path, window: float = 600.0) -> str | None:
     """Can learning reach the limit? Each road-reward run's reduction of the road's total time
     spent against Krauss on the limit's states over ``window`` (from its evaluation,
-    ``controllers/<name>/episodes.csv``), the mean over its training seeds with a 95 %
-    bootstrap interval over seeds, and the share of the searched limit's gain on the same
-    states; None without evaluated runs."""
-    from replication.pipeline.ablations import bootstrap_ci
-
+    ``controllers/<name>/episodes.csv``), the mean over its training seeds with the range
+    over seeds (a bootstrap over 3 seeds would be far narrower than the real uncertainty,
+    issue 20), and the share of the searched limit's gain on the same states; None without
+    evaluated runs."""
     st = state_table(folder)
     st = st[st["window"] == window]
     states = sorted(st["state"].unique())
@@ -343,9 +342,9 @@ def road_reward_text(folder: Path, controllers: Path, window: float = 600.0) -> 
             reds.append(100.0 * (float(krauss.sum()) - float(mine.sum())) / float(krauss.sum()))
         if not reds:
             continue
-        mean, lo, hi = bootstrap_ci(reds)
+        mean, lo, hi = float(np.mean(reds)), min(reds), max(reds)
         share = mean / limit_gain if limit_gain > 0 else float("nan")
-        parts.append(f"{label} {mean:+.1f} % [{lo:+.1f}, {hi:+.1f}] ({len(reds)} seeds, "
+        parts.append(f"{label} {mean:+.1f} % (seeds {lo:+.1f} to {hi:+.1f}; {len(reds)} seeds, "
                      + (f"{100 * share:.0f} % of the searched limit's gain"
                         if share >= 0 else "it loses time where the limit gains") + ")")
     if not parts:
