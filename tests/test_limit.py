@@ -183,3 +183,19 @@ def test_road_reward_runs_are_measured_against_the_limit_on_its_states(tmp_path)
     assert text is not None and "on the same 16 states over 600 s" in text
     assert ("DQN +0.0 % (seeds -1.0 to +1.0; 2 seeds, 0 % of the searched limit's gain)"
             in text)
+
+
+def test_one_backlog_fuel_formula_for_the_limit_and_the_evaluation() -> None:
+    """The limit's corrected fuel and the evaluation's backlog fuel are one formula: 100
+    vehicle-seconds at 0.5 ml/s add 0.05 L; a backlog of 2 vehicles for 50 steps of the
+    scenario's dt is the same idling at the measured rate."""
+    from replication.config import EnvConfig
+    from replication.studies.evaluation import backlog_fuel_L, idle_rate, idling_fuel_L
+    from replication.studies.limit import corrected_fuel
+
+    assert corrected_fuel(2.0, 100.0, 0.5) == pytest.approx(2.05, abs=1e-12)
+    cfg = EnvConfig.from_kwargs(variant="calibrated")
+    n = np.full(50, 2)
+    vs = 100 * cfg.scenario.dt
+    assert backlog_fuel_L(n, cfg) == idling_fuel_L(vs, idle_rate(cfg)) > 0
+    assert corrected_fuel(1.0, vs, idle_rate(cfg)) == 1.0 + backlog_fuel_L(n, cfg)

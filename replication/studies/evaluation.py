@@ -55,7 +55,7 @@ __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_p
            "RANDOM", "BASELINE", "STAND_ENTRY", "BACKLOG_MEASURES", "Aggregates",
            "episode_steps", "record_windows", "load_window", "default_workers", "recording_path",
            "recording_key", "full_traces", "UNREAD_COLUMNS", "PolicyError", "checked_policy",
-           "stand_entry_policy", "idle_rate", "backlog_fuel_L", "road_totals",
+           "stand_entry_policy", "idle_rate", "idling_fuel_L", "backlog_fuel_L", "road_totals",
            "trips_recording_path", "trips_recording_key"]
 
 Policy = Callable[[np.ndarray], int]
@@ -604,10 +604,18 @@ def idle_rate(cfg: EnvConfig) -> float:
     return _IDLE[key]
 
 
+def idling_fuel_L(vehicle_seconds: float, rate_ml_s: float) -> float:
+    """Fuel (L) that ``vehicle_seconds`` of idling burn at ``rate_ml_s`` (ml/s): the one
+    formula of the backlog's fuel, for the evaluation (:func:`backlog_fuel_L`) and the
+    limit's search (:func:`replication.studies.limit.corrected_fuel`)."""
+    return float(vehicle_seconds) * float(rate_ml_s) / 1000.0
+
+
 def backlog_fuel_L(n_pending: np.ndarray, cfg: EnvConfig) -> float:
     """Fuel charged to the insertion backlog: SUMO's idling rate per waiting vehicle-second,
     L (``n_pending``: vehicles waiting after each step, shape (T,))."""
-    return float(np.sum(n_pending, dtype=np.float64)) * cfg.scenario.dt * idle_rate(cfg) / 1000.0
+    vehicle_seconds = float(np.sum(n_pending, dtype=np.float64)) * cfg.scenario.dt
+    return idling_fuel_L(vehicle_seconds, idle_rate(cfg))
 
 
 def _backlog_measures(df: pd.DataFrame, cfg: EnvConfig, fuel_all_L: float

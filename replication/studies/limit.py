@@ -326,8 +326,11 @@ def perturb_plan(plan: Plan, search: SearchConfig, cfg: EnvConfig,
 
 def corrected_fuel(fuel_all_L: float, pending_vs: float, idle_rate_ml_s: float) -> float:
     """The network fuel plus what the vehicles waiting to be inserted would burn idling:
-    ``fuel_all_L + idle_rate_ml_s * pending_vs / 1000`` (L)."""
-    return float(fuel_all_L) + float(idle_rate_ml_s) * float(pending_vs) / 1000.0
+    ``fuel_all_L + pending_vs * idle_rate_ml_s / 1000`` (L; the evaluation's
+    :func:`~replication.studies.evaluation.idling_fuel_L`)."""
+    from replication.studies.evaluation import idling_fuel_L
+
+    return float(fuel_all_L) + idling_fuel_L(pending_vs, idle_rate_ml_s)
 
 
 def window_measures(df: pd.DataFrame, cfg: EnvConfig, windows: Sequence[float]
