@@ -214,6 +214,53 @@ def test_fused_update_equals_autograd_update(over):
             assert torch.equal(sa[i][key], sb[i][key])
 
 
+def test_flushing_subnormals_is_confined_to_adams_step_and_moves_no_weight():
+    """FLUSH_DENORMALS (docs/assumptions.md A-23d): inside the block a subnormal float32 is
+    zero, outside it (torch and numpy alike) it is not; a fused Adam step whose moments are
+    a fifth subnormal (units without gradient) gives the same weights, bit for bit, with
+    and without flushing, over 200 steps."""
+    from replication.agents.dqn import FLUSH_DENORMALS
+
+    tiny = torch.tensor(1e-39)
+    assert (tiny * 1.0).item() != 0.0 and float(np.float32(1e-39) * np.float32(1.0)) != 0.0
+    with FLUSH_DENORMALS:
+        assert (tiny * 1.0).item() == 0.0
+    assert (tiny * 1.0).item() != 0.0 and float(np.float32(1e-39) * np.float32(1.0)) != 0.0
+
+    gen = torch.Generator().manual_seed(0)
+    shapes = [(256, 34), (256,), (256, 256), (256,), (9, 256), (9,)]
+
+    def state():
+        m1, m2, g = [], [], []
+        for sh in shapes:
+            dead = torch.rand(sh, generator=gen) < 0.2
+            m1.append(torch.where(dead, 1e-39, torch.randn(sh, generator=gen) * 1e-4))
+            m2.append(torch.where(dead, 1e-40, torch.rand(sh, generator=gen) * 1e-8))
+            g.append(torch.where(dead, 0.0, torch.randn(sh, generator=gen) * 1e-3))
+        p = [torch.randn(sh, generator=gen) * 0.05 for sh in shapes]
+        return p, g, m1, m2
+
+    p, g, m1, m2 = state()
+    runs = []
+    for flush in (False, True):
+        pk, m1k, m2k = [t.clone() for t in p], [t.clone() for t in m1], [t.clone() for t in m2]
+        steps = [torch.tensor(100.0) for _ in shapes]
+        for _ in range(200):
+            torch._foreach_add_(steps, 1)
+            if flush:
+                with FLUSH_DENORMALS:
+                    torch._fused_adam_(pk, g, m1k, m2k, [], steps, amsgrad=False, lr=1e-3,
+                                       beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
+                                       maximize=False, grad_scale=None, found_inf=None)
+            else:
+                torch._fused_adam_(pk, g, m1k, m2k, [], steps, amsgrad=False, lr=1e-3,
+                                   beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
+                                   maximize=False, grad_scale=None, found_inf=None)
+        runs.append(pk)
+    assert all(torch.equal(a, b) for a, b in zip(*runs, strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(runs[0], p, strict=True))  # it learned
+
+
 def test_batched_targets_equal_per_minibatch_targets():
     """One target pass over (N + 1) x 64 rows gives each row the value a 64-row pass
     gives it (true of the installed BLAS; Dyna-Q relies on it for bit-identical runs)."""

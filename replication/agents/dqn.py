@@ -266,6 +266,35 @@ def td_update(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Op
 
 _SMOOTH_L1_BACKWARD = torch.ops.aten.smooth_l1_loss_backward.default
 _MSE_BACKWARD = torch.ops.aten.mse_loss_backward.default
+
+
+class FlushDenormals:
+    """Within the block, the CPU treats subnormal floats as zero (x86 FTZ/DAZ, through
+    :func:`torch.set_flush_denormal`); after it, as IEEE 754 does.
+
+    Used around Adam's step only. Once units of the Q network stop receiving gradient,
+    their first and second moments decay geometrically (by beta1 = 0.9 and beta2 = 0.999 per
+    update) through the subnormal range, where every x86 arithmetic operation costs about
+    a hundred cycles: in a 30k-step Dyna-Q run about a fifth of the moments are subnormal
+    and the fused Adam step costs 1.5 ms instead of 0.06 ms (``scripts/bench_agents.py``,
+    docs/benchmarks.md). A subnormal moment (below 1.2e-38) moves a weight by at most
+    ``lr * m / eps``, about 1e-33, which no float32 weight of the networks can show, so the
+    weights are the same to the bit (retrained committed runs, docs/assumptions.md A-23d).
+    Only this thread's floating-point mode changes, and only inside the block: SUMO, numpy
+    and the model never run with it.
+    """
+
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        torch.set_flush_denormal(True)
+
+    def __exit__(self, *exc: object) -> None:
+        torch.set_flush_denormal(False)
+
+
+FLUSH_DENORMALS = FlushDenormals()
+"""The one instance (stateless) for ``with FLUSH_DENORMALS:``."""
 _THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
 
 
@@ -432,11 +461,13 @@ class FusedTD:
         steps = [st["step"] for st in sts]
         torch._foreach_add_(steps, 1)
         beta1, beta2 = group["betas"]
-        torch._fused_adam_(self.params, self.grads, [st["exp_avg"] for st in sts],
-                           [st["exp_avg_sq"] for st in sts], [], steps,
-                           amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1, beta2=beta2,
-                           weight_decay=group["weight_decay"], eps=group["eps"],
-                           maximize=group["maximize"], grad_scale=None, found_inf=None)
+        with FLUSH_DENORMALS:  # subnormal moments cost 25x (see FlushDenormals)
+            torch._fused_adam_(self.params, self.grads, [st["exp_avg"] for st in sts],
+                               [st["exp_avg_sq"] for st in sts], [], steps,
+                               amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1,
+                               beta2=beta2, weight_decay=group["weight_decay"],
+                               eps=group["eps"], maximize=group["maximize"], grad_scale=None,
+                               found_inf=None)
 
     def update_rows(self, idx: np.ndarray) -> float:
         """:meth:`update` on the replay rows ``idx`` of the bound buffer (see :meth:`bind`)."""

@@ -1,0 +1,76 @@
+"""Train committed runs again in a scratch folder and compare them with the committed ones.
+
+The check behind any change to the training code that must not move a number (for
+example flushing subnormal Adam moments, docs/assumptions.md A-23d): each run folder given
+is trained again from its own ``config.json`` by the current code, one after the other (or
+its seeds together with ``--batched``), and its ``metrics.csv`` (all but ``wall_time``),
+``policy.pt`` and ``model_params.npz`` are compared byte for byte with the committed files.
+Prints one line per run with both wall times; exits 1 if any run differs.
+
+    PYTHONPATH=$PWD .venv/bin/python scripts/retrain_check.py data/runs/dqn-seed0-... \\
+        data/runs/dyna-seed0-...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from replication.config import TrainConfig, from_dict
+from replication.training.runfolder import finished_bytes
+from replication.training.train import load_metrics, run_training
+
+
+def _same(committed: Path, again: Path) -> list[str]:
+    """The files of ``again`` that differ from ``committed``'s (empty: the same run)."""
+    bad = []
+    a = load_metrics(committed).drop(columns="wall_time")
+    b = load_metrics(again).drop(columns="wall_time")
+    if not a.equals(b):
+        bad.append("metrics.csv")
+    for name in ("policy.pt", "model_params.npz"):
+        pa, pb = committed / name, again / name
+        if pa.exists() != pb.exists() or (pa.exists() and pa.read_bytes() != pb.read_bytes()):
+            bad.append(name)
+    return bad
+
+
+def _wall(run: Path) -> float:
+    return float(json.loads((run / "done.json").read_text())["wall_time"])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="finished run folders")
+    ap.add_argument("--batched", action="store_true",
+                    help="train the runs together (they must differ only in their seed)")
+    args = ap.parse_args()
+    runs = [r.resolve() for r in args.runs]
+    for r in runs:
+        if not (r / "done.json").exists():
+            ap.error(f"runs: {r} is not a finished run folder (no done.json)")
+    cfgs = [from_dict(TrainConfig, json.loads(finished_bytes(r, "config.json"))) for r in runs]
+    failed = 0
+    with tempfile.TemporaryDirectory(prefix="retrain-") as tmp:
+        dirs = [Path(tmp) / r.name for r in runs]
+        if args.batched:
+            from replication.training.batched import run_batched
+
+            run_batched(cfgs, dirs, progress=False)
+        else:
+            for c, d in zip(cfgs, dirs, strict=True):
+                run_training(c, d, progress=False)
+        for r, d in zip(runs, dirs, strict=True):
+            bad = _same(r, d)
+            failed += bool(bad)
+            print(f"{r.name}: {'SAME' if not bad else 'DIFFERS in ' + ', '.join(bad)}; "
+                  f"wall time committed {_wall(r) / 60:.1f} min, now {_wall(d) / 60:.1f} min",
+                  flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
