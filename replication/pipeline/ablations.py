@@ -246,8 +246,17 @@ TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("planning_model", "kalman"): tuple(range(10)),
     ("reward_density", "dqn no_cell_bonus"): tuple(range(10)),
     ("planning_steps", "N=0"): tuple(range(10)),
+    ("planning_model", "untrained"): tuple(range(10)),
+    ("planning_model", "persistence"): tuple(range(10)),
+    ("replay_control", "replay N=5"): tuple(range(10)),
+    ("reward_density", "dyna no_cell_bonus"): tuple(range(10)),
+    ("planning_model", "kalman N=20"): tuple(range(5)),
+    ("planning_model", "persistence N=20"): tuple(range(5)),
+    ("replay_control", "replay N=20"): tuple(range(5)),
 }
-"""Registered variants (study, variant) trained over seeds 0-9 (issue 20); through
+"""Registered variants (study, variant) trained over more seeds than their study's (issue 20:
+seeds 0-9 for the variants a verdict of "F4 explained" rests on, 0-4 for the N = 20 ones whose
+relapse the report discusses); through
 :func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 with the Kalman
 model is planning_steps' N=5 and reward_density's and fuel_mode's default Dyna-Q). A
 variant joins once all its seeds are committed (a fresh clone's notebook 05 trains
@@ -681,7 +690,9 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
       timed-out share over training);
     - ``early_*``: episodes ending within ``early_steps`` real steps; ``final_*``: the last
       tenth of the episodes (reward, timeout share, fuel, length in steps);
-    - ``wall_time_s``: the run's training wall time (``done.json``).
+    - ``wall_time_s``: the run's training wall time (``done.json``); for a run trained in a
+      batch of K seeds (``batch_seeds`` in done.json, A29) the batch's time divided by K, the
+      run's share of it.
     """
     from replication.studies.analysis import (
         last_timeout_step,
@@ -709,7 +720,7 @@ def run_metrics(run_dir: str | Path, early_steps: int = 20_000) -> dict[str, Any
             "final_timeout_share": float(tail["timed_out"].astype(float).mean()),
             "final_fuel": float(tail["fuel"].mean()),
             "final_length": float(tail["length"].mean()),
-            "wall_time_s": float(done["wall_time"])}
+            "wall_time_s": float(done["wall_time"]) / int(done.get("batch_seeds", 1))}
 
 
 def verified_metrics(run_dir: str | Path) -> pd.DataFrame:

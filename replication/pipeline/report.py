@@ -1972,7 +1972,8 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
              "not split the variant's timed-out episodes from its arrivals), \"last timeout\" the "
              "end of the last episode that timed out; \"stands past the drop\" the share of "
              "the held-out evaluation steps with the platoon below 0.5 m/s past the lane drop "
-             "(B-standing in the studies), \"min per run\" the mean training wall time.", "",
+             "(B-standing in the studies), \"min per run\" the mean training wall time (a "
+             "batch's divided by its seeds).", "",
              "| study | variant | seeds | timeout-free from (k steps) | last timeout (k steps) "
              "| mean reward, first 20k | final reward | stands past the drop | min per run "
              "| budget | run |",
