@@ -5,7 +5,8 @@ checkpoint (``--checkpoint data/runs/<run>/checkpoint.pt``: the Adam state a run
 or synthetic, with a share ``--share`` of the entries subnormal (units without gradient:
 first moment 1e-39, second 1e-40, gradient 0). Prints the share of subnormal moments and the
 microseconds per step, best of ``--rounds`` blocks, IEEE 754 (gradual underflow) against
-:class:`replication.agents.dqn.FlushDenormals` (docs/assumptions.md A-23d). One thread.
+:func:`replication.agents.dqn.fused_adam_` with
+:class:`~replication.agents.dqn.FlushDenormals` (docs/assumptions.md A-23d). One thread.
 
     PYTHONPATH=$PWD .venv/bin/python scripts/bench_subnormal.py [--share 0.2]
 """
@@ -18,9 +19,12 @@ import time
 
 import torch
 
-from replication.agents.dqn import FLUSH_DENORMALS
+from replication.agents.dqn import fused_adam_
 
 SHAPES = [(256, 34), (256,), (256, 256), (256,), (9, 256), (9,)]
+ADAM = {"lr": 1e-3, "betas": (0.9, 0.999), "eps": 1e-8, "weight_decay": 0.0, "amsgrad": False,
+        "maximize": False}
+"""The agents' Adam (``make_optimizer``: torch's defaults but the learning rate)."""
 
 
 def synthetic(share: float, seed: int = 0) -> tuple[list, list, list]:
@@ -62,15 +66,7 @@ def step_us(m1: list, m2: list, g: list, flush: bool, n: int, rounds: int) -> fl
         steps = [torch.tensor(1000.0) for _ in m1]
         t0 = time.perf_counter()
         for _ in range(n):
-            if flush:
-                with FLUSH_DENORMALS:
-                    torch._fused_adam_(p, g, a, b, [], steps, amsgrad=False, lr=1e-3,
-                                       beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                                       maximize=False, grad_scale=None, found_inf=None)
-            else:
-                torch._fused_adam_(p, g, a, b, [], steps, amsgrad=False, lr=1e-3, beta1=0.9,
-                                   beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False,
-                                   grad_scale=None, found_inf=None)
+            fused_adam_(p, g, a, b, steps, ADAM, flush=flush)
         best = min(best, (time.perf_counter() - t0) / n * 1e6)
     return best
 

@@ -219,8 +219,10 @@ def test_flushing_subnormals_is_confined_to_adams_step_and_moves_no_weight():
     zero, outside it (torch and numpy alike) it is not; a fused Adam step whose moments are
     a fifth subnormal (units without gradient) gives the same weights, bit for bit, with
     and without flushing, over 200 steps."""
-    from replication.agents.dqn import FLUSH_DENORMALS
+    from replication.agents.dqn import FLUSH_DENORMALS, fused_adam_
 
+    adam = {"lr": 1e-3, "betas": (0.9, 0.999), "eps": 1e-8, "weight_decay": 0.0,
+            "amsgrad": False, "maximize": False}
     tiny = torch.tensor(1e-39)
     assert (tiny * 1.0).item() != 0.0 and float(np.float32(1e-39) * np.float32(1.0)) != 0.0
     with FLUSH_DENORMALS:
@@ -247,15 +249,7 @@ def test_flushing_subnormals_is_confined_to_adams_step_and_moves_no_weight():
         steps = [torch.tensor(100.0) for _ in shapes]
         for _ in range(200):
             torch._foreach_add_(steps, 1)
-            if flush:
-                with FLUSH_DENORMALS:
-                    torch._fused_adam_(pk, g, m1k, m2k, [], steps, amsgrad=False, lr=1e-3,
-                                       beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                                       maximize=False, grad_scale=None, found_inf=None)
-            else:
-                torch._fused_adam_(pk, g, m1k, m2k, [], steps, amsgrad=False, lr=1e-3,
-                                   beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                                   maximize=False, grad_scale=None, found_inf=None)
+            fused_adam_(pk, g, m1k, m2k, steps, adam, flush=flush)
         runs.append(pk)
     assert all(torch.equal(a, b) for a, b in zip(*runs, strict=True))
     assert not all(torch.equal(a, b) for a, b in zip(runs[0], p, strict=True))  # it learned

@@ -39,9 +39,9 @@ from replication.agents.dqn import (
     _MSE_BACKWARD,
     _SMOOTH_L1_BACKWARD,
     _THRESHOLD_BACKWARD,
-    FLUSH_DENORMALS,
     DQNAgent,
     Normalize,
+    fused_adam_,
     numpy_layers,
     td_target,
 )
@@ -278,12 +278,7 @@ class BatchedLearner:
                 steps.append(st[p]["step"])
         group = self.agents[0].optimizer.param_groups[0]
         torch._foreach_add_(steps, 1)
-        beta1, beta2 = group["betas"]
-        with FLUSH_DENORMALS:  # as FusedTD's step (subnormal moments cost 25x)
-            torch._fused_adam_(params, grads, m1, m2, [], steps, amsgrad=group["amsgrad"],
-                               lr=group["lr"], beta1=beta1, beta2=beta2,
-                               weight_decay=group["weight_decay"], eps=group["eps"],
-                               maximize=group["maximize"], grad_scale=None, found_inf=None)
+        fused_adam_(params, grads, m1, m2, steps, group)  # as FusedTD's (subnormals flushed)
 
     # -- one real step of every seed --------------------------------------------------------
     def _gather(self, k: int, rows: slice, idx: np.ndarray) -> None:

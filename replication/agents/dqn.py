@@ -20,6 +20,7 @@ final policy (checkpoints: :mod:`replication.agents.checkpoint`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -295,6 +296,21 @@ class FlushDenormals:
 
 FLUSH_DENORMALS = FlushDenormals()
 """The one instance (stateless) for ``with FLUSH_DENORMALS:``."""
+
+
+def fused_adam_(params: list[torch.Tensor], grads: list[torch.Tensor],
+                exp_avg: list[torch.Tensor], exp_avg_sq: list[torch.Tensor],
+                steps: list[torch.Tensor], group: dict[str, Any], flush: bool = True) -> None:
+    """One fused Adam step over the tensors (``torch._fused_adam_``, in place) with the
+    hyperparameters of ``group`` (an Adam param group: lr, betas, eps, weight_decay,
+    amsgrad, maximize), the ``steps`` already advanced; subnormals flushed
+    (:class:`FlushDenormals`) unless ``flush`` is False."""
+    beta1, beta2 = group["betas"]
+    with FLUSH_DENORMALS if flush else contextlib.nullcontext():
+        torch._fused_adam_(params, grads, exp_avg, exp_avg_sq, [], steps,
+                           amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1, beta2=beta2,
+                           weight_decay=group["weight_decay"], eps=group["eps"],
+                           maximize=group["maximize"], grad_scale=None, found_inf=None)
 _THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
 
 
@@ -460,14 +476,8 @@ class FusedTD:
         sts = [state[p] for p in self.params]
         steps = [st["step"] for st in sts]
         torch._foreach_add_(steps, 1)
-        beta1, beta2 = group["betas"]
-        with FLUSH_DENORMALS:  # subnormal moments cost 25x (see FlushDenormals)
-            torch._fused_adam_(self.params, self.grads, [st["exp_avg"] for st in sts],
-                               [st["exp_avg_sq"] for st in sts], [], steps,
-                               amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1,
-                               beta2=beta2, weight_decay=group["weight_decay"],
-                               eps=group["eps"], maximize=group["maximize"], grad_scale=None,
-                               found_inf=None)
+        fused_adam_(self.params, self.grads, [st["exp_avg"] for st in sts],
+                    [st["exp_avg_sq"] for st in sts], steps, group)
 
     def update_rows(self, idx: np.ndarray) -> float:
         """:meth:`update` on the replay rows ``idx`` of the bound buffer (see :meth:`bind`)."""
