@@ -3,8 +3,9 @@
 The check behind any change to the training code that must not move a number (for
 example flushing subnormal Adam moments, docs/assumptions.md A-23d): each run folder given
 is trained again from its own ``config.json`` by the current code, one after the other (or
-its seeds together with ``--batched``), and its ``metrics.csv`` (all but ``wall_time``),
-``policy.pt`` and ``model_params.npz`` are compared byte for byte with the committed files.
+its seeds together with ``--batched``), and compared with the committed files by
+:func:`replication.training.runfolder.retrained_differs` (``policy.pt`` and
+``model_params.npz`` to the bit, ``metrics.csv`` but ``wall_time``; the backfill's check).
 Prints one line per run with both wall times; exits 1 if any run differs.
 
     PYTHONPATH=$PWD .venv/bin/python scripts/retrain_check.py data/runs/dqn-seed0-... \\
@@ -20,22 +21,8 @@ import tempfile
 from pathlib import Path
 
 from replication.config import TrainConfig, from_dict
-from replication.training.runfolder import finished_bytes
-from replication.training.train import load_metrics, run_training
-
-
-def _same(committed: Path, again: Path) -> list[str]:
-    """The files of ``again`` that differ from ``committed``'s (empty: the same run)."""
-    bad = []
-    a = load_metrics(committed).drop(columns="wall_time")
-    b = load_metrics(again).drop(columns="wall_time")
-    if not a.equals(b):
-        bad.append("metrics.csv")
-    for name in ("policy.pt", "model_params.npz"):
-        pa, pb = committed / name, again / name
-        if pa.exists() != pb.exists() or (pa.exists() and pa.read_bytes() != pb.read_bytes()):
-            bad.append(name)
-    return bad
+from replication.training.runfolder import finished_bytes, retrained_differs
+from replication.training.train import run_training
 
 
 def _wall(run: Path) -> float:
@@ -64,7 +51,7 @@ def main() -> int:
             for c, d in zip(cfgs, dirs, strict=True):
                 run_training(c, d, progress=False)
         for r, d in zip(runs, dirs, strict=True):
-            bad = _same(r, d)
+            bad = retrained_differs(r, d)
             failed += bool(bad)
             print(f"{r.name}: {'SAME' if not bad else 'DIFFERS in ' + ', '.join(bad)}; "
                   f"wall time committed {_wall(r) / 60:.1f} min, now {_wall(d) / 60:.1f} min",

@@ -267,6 +267,7 @@ def td_update(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Op
 
 _SMOOTH_L1_BACKWARD = torch.ops.aten.smooth_l1_loss_backward.default
 _MSE_BACKWARD = torch.ops.aten.mse_loss_backward.default
+_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
 
 
 class FlushDenormals:
@@ -277,12 +278,12 @@ class FlushDenormals:
     their first and second moments decay geometrically (by beta1 = 0.9 and beta2 = 0.999 per
     update) through the subnormal range, where every x86 arithmetic operation costs about
     a hundred cycles: in a 30k-step Dyna-Q run about a fifth of the moments are subnormal
-    and the fused Adam step costs 1.5 ms instead of 0.06 ms (``scripts/bench_agents.py``,
-    docs/benchmarks.md). A subnormal moment (below 1.2e-38) moves a weight by at most
-    ``lr * m / eps``, about 1e-33, which no float32 weight of the networks can show, so the
-    weights are the same to the bit (retrained committed runs, docs/assumptions.md A-23d).
-    Only this thread's floating-point mode changes, and only inside the block: SUMO, numpy
-    and the model never run with it.
+    and the fused Adam step costs about 1.5 ms instead of 0.05 ms
+    (``scripts/bench_subnormal.py``, docs/benchmarks.md). A subnormal moment (below
+    1.2e-38) moves a weight by at most ``lr * m / eps``, about 1e-33, which no float32
+    weight of the networks can show, so the weights are the same to the bit (retrained
+    committed runs, docs/assumptions.md A-23d). Only this thread's floating-point mode
+    changes, and only inside the block: SUMO, numpy and the model never run with it.
     """
 
     __slots__ = ()
@@ -311,7 +312,6 @@ def fused_adam_(params: list[torch.Tensor], grads: list[torch.Tensor],
                            amsgrad=group["amsgrad"], lr=group["lr"], beta1=beta1, beta2=beta2,
                            weight_decay=group["weight_decay"], eps=group["eps"],
                            maximize=group["maximize"], grad_scale=None, found_inf=None)
-_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
 
 
 class FusedTD:

@@ -262,7 +262,6 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
         ConfigError: the run is not finished, or its retraining differs from it (the
             message names the file).
     """
-    import io
     import json
 
     from replication.config import from_dict
@@ -270,10 +269,9 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
         FINISHED_FILES,
         check_finished,
         finished_bytes,
-        read_manifest,
         record_finished,
+        retrained_differs,
         run_lock,
-        sha256_file,
     )
     from replication.training.train import run_training
 
@@ -287,14 +285,11 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
     cfg = from_dict(TrainConfig, json.loads(finished_bytes(run_dir, "config.json")))
     spec.check(cfg)
     redo = run_training(cfg, scratch, progress=False, policy_eval=spec)
-    files = read_manifest(run_dir)["files"]
-    for name in ("policy.pt", "model_params.npz"):
-        if name in files and sha256_file(redo / name) != files[name]:
-            raise ConfigError(f"the retrained {redo / name} differs from {run_dir / name}; "
-                              f"the run cannot be given a curve it did not have")
-    old, new = (pd.read_csv(io.BytesIO(b)).drop(columns="wall_time") for b in
-                (finished_bytes(run_dir, "metrics.csv"), (redo / "metrics.csv").read_bytes()))
-    if not old.equals(new):
+    bad = retrained_differs(run_dir, redo)
+    if bad and bad[0] != "metrics.csv":
+        raise ConfigError(f"the retrained {redo / bad[0]} differs from {run_dir / bad[0]}; "
+                          f"the run cannot be given a curve it did not have")
+    if bad:
         raise ConfigError(f"the retrained {redo / 'metrics.csv'} differs from "
                           f"{run_dir / 'metrics.csv'} (beyond wall_time)")
     assert EVAL_FILE in FINISHED_FILES

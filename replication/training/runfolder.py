@@ -48,7 +48,7 @@ from replication.io import read_manifest as _read_manifest
 __all__ = ["RunFolderError", "RunLockedError", "ManifestMismatchError", "MANIFEST",
            "FINISHED_FILES", "REQUIRED_FILES", "run_lock", "sha256_file", "read_manifest",
            "check_finished", "check_unfinished", "finished_bytes", "rebuild_hint",
-           "record_finished", "save_checkpoint", "load_checkpoint"]
+           "record_finished", "save_checkpoint", "load_checkpoint", "retrained_differs"]
 
 MANIFEST = "manifest.json"
 FINISHED_FILES = ("config.json", "metrics.csv", "policy.pt", "model_params.npz", "done.json",
@@ -213,6 +213,29 @@ def finished_bytes(run_dir: Path, name: str) -> bytes:
         return read_verified(run_dir / name, files[name], _fix(run_dir, name))
     except ArtifactError as exc:
         raise ManifestMismatchError(str(exc)) from None
+
+
+def retrained_differs(run_dir: Path, redo: Path) -> list[str]:
+    """The files in which ``redo``, the finished run ``run_dir`` trained again, differs from
+    it: ``policy.pt`` and ``model_params.npz`` to the bit (against ``run_dir``'s manifest;
+    one folder having the file and the other not is a difference too), then ``metrics.csv``
+    except for its ``wall_time`` column. Empty: the same run.
+
+    Raises:
+        ManifestMismatchError: ``run_dir``'s manifest cannot vouch for its files.
+    """
+    import io
+
+    import pandas as pd
+
+    run_dir, redo = Path(run_dir), Path(redo)
+    files = _finished_files(run_dir)
+    bad = [name for name in ("policy.pt", "model_params.npz")
+           if (name in files) != (redo / name).exists()
+           or (name in files and sha256_file(redo / name) != files[name])]
+    old, new = (pd.read_csv(io.BytesIO(b)).drop(columns="wall_time") for b in
+                (finished_bytes(run_dir, "metrics.csv"), (redo / "metrics.csv").read_bytes()))
+    return bad + ([] if old.equals(new) else ["metrics.csv"])
 
 
 def check_unfinished(run_dir: Path) -> None:
