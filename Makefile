@@ -5,6 +5,9 @@ VENV   ?= .venv
 PROFILE ?= paper
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# test workers (pytest-xdist): one per core; groups keep each module and the notebooks together
+# (conftest.py). XDIST= runs the suite in one process.
+XDIST  ?= -n auto --dist loadgroup --no-loadscope-reorder
 
 .PHONY: reproduce test lint venv clean-data
 
@@ -23,7 +26,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check replication tests scripts conftest.py
 
 test: $(STAMP) lint
-	$(BIN)/python -m pytest tests --nbval-lax --nbval-kernel-name python3 $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
+	$(BIN)/python -m pytest $(XDIST) tests --nbval-lax --nbval-kernel-name python3 $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
 
 clean-data:
 	rm -rf data/scenarios data/runs data/baseline data/validation data/calibration data/evaluation

@@ -13,3 +13,33 @@ _TMP = tempfile.mkdtemp(prefix="replication-tests-")
 os.environ.setdefault("REPLICATION_DATA", os.path.join(_TMP, "data"))
 os.environ.setdefault("REPLICATION_FIGURES", os.path.join(_TMP, "figures"))
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+# -- pytest-xdist (`make test` runs `-n auto --dist loadgroup`) ---------------------------------
+_NOTEBOOK_GROUP = "notebooks"
+_BEFORE_NOTEBOOKS = (
+    "tests/test_trust.py::test_readme_evaluation_overrides_run_end_to_end_on_the_quick_profile",
+)
+"""Tests that run in the notebooks' group, before them: this one trains the quick profile's runs
+(through notebook 03) in the session's data folder, which the notebooks then reuse."""
+
+
+def _group(item) -> str:  # noqa: ANN001 - a pytest Item
+    nodeid = item.nodeid.split("@")[0]
+    if nodeid.endswith(".ipynb") or ".ipynb::" in nodeid or nodeid in _BEFORE_NOTEBOOKS:
+        return _NOTEBOOK_GROUP
+    return nodeid.split("::")[0]
+
+
+def pytest_collection_modifyitems(config, items) -> None:  # noqa: ANN001 - pytest's hook
+    """Groups for pytest-xdist's ``loadgroup``: every test module runs whole on one worker (its
+    module fixtures made once), and the notebooks run in order on one worker, after the test
+    that trains the runs they reuse (each worker has its own data folder). Under xdist that
+    group, the longest, is collected first so that it starts first; a run without workers keeps
+    pytest's order. Markers only: no test is left out or changed."""
+    import pytest
+
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    if getattr(config.option, "numprocesses", None):
+        items.sort(key=lambda item: _group(item) != _NOTEBOOK_GROUP)  # stable: order kept

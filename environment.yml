@@ -17,6 +17,7 @@ dependencies:
   - nbval>=0.11
   - tqdm>=4.66
   - pytest>=8
+  - pytest-xdist>=3.8
   - ruff>=0.5
   - hypothesis>=6.100
   - import-linter>=2.1

@@ -945,6 +945,24 @@ def field_owner(name: str) -> type:
     raise ConfigError(f"unknown parameter {name!r}; allowed: {', '.join(allowed)}")
 
 
+_HASHES: dict[int, tuple[Any, str]] = {}
+"""Full hashes of frozen config objects seen in this process, by ``id`` (the object is kept
+beside its hash, so an ``id`` is never reused while its entry lives)."""
+
+
 def config_hash(cfg: Any, length: int = 12) -> str:
-    """Short stable hash of a config's canonical JSON, for cache and run folder names."""
-    return hashlib.sha256(to_json(cfg).encode()).hexdigest()[:length]
+    """Short stable hash of a config's canonical JSON, for cache and run folder names.
+
+    A frozen dataclass (every config here) is hashed once per object and process: the
+    evaluation asks for the same configs' hashes thousands of times."""
+    frozen = dataclasses.is_dataclass(cfg) and not isinstance(cfg, type) and \
+        cfg.__dataclass_params__.frozen
+    hit = _HASHES.get(id(cfg)) if frozen else None
+    if hit is not None and hit[0] is cfg:
+        return hit[1][:length]
+    full = hashlib.sha256(to_json(cfg).encode()).hexdigest()
+    if frozen:
+        if len(_HASHES) >= 4096:
+            _HASHES.clear()
+        _HASHES[id(cfg)] = (cfg, full)
+    return full[:length]

@@ -1,11 +1,12 @@
 """Run one episode of the platoon environment and record every step as a table.
 
-Recordings (``.npz``, :func:`write_recording`) are binary and columnar: one array per
-column, each in the narrowest dtype that holds its values exactly (the observation's
-float32 values as float32, counts as int32), constant identity columns once, and a
-manifest (``__meta__``: columns, dtypes, rows, the recording's key and the SHA-256 of the
-arrays) that :func:`read_recording` checks. A truncated, edited, empty or swapped recording
-(another key) is never used: :func:`record_missing` simulates it again.
+Recordings (``.npz``, :func:`write_recording`) are binary and columnar: every column in
+the narrowest dtype that holds its values exactly (the observation's float32 values as
+float32, counts as int32), the columns stored alike stacked into one array, constant
+identity columns once, and a manifest (``__meta__``: columns, kinds, where each is stored,
+rows, the recording's key and the SHA-256 of the arrays) that :func:`read_recording`
+checks. A truncated, edited, empty or swapped recording (another key) is never used:
+:func:`record_missing` simulates it again.
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ __all__ = ["rollout", "record_episodes", "record_missing", "state_columns", "sta
 
 RECORDING_SUFFIX = ".npz"
 """File suffix of a binary recording (:func:`write_recording`)."""
-_FORMAT = 1
+_FORMAT = 2
+"""2: columns stored alike stacked into one array (issue 24); 1 (one array per column) is
+refused, and so simulated again."""
 
 NETWORK_KEYS = ("n_hdv", "n_pending", "fuel_hdv", "fuel_platoon", "arrived_hdv", "n_hdv_drop")
 """Columns of :func:`window_rollout` from :class:`replication.sim.sumo_sim.NetworkMeasures`."""
@@ -156,27 +159,35 @@ def _digest(arrays: Sequence[np.ndarray]) -> str:
 def write_recording(df: pd.DataFrame, path: Path, key: dict[str, Any]) -> Path:
     """Write a recording atomically: its columns, constant columns once, and its manifest.
 
+    Columns stored alike (the same dtype and kind) are stacked into one array, one column
+    per row, so that a recording is a handful of arrays however many columns it has (reading
+    one array per column cost more than the window's simulation, issue 24).
+
     Args:
         df: the recording (one row per step).
         path: target (``.npz``).
         key: what the recording is of (JSON values, e.g. controller, episode, window and the
             environment's config hash); :func:`read_recording` requires the same key.
     """
-    columns, kinds, const = list(df.columns), [], {}
-    arrays: dict[str, np.ndarray] = {}
-    for k, name in enumerate(columns):
+    columns, kinds, const, place = list(df.columns), [], {}, []
+    groups: dict[tuple[str, str], list[np.ndarray]] = {}
+    for name in columns:
         col = df[name]
         first = col.iloc[0] if len(col) else None
         if len(col) and col.dtype == object and isinstance(first, str) and (col == first).all():
             kinds.append("const")
             const[name] = first
+            place.append(None)
             continue
         arr, kind = _column_array(col)
         kinds.append(kind)
-        arrays[f"c{k}"] = arr
+        members = groups.setdefault((arr.dtype.str, kind), [])
+        place.append([list(groups).index((arr.dtype.str, kind)), len(members)])
+        members.append(arr)
+    arrays = {f"g{g}": np.stack(members) for g, members in enumerate(groups.values())}
     meta = {"format": _FORMAT, "key": key, "rows": len(df), "columns": columns,
-            "kinds": kinds, "const": const,
-            "sha256": _digest([arrays[f"c{k}"] for k in range(len(columns)) if f"c{k}" in arrays])}
+            "kinds": kinds, "const": const, "place": place,
+            "sha256": _digest([arrays[f"g{g}"] for g in range(len(arrays))])}
     with atomic_path(Path(path)) as tmp:
         _savez(tmp, {"__meta__": np.asarray(json.dumps(meta, sort_keys=True)), **arrays})
     return Path(path)
@@ -205,6 +216,7 @@ def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFram
     """
     path = Path(path)
     try:
+        before = _version(path, key)
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["__meta__"]))
             columns, kinds = meta["columns"], meta["kinds"]
@@ -212,24 +224,31 @@ def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFram
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, TypeError) as exc:
         raise RecordingError(f"recording {path} is unreadable ({type(exc).__name__}: "
                              f"{exc}); it is simulated again") from exc
-    if meta.get("format") != _FORMAT or len(columns) != len(kinds):
+    place = meta.get("place")
+    if meta.get("format") != _FORMAT or not isinstance(place, list) or \
+            not len(columns) == len(kinds) == len(place):
         raise RecordingError(f"recording {path} has an unknown layout")
-    stored = [arrays.get(f"c{k}") for k in range(len(columns)) if not kinds[k].startswith("const")]
-    if any(a is None for a in stored) or _digest(stored) != meta.get("sha256"):
+    stored = [arrays.get(f"g{g}") for g in range(len(arrays))]
+    if any(a is None or a.ndim != 2 for a in stored) or _digest(stored) != meta.get("sha256"):
         raise RecordingError(f"recording {path} does not match its manifest's SHA-256 "
                              f"(edited or damaged)")
     rows = int(meta["rows"])
-    if rows < 1 or any(len(a) != rows for a in stored):
+    if rows < 1 or any(a.shape[1] != rows for a in stored):
         raise RecordingError(f"recording {path} has {rows} rows, columns of other lengths "
                              f"or none")
     if key is not None and meta.get("key") != json.loads(json.dumps(key)):
         raise RecordingError(f"recording {path} is of {meta.get('key')}, not of {key}")
     data: dict[str, Any] = {}
-    for k, (name, kind) in enumerate(zip(columns, kinds, strict=True)):
-        if kind.startswith("const"):
-            data[name] = np.full(rows, meta["const"][name], dtype=object)
-        else:
-            data[name] = _restore(arrays[f"c{k}"], kind)
+    try:
+        for name, kind, at in zip(columns, kinds, place, strict=True):
+            if kind == "const":
+                data[name] = np.full(rows, meta["const"][name], dtype=object)
+            else:
+                data[name] = _restore(stored[at[0]][at[1]], kind)
+    except (IndexError, KeyError, TypeError) as exc:
+        raise RecordingError(f"recording {path} has an unknown layout") from exc
+    if _version(path, key) == before:  # verified in full: recording_ok need not read it again
+        _VERIFIED.add(before)
     return pd.DataFrame(data, columns=columns)
 
 
