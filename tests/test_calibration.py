@@ -10,6 +10,7 @@ exceeds 7 veh/cell.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from replication.config import scenario_variant
@@ -101,3 +102,16 @@ def test_literal_lane_drop_serves_demand_and_calibrated_breaks_down() -> None:
     assert 2600.0 < c["discharge_rate"] < 3300.0
     assert c["max_density_upstream"] >= 14.0
     assert p["discharge_rate"] - c["discharge_rate"] > 300.0
+
+
+@pytest.mark.slow
+def test_the_sweep_over_fresh_processes_has_the_rows_of_one_process() -> None:
+    """Each demand in its own fresh process (``workers``) gives the rows of the sweep run in
+    this process, value for value and in order: a run depends on its demand and seed only
+    (the second demand's seed-0 run comes after another simulation in this process)."""
+    cfg = scenario_variant("calibrated")
+    args = ([3000.0, 4200.0], [0, 1], 240.0, (60.0, 240.0))
+    one = inflow_sweep(cfg, *args)
+    over = inflow_sweep(cfg, *args, workers=2)
+    assert len(one) == 4 and list(one["inflow"]) == [3000.0, 3000.0, 4200.0, 4200.0]
+    pd.testing.assert_frame_equal(one, over, check_exact=True)

@@ -69,6 +69,7 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
         :func:`replication.studies.calibration.inflow_sweep` rows with a ``variant`` column.
     """
     from replication.studies.calibration import inflow_sweep
+    from replication.studies.evaluation import default_workers
 
     p = get_profile(profile)
     frames = []
@@ -80,7 +81,7 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
         if not path.exists():
             window = (min(300.0, p.sweep_duration / 3), p.sweep_duration)
             df = inflow_sweep(cfg, list(p.sweep_inflows), list(p.sweep_seeds),
-                              p.sweep_duration, window)
+                              p.sweep_duration, window, workers=default_workers())
             df.insert(0, "variant", v)
             atomic_to_csv(df, path)
         frames.append(pd.read_csv(path))

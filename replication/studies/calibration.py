@@ -153,11 +153,16 @@ def _rate(df: pd.DataFrame, column: str, t0: float, t1: float) -> float:
 
 
 def inflow_sweep(cfg: ScenarioConfig, inflows: Sequence[float], seeds: Sequence[int],
-                 duration: float, measure_window: tuple[float, float]) -> pd.DataFrame:
+                 duration: float, measure_window: tuple[float, float],
+                 workers: int = 1) -> pd.DataFrame:
     """Outflow past the lane drop against demand: the bottleneck's capacity diagram.
 
-    The points run one after the other in this process (libsumo allows one simulation per
-    process). The platoon departs as configured; its single passage does not change the
+    With ``workers`` 1 the points run one after the other in this process (libsumo allows
+    one simulation per process); with more, each demand (all its seeds) runs in a fresh
+    process, ``workers`` at a time. A run is a function of its demand and seed alone (SUMO
+    started with the seed; the same rows in one process as in fresh ones, measured with SUMO
+    1.28, ``tests/test_calibration.py``), so the rows are the same either way, in the same
+    order. The platoon departs as configured; its single passage does not change the
     hour-scale rates.
 
     Args:
@@ -175,26 +180,43 @@ def inflow_sweep(cfg: ScenarioConfig, inflows: Sequence[float], seeds: Sequence[
         ``t1`` but not yet inserted), ``mean_density_upstream`` and
         ``max_density_upstream`` (veh/cell over the window in the three-lane cells).
     """
+    if workers > 1 and len(inflows) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        n = min(workers, len(inflows))
+        with ProcessPoolExecutor(max_workers=n, max_tasks_per_child=1,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            parts = list(pool.map(_demand_rows, [cfg] * len(inflows), inflows,
+                                  [list(seeds)] * len(inflows), [duration] * len(inflows),
+                                  [measure_window] * len(inflows)))
+    else:
+        parts = [_demand_rows(cfg, q, seeds, duration, measure_window) for q in inflows]
+    return pd.DataFrame([row for part in parts for row in part])
+
+
+def _demand_rows(cfg: ScenarioConfig, q: float, seeds: Sequence[int], duration: float,
+                 measure_window: tuple[float, float]) -> list[dict[str, Any]]:
+    """The rows of :func:`inflow_sweep` for demand ``q``, one per seed."""
     t0, t1 = measure_window
     n_main = round(cfg.main_length / cfg.dx)
     rows = []
-    for q in inflows:
-        for seed in seeds:
-            df = run_uncontrolled(replace(cfg, inflow=float(q)), seed, duration)
-            win = (df["time"] > t0) & (df["time"] <= t1)
-            rho_up = density_matrix(df)[win.to_numpy(), :n_main]
-            i1 = int(np.searchsorted(df["time"].to_numpy(), t1, side="right")) - 1
-            rows.append({
-                "inflow": float(q), "seed": int(seed),
-                "entered_rate": _rate(df, "entered", t0, t1),
-                "main_rate": _rate(df, "main", t0, t1),
-                "discharge_rate": _rate(df, "discharged", t0, t1),
-                "backlog": float(q) * float(df["time"].iloc[i1]) / 3600.0
-                - float(df["entered"].iloc[i1]),
-                "mean_density_upstream": float(rho_up.mean()) if rho_up.size else np.nan,
-                "max_density_upstream": float(rho_up.max()) if rho_up.size else np.nan,
-            })
-    return pd.DataFrame(rows)
+    for seed in seeds:
+        df = run_uncontrolled(replace(cfg, inflow=float(q)), seed, duration)
+        win = (df["time"] > t0) & (df["time"] <= t1)
+        rho_up = density_matrix(df)[win.to_numpy(), :n_main]
+        i1 = int(np.searchsorted(df["time"].to_numpy(), t1, side="right")) - 1
+        rows.append({
+            "inflow": float(q), "seed": int(seed),
+            "entered_rate": _rate(df, "entered", t0, t1),
+            "main_rate": _rate(df, "main", t0, t1),
+            "discharge_rate": _rate(df, "discharged", t0, t1),
+            "backlog": float(q) * float(df["time"].iloc[i1]) / 3600.0
+            - float(df["entered"].iloc[i1]),
+            "mean_density_upstream": float(rho_up.mean()) if rho_up.size else np.nan,
+            "max_density_upstream": float(rho_up.max()) if rho_up.size else np.nan,
+        })
+    return rows
 
 
 def congestion_stats(rho: ArrayLike, threshold: float = 10.0,
