@@ -67,14 +67,19 @@ def bare_window(env, index: int, steps: int) -> float:
         libsumo.close()
 
 
-def reproduce_windows(profile: str) -> tuple[int, int]:
-    """(windows, warm-up states) that ``reproduce --profile <profile>`` simulates on a fresh
-    clone in notebooks 04 and 05 (held-out evaluation, demand sweep, training states, the
-    studies' standing evaluation; notebook 02's policy episodes are among 04's)."""
+def reproduce_windows(profile: str) -> tuple[int, int, int, int]:
+    """What ``reproduce --profile <profile>`` simulates on a fresh clone in notebooks 04 and
+    05 (held-out evaluation with its trip-set rollouts, demand sweep, training states, the
+    studies' standing evaluation; notebook 02's policy episodes are among 04's):
+    (window recordings, warm-up states, trip-set rollouts, simulated steps). A held-out
+    window is the first steps of its trip-set rollout, so it costs no steps of its own; a
+    trip-set rollout is counted at the longest window's steps (every committed one ended
+    there, below the cap)."""
     from replication.config import EnvConfig, EvalConfig
     from replication.pipeline import ablations, experiments
     from replication.profiles import get_profile
     from replication.studies import evaluation as E
+    from replication.studies.trips import trip_controllers
 
     p = get_profile(profile)
     ev = p.evaluation
@@ -93,9 +98,16 @@ def reproduce_windows(profile: str) -> tuple[int, int]:
             study = ablations.get_study(name)
             tasks += [(env, c, i, EvalConfig()) for _, env, c in ablations._study_tasks(study)
                       for i in p.eval_episodes]
-    windows = {str(E.recording_path(cfg, c, i, e)) for cfg, c, i, e in tasks}
+    windows = {str(E.recording_path(cfg, c, i, e)): (cfg, e) for cfg, c, i, e in tasks}
+    trips = {str(E.trips_recording_path(base, c, i, ev))
+             for c in trip_controllers(ctrls, ev) for i in range(p.eval_states)}
+    from_trips = {str(E.recording_path(base, c, i, ev))
+                  for c in trip_controllers(ctrls, ev) for i in range(p.eval_states)}
+    steps = sum(round(e.window / cfg.scenario.dt) for path, (cfg, e) in windows.items()
+                if path not in from_trips)
+    steps += len(trips) * E._trip_steps(base, ev)[0]
     warm = {(experiments.config_hash(cfg.scenario), i) for cfg, _, i, _ in tasks}
-    return len(windows), len(warm)
+    return len(windows), len(warm), len(trips), steps
 
 
 def main() -> None:
@@ -183,6 +195,7 @@ def main() -> None:
         pstats.Stats(pr).sort_stats("tottime").print_stats(15)
 
     med = {k: float(np.median(v)) for k, v in times.items()}
+    steps_per_window = steps
     size = (tmp / f"w{args.states[0]}{RECORDING_SUFFIX}").stat().st_size
     csv_size = (tmp / "w.csv").stat().st_size
     clock = "CPU" if args.cpu else "wall"
@@ -202,12 +215,15 @@ def main() -> None:
         print(f"| {name} | {t:.3f} | {100 * t / total:.0f} % |")
     print(f"| window + write + read | {total:.3f} | 100 % |")
     if args.count:
-        n, warm = reproduce_windows(args.profile)
+        n, warm, trips, steps = reproduce_windows(args.profile)
         cores = E.default_workers()
-        print(f"\n{n} windows and {warm} warm-up states in `reproduce --profile "
-              f"{args.profile}` (notebooks 04-05); floor (SUMO's own stepping of every window "
-              f"/ {cores} cores): {n * med['bare libsumo'] / cores / 60:.1f} min; at this "
-              f"window's cost: {n * total / cores / 60:.1f} min of windows")
+        per_step = med["bare libsumo"] / steps_per_window
+        print(f"\n{n} window recordings ({trips} of them the first steps of as many trip-set "
+              f"rollouts), {warm} warm-up states and {steps} simulated steps in `reproduce "
+              f"--profile {args.profile}` (notebooks 04-05); floor (SUMO's own stepping of every "
+              f"step / {cores} cores): {steps * per_step / cores / 60:.1f} min; at this "
+              f"window's cost per step: "
+              f"{steps * total / steps_per_window / cores / 60:.1f} min of simulation")
 
 
 if __name__ == "__main__":

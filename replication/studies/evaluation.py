@@ -255,9 +255,16 @@ def _as_action(out: Any, n_actions: int, where: Callable[[], str]) -> int:
     return action
 
 
+def _as_agent(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` with the platoon under the agent's control (``cfg`` itself when it is: the
+    same object keeps its config hash cached, :func:`replication.config.config_hash`)."""
+    return cfg if cfg.platoon_control == "agent" else dataclasses.replace(
+        cfg, platoon_control="agent")
+
+
 def _folder(cfg: EnvConfig, root: Path | None) -> Path:
     root = Path(root) if root is not None else data_dir() / "evaluation"
-    cfg = dataclasses.replace(cfg, platoon_control="agent")
+    cfg = _as_agent(cfg)
     return root / f"{cfg.scenario.variant}-{config_hash(cfg)}"
 
 
@@ -283,7 +290,7 @@ def recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig
                   ) -> dict[str, Any]:
     """What a window recording is of (checked on every read): the environment's config hash,
     the controller, the state, the window and whether it holds the full trace."""
-    env = dataclasses.replace(cfg, platoon_control="agent")
+    env = _as_agent(cfg)
     return {"env": config_hash(env), "stem": ctrl.stem, "kind": ctrl.kind,
             "controller": ctrl.name, "episode": int(episode), "window": float(ev.window),
             "full": full_traces()}
