@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 
 import pandas as pd
 import pytest
@@ -149,15 +150,18 @@ def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> Non
 
 @pytest.mark.slow
 def test_seeds_trained_together_have_the_curves_of_seeds_trained_alone(tmp_path) -> None:
-    """The batched runner (issue 23) with the policy curve: each seed's policy_eval.csv (but
-    the CPU seconds) and training equal those of the same seed trained alone."""
-    from replication.training.batched import run_batched
+    """The batched runner (issue 23) with the policy curve, through ``run_many(batch_seeds=2,
+    policy_eval=...)`` as the ten-seed studies ran it: each seed's policy_eval.csv (but the
+    CPU seconds) and training equal those of the same seed trained alone."""
     from replication.training.parallel import run_many
 
     spec = PolicyEval(every=150, episodes=(0,))
     cfgs = [dataclasses.replace(_cfg(), seed=s) for s in (3, 4)]
-    together = run_batched(cfgs, [tmp_path / "k3", tmp_path / "k4"], progress=False,
-                           policy_eval=spec)
+    together = run_many(cfgs, n_workers=1, run_dirs=[tmp_path / "k3", tmp_path / "k4"],
+                        batch_seeds=2, policy_eval=spec)
+    for d in together:  # trained together, not one after the other
+        done = json.loads((d / "done.json").read_text())
+        assert (done["trainer"], done["batch_seeds"]) == ("batched", 2)
     alone = run_many(cfgs[:1], n_workers=1, run_dirs=[tmp_path / "alone"], policy_eval=spec)[0]
     a, b = load_policy_eval(together[0]), load_policy_eval(alone)
     assert sorted(a["eval"].unique()) == [1, 2, 3]  # every 150 steps and the final policy
