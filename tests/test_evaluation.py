@@ -225,3 +225,35 @@ def test_a_damaged_window_is_simulated_again_and_parallel_equals_serial(tmp_path
         pd.testing.assert_frame_equal(again, serial)
         assert paths[0].read_bytes() == good, damage
     read_recording(paths[0], recording_key(cfg, ctrls[1], 0, ev))
+
+
+def test_a_recording_of_the_former_layout_is_refused_and_a_read_counts_as_its_check(
+        tmp_path) -> None:
+    """Format 2 stacks the columns stored alike (a few arrays, not one per column); a file of
+    format 1 is refused (so simulated again); a full read marks that file version verified,
+    and a changed file is checked again."""
+    import json
+    import zipfile
+
+    from replication.sim import rollout
+
+    df = _window_like()
+    path = rollout.write_recording(df, tmp_path / "w.npz", {"episode": 3})
+    with zipfile.ZipFile(path) as zf:
+        names = zf.namelist()
+    with np.load(path) as z:
+        const = [c for c, k in zip(df.columns, json.loads(str(z["__meta__"]))["kinds"],
+                                   strict=True) if k == "const"]
+    stored = {(arr.dtype.str, kind) for arr, kind in
+              (rollout._column_array(df[c]) for c in df.columns if c not in const)}
+    assert len(names) == 1 + len(stored) < len(df.columns)  # the manifest, one per dtype+kind
+    rollout.read_recording(path, {"episode": 3})
+    assert rollout._version(path, {"episode": 3}) in rollout._VERIFIED
+    with np.load(path) as z:
+        arrays = {n: z[n] for n in z.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    arrays["__meta__"] = np.asarray(json.dumps({**meta, "format": 1}, sort_keys=True))
+    np.savez_compressed(path, **arrays)
+    with pytest.raises(rollout.RecordingError, match="unknown layout"):
+        rollout.read_recording(path, {"episode": 3})
+    assert not rollout.recording_ok(path, {"episode": 3})
