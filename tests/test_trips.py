@@ -6,6 +6,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from replication.config import ConfigError, EvalConfig
@@ -191,3 +192,33 @@ def test_the_trip_set_adds_the_stand_at_the_entry_rule_once() -> None:
     names = [c.name for c in trip_controllers(reference_controllers(ev), ev)]
     assert names == [*ev.references, "stand_entry"]
     assert "stand_entry" not in ev.references  # not in the sweep nor on the training states
+
+
+@pytest.mark.slow
+def test_the_cells_left_unread_after_the_window_change_no_other_column(cfg, ev) -> None:
+    """The trip-set rollout reads the cells only during the window (``observe_until``): every
+    network and trip column, every row, is that of the rollout observed throughout, and the
+    state columns are the same up to the window and NaN after it."""
+    import dataclasses
+
+    from replication.sim.env import PlatoonEnv
+    from replication.sim.rollout import state_columns, window_rollout
+    from replication.studies.evaluation import _trip_steps, make_policy
+
+    ctrl = next(c for c in reference_controllers(ev) if c.name == "max_accel")
+    horizon, cap = _trip_steps(cfg, ev)
+    steps = round(ev.window / cfg.scenario.dt)
+    env = PlatoonEnv(dataclasses.replace(cfg, platoon_control="agent"))
+    try:
+        runs = [window_rollout(env, make_policy(ctrl, cfg, ev, 0), horizon, 0, seed=0,
+                               trips=(steps, cap), observe_until=until)
+                for until in (None, steps)]
+    finally:
+        env.close()
+    full, part = runs
+    cells = state_columns(cfg.scenario.n_cells)
+    assert len(full) == len(part) > steps + 1
+    pd.testing.assert_frame_equal(full.drop(columns=cells), part.drop(columns=cells))
+    pd.testing.assert_frame_equal(full[cells].iloc[:steps + 1], part[cells].iloc[:steps + 1])
+    assert part[cells].iloc[steps + 1:].isna().all().all()
+    assert not full[cells].iloc[steps + 1:].isna().any().any()

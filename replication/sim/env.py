@@ -288,14 +288,19 @@ class PlatoonEnv(gym.Env):
         """Hand the platoon back to SUMO's car-following (after a timeout, in the window)."""
         self._live_sim().release_platoon()
 
-    def advance(self) -> NDArray[np.float32]:
+    def advance(self, observe: bool = True) -> NDArray[np.float32] | None:
         """Step SUMO one ``dt`` outside the episode (after it ended, or with the platoon
-        removed) and return the observation, laid out as in :meth:`step`."""
+        removed) and return the observation, laid out as in :meth:`step`; with ``observe``
+        False the cells are not read and None is returned (SUMO steps the same: reading
+        changes nothing in it). Once unobserved, later observations report an arrived
+        platoon's speed as the last one observed."""
         sim = self._live_sim()
         sim.step()
+        self._needs_reset = True
+        if not observe:
+            return None
         v_prev = float(self._obs[1]) if self._obs is not None else None
         self._obs = self._observe(v_prev)
-        self._needs_reset = True
         return self._obs.copy()
 
     def network_measures(self) -> dict[str, float]:

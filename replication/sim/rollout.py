@@ -374,7 +374,8 @@ def close_shared_env() -> None:
 
 def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, warmup_index: int,
                    seed: int | None = None, remove_platoon: bool = False,
-                   trips: tuple[int, int] | None = None) -> pd.DataFrame:
+                   trips: tuple[int, int] | None = None,
+                   observe_until: int | None = None) -> pd.DataFrame:
     """One episode and the whole road over a fixed window from the platoon's entry.
 
     SUMO runs ``window_steps`` steps from the reset whatever the platoon does: while the
@@ -395,6 +396,9 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
             run on after ``window_steps`` until all of them have left the road or
             ``cap_steps`` steps have run. Reading the trip set changes nothing in SUMO, so the
             first ``window_steps + 1`` rows equal those of the same call without ``trips``.
+        observe_until: after this step and outside the episode the cells are not read: the
+            state columns are NaN there (the network and trip columns are the same, since
+            reading changes nothing in SUMO). None: every step is observed.
 
     Returns:
         ``window_steps + 1`` rows (with ``trips``: up to ``cap_steps + 1``): the columns of
@@ -457,9 +461,9 @@ def window_rollout(env: PlatoonEnv, policy: Policy | None, window_steps: int, wa
             if trunc and not term:
                 env.release_platoon()
         else:
-            obs = env.advance()
+            obs = env.advance(observe=observe_until is None or k <= observe_until)
             times.append(times[-1] + dt)
-        states[k] = obs
+        states[k] = np.nan if obs is None else obs
         measure()
         if trips is not None and k >= window_steps and env.trips_left() == 0:
             last = k

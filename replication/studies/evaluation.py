@@ -313,7 +313,10 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
     :func:`trips_recording_path`): one rollout of the longest of ``ev.long_windows``, run on
     until every vehicle loaded during ``ev.window`` has left the road or ``ev.trip_cap``;
     its first ``ev.window`` seconds are written as the ordinary window recording too (when
-    that one is missing), the same to the byte as a rollout of the window alone.
+    that one is missing), the same to the byte as a rollout of the window alone. After those
+    seconds the cells are not read unless :func:`full_traces` (no table reads them there:
+    the trip set's measures are the network's and the trip set's columns), so the state
+    columns are NaN there.
 
     Returns:
         One recording path per episode (columns: the identity of :meth:`Controller.identity`,
@@ -336,7 +339,8 @@ def record_controller(cfg: EnvConfig, ctrl: Controller, episodes: Sequence[int],
         policy = make_policy(ctrl, cfg, ev, i, _LOADED)
         if trips:
             df = window_rollout(env, policy, horizon, i, seed=i,
-                                remove_platoon=ctrl.kind == "removed", trips=(steps, cap))
+                                remove_platoon=ctrl.kind == "removed", trips=(steps, cap),
+                                observe_until=None if full_traces() else steps)
         else:
             df = window_rollout(env, policy, steps, i, seed=i,
                                 remove_platoon=ctrl.kind == "removed")
@@ -381,7 +385,8 @@ def trips_recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: Eval
     reverse."""
     return {**recording_key(cfg, ctrl, episode, ev), "recording": "trips",
             "long_windows": [float(w) for w in ev.long_windows],
-            "trip_cap": float(ev.trip_cap)}
+            "trip_cap": float(ev.trip_cap),
+            "cells_until": "all" if full_traces() else float(ev.window)}
 
 
 _LOADED: dict[str, Policy] = {}
