@@ -270,10 +270,9 @@ def recording_ok(path: Path, key: dict[str, Any] | None = None) -> bool:
     if version in _VERIFIED:
         return True
     try:
-        read_recording(path, key)
+        read_recording(path, key)  # marks the version verified (unless it changed meanwhile)
     except RecordingError:
         return False
-    _VERIFIED.add(version)
     return True
 
 

@@ -181,15 +181,15 @@ def inflow_sweep(cfg: ScenarioConfig, inflows: Sequence[float], seeds: Sequence[
         ``max_density_upstream`` (veh/cell over the window in the three-lane cells).
     """
     if workers > 1 and len(inflows) > 1:
+        import functools
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        n = min(workers, len(inflows))
-        with ProcessPoolExecutor(max_workers=n, max_tasks_per_child=1,
+        rows_of = functools.partial(_demand_rows, cfg, seeds=list(seeds), duration=duration,
+                                    measure_window=measure_window)
+        with ProcessPoolExecutor(max_workers=min(workers, len(inflows)), max_tasks_per_child=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
-            parts = list(pool.map(_demand_rows, [cfg] * len(inflows), inflows,
-                                  [list(seeds)] * len(inflows), [duration] * len(inflows),
-                                  [measure_window] * len(inflows)))
+            parts = list(pool.map(rows_of, inflows))
     else:
         parts = [_demand_rows(cfg, q, seeds, duration, measure_window) for q in inflows]
     return pd.DataFrame([row for part in parts for row in part])

@@ -385,8 +385,7 @@ def trips_recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: Eval
     reverse."""
     return {**recording_key(cfg, ctrl, episode, ev), "recording": "trips",
             "long_windows": [float(w) for w in ev.long_windows],
-            "trip_cap": float(ev.trip_cap),
-            "cells_until": "all" if full_traces() else float(ev.window)}
+            "trip_cap": float(ev.trip_cap)}
 
 
 _LOADED: dict[str, Policy] = {}
