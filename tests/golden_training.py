@@ -1,15 +1,27 @@
 """Seeded short training runs whose results are pinned in ``tests/data/golden_training.json``.
 
-The fixture was generated from the code *before* the faster update path (issue 12) with
-``python tests/golden_training.py --write``; ``tests/test_agents.py`` recomputes the same
-runs and requires every per-update loss and the final weights to be bit for bit the same,
-so the committed training runs in ``data/runs`` stay valid.
+The fixture holds one set of results per numerical family (the processor's kernels, named
+by :func:`replication.agents.numerics.fingerprint`; docs/assumptions.md A-30):
+
+- ``committed-runs``: made from the code *before* the faster update path (issue 12) on the
+  processor that trained the committed runs (MKL's AVX-512 paths of an Intel processor, by
+  its bits; its fingerprint was not recorded then);
+- one family per fingerprint added since, each with the numerical environment that made it
+  (``python tests/golden_training.py --write`` adds or replaces this process's family, and
+  ``--write`` under the variables of ``numerics.AVX2_FAMILY`` the AVX2 one).
+
+``tests/test_agents.py`` recomputes the runs: bit for bit against the family of this
+process's fingerprint, or, where the fingerprint has no family, within stated tolerances
+of the committed runs' family, with a warning that names the processor.
 
 Runs (real network size 34-256-256-9, batch 64):
 
 - ``fake-*``: the 34-number fake platoon environment of ``scripts/bench_agents.py`` (numpy,
   no SUMO), DQN and Dyna-Q N = 5 with the real ``MacroModel``, MSE and Huber loss;
 - ``sumo-*``: the calibrated SUMO road (real ``PlatoonEnv``), DQN and Dyna-Q N = 5.
+
+The SUMO environment traces (``env-*``) do not depend on the processor's kernels and have
+one entry each.
 """
 
 from __future__ import annotations
@@ -130,17 +142,32 @@ ENV_TRACES = {"env-calibrated": {}, "env-count-platoon-vehicles": {
 NAMES = ("fake-dqn-mse", "fake-dyna-mse", "fake-dqn-huber", "fake-dyna-huber",
          "sumo-dqn-mse", "sumo-dyna-mse")
 
+COMMITTED = "committed-runs"
+"""The family that trained the committed runs (and made the first fixture)."""
+
+
+def load() -> dict:
+    """The fixture: ``{"format": 2, "families": {id: {"environment", "runs"}}, "env": {...}}``."""
+    return json.loads(FIXTURE.read_text())
+
 
 def main() -> None:
+    from replication.agents import numerics
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--write", action="store_true", help="(re)write the fixture")
+    p.add_argument("--write", action="store_true",
+                   help="add (or replace) this process's numerical family in the fixture")
     args = p.parse_args()
-    out = {name: run(name) for name in NAMES}
-    out.update({name: env_trace(**kw) for name, kw in ENV_TRACES.items()})
-    text = json.dumps(out, indent=1)
+    runs = {name: run(name) for name in NAMES}
+    env = numerics.environment()
+    print(env["fingerprint"], {k: v["params_sha256"][:12] for k, v in runs.items()})
     if args.write:
-        FIXTURE.write_text(text + "\n")
-    print({k: (v.get("params_sha256") or v["obs_sha256"])[:12] for k, v in out.items()})
+        data = load()
+        for fid, fam in data["families"].items():
+            if fid != env["fingerprint"] and fam["runs"] == runs:
+                print(f"(bit for bit the runs of family {fid})")
+        data["families"][env["fingerprint"]] = {"environment": env, "runs": runs}
+        FIXTURE.write_text(json.dumps(data, indent=1) + "\n")
 
 
 if __name__ == "__main__":

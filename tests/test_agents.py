@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -278,22 +279,120 @@ def test_batched_targets_equal_per_minibatch_targets():
 
 
 GOLDEN = json.loads((TESTS / "data" / "golden_training.json").read_text())
+GOLDEN_RUNS = ("fake-dqn-mse", "fake-dyna-mse", "fake-dqn-huber", "fake-dyna-huber",
+               "sumo-dqn-mse", "sumo-dyna-mse")
+
+LOSS_RTOL = {"max": 0.5, "p95": 0.1, "median": 1e-3, "mean loss": 0.02, "q0": 0.05}
+"""Where this process's numerical family has no fixture, the run against the committed
+runs' family: every loss within 50 %, 95 % of them within 10 %, their median relative
+difference under 1e-3, the mean loss within 2 %, the final Q values within 5 % and the same
+greedy action. Measured on an AMD EPYC under four kernel choices (its own; the AVX2
+family; MKL_CBWR=COMPATIBLE; that with ATen's default and OpenBLAS's Sandybridge kernels)
+against the committed family (Intel, AVX-512 paths): largest single loss 15 % off (Dyna-Q,
+Huber, COMPATIBLE), 95th percentile 4.7 %, median 2.3e-5, mean loss 0.54 %, Q values
+1.5 % (docs/assumptions.md A-30). Differences grow with the updates (a tiny change of a
+weight changes later minibatch targets), so single losses are held loosely and the run's
+summary tightly."""
+
+
+class PortabilityWarning(UserWarning):
+    """A result compared within tolerance because this processor's family has no fixture."""
+
+
+def _rel(got: list, want: list) -> np.ndarray:
+    pairs = [(g, w) for g, w in zip(got, want, strict=True) if w is not None]
+    g, w = np.array(pairs, dtype=float).T
+    return np.abs(g - w) / np.maximum(np.abs(w), 1e-6)
+
+
+def assert_close_to_family(got: dict, want: dict, family: str) -> None:
+    """The tolerance contract of :data:`LOSS_RTOL` for runs of an unrecorded family."""
+    where = f"(compared with family {family!r} within tolerance)"
+    assert [x is None for x in got["losses"]] == [x is None for x in want["losses"]], where
+    pairs = [(g, w) for g, w in zip(got["losses"], want["losses"], strict=True)
+             if w is not None]
+    g, w = np.array(pairs, dtype=float).T
+    rel = np.abs(g - w) / np.maximum(np.abs(w), 1e-6)
+    q, qw = np.array(got["q0"]), np.array(want["q0"])
+    measured = {"max": rel.max(), "p95": np.quantile(rel, 0.95), "median": np.median(rel),
+                "mean loss": abs(g.mean() - w.mean()) / abs(w.mean()),
+                "q0": np.max(np.abs(q - qw) / np.abs(qw))}
+    over = {k: f"{v:.3g} > {LOSS_RTOL[k]}" for k, v in measured.items() if v > LOSS_RTOL[k]}
+    assert not over, f"relative differences {over} {where}"
+    assert int(q.argmax()) == int(qw.argmax()), f"greedy action {where}"
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
-                                  if n.startswith("sumo") else n for n in GOLDEN
-                                  if not n.startswith("env")])
+                                  if n.startswith("sumo") else n for n in GOLDEN_RUNS])
 def test_training_reproduces_fixture_of_the_autograd_code(name):
     """Seeded short runs (real network size, fake env and real SUMO, DQN and Dyna-Q N = 5)
-    give every loss and the final weights of the code before issue 12 bit for bit
-    (``tests/golden_training.py`` made the fixture), so the committed runs stay valid."""
+    give every loss and the final weights of the fixture (``tests/golden_training.py``; the
+    first family was made with the code before issue 12, so the committed runs stay valid).
+
+    The contract: bit for bit where the fixture has this process's numerical family (its
+    :func:`~replication.agents.numerics.fingerprint`); otherwise bit for bit some recorded
+    family, or within the tolerances of :data:`LOSS_RTOL` of the committed runs' family, with
+    a :class:`PortabilityWarning` that names the processor either way."""
     import golden_training
 
+    from replication.agents import numerics
+
+    fp = numerics.fingerprint()
+    families = GOLDEN["families"]
     got = golden_training.run(name)
-    want = GOLDEN[name]
-    assert got["losses"] == want["losses"]
-    assert got["q0"] == want["q0"]
-    assert got["params_sha256"] == want["params_sha256"]
+    if fp in families:
+        want = families[fp]["runs"][name]
+        where = (f"numerical family {fp} ({families[fp]['environment']['processor']}, "
+                 f"{families[fp]['environment']['variables'] or 'no variables set'})")
+        assert got["losses"] == want["losses"], f"losses differ from the fixture of {where}"
+        assert got["q0"] == want["q0"], f"final Q values differ from the fixture of {where}"
+        assert got["params_sha256"] == want["params_sha256"], f"weights differ: {where}"
+        return
+    same = [fid for fid, fam in families.items() if fam["runs"][name] == got]
+    here = f"{numerics.processor()}, fingerprint {fp}"
+    if same:
+        warnings.warn(f"{name}: bit for bit the fixture of family {same[0]!r}, but this "
+                      f"process's family ({here}) is not recorded in the fixture",
+                      PortabilityWarning, stacklevel=1)
+        return
+    assert_close_to_family(got, families[golden_training.COMMITTED]["runs"][name],
+                           golden_training.COMMITTED)
+    warnings.warn(f"{name}: this process's numerical family ({here}) has no fixture; the "
+                  f"run was compared with the committed runs' within tolerance (add it: "
+                  f"python tests/golden_training.py --write)", PortabilityWarning,
+                  stacklevel=1)
+
+
+def test_same_seed_twice_in_one_process_is_bit_identical():
+    """The contract that holds on every processor: one seed, one result, in one process."""
+    import golden_training
+
+    assert golden_training.run("fake-dyna-huber") == golden_training.run("fake-dyna-huber")
+
+
+def test_fixture_tolerance_separates_other_runs():
+    """The tolerance path passes every recorded family's runs against the committed runs'
+    (the measured spread between processors) and fails a run with another learning rate."""
+    import golden_training
+
+    committed = GOLDEN["families"][golden_training.COMMITTED]["runs"]
+    for fam in GOLDEN["families"].values():
+        for name in GOLDEN_RUNS:
+            assert_close_to_family(fam["runs"][name], committed[name], "committed-runs")
+    other = golden_training.run("fake-dqn-mse", lr=2e-4)
+    with pytest.raises(AssertionError):
+        assert_close_to_family(other, committed["fake-dqn-mse"], golden_training.COMMITTED)
+
+
+def test_fixture_families_record_their_environment():
+    """Every family but the first names its processor, libraries and variables, and is
+    keyed by its fingerprint."""
+    for fid, fam in GOLDEN["families"].items():
+        env = fam["environment"]
+        assert env["processor"]
+        if fid != "committed-runs":
+            assert env["fingerprint"] == fid
+            assert {"torch CPU capability", "MKL", "OpenBLAS core", "variables"} <= set(env)
 
 
 @pytest.mark.parametrize("algo", ["dqn", "dyna"])
@@ -513,7 +612,7 @@ def test_run_many_ray_missing_says_how_to_install(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in GOLDEN if n.startswith("env")])
+@pytest.mark.parametrize("name", list(GOLDEN["env"]))
 def test_env_step_reproduces_fixture_of_the_code_before_issue_12(name):
     """The leaner observation and reward path gives the observations, rewards and info of
     the code before issue 12 bit for bit (three settings: the default, count_platoon with
@@ -521,7 +620,7 @@ def test_env_step_reproduces_fixture_of_the_code_before_issue_12(name):
     import golden_training
 
     got = golden_training.env_trace(**golden_training.ENV_TRACES[name])
-    want = GOLDEN[name]
+    want = GOLDEN["env"][name]
     assert got["rewards"] == want["rewards"]
     assert got["obs_sha256"] == want["obs_sha256"]
     assert got["info_sha256"] == want["info_sha256"]
