@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 # (conftest.py). XDIST= runs the suite in one process.
 XDIST  ?= -n auto --dist loadgroup --no-loadscope-reorder
 
-.PHONY: reproduce test lint venv clean-data
+.PHONY: reproduce test test-avx2 lint venv clean-data
 
 venv: $(STAMP)
 
@@ -27,6 +27,11 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest $(XDIST) tests --nbval-lax --nbval-kernel-name python3 $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
+
+# the processor-sensitive tests (marker numerics) again, under the variables that make any x86-64
+# processor with AVX2 take an AVX2-only processor's kernels (replication.agents.numerics.AVX2_FAMILY)
+test-avx2: $(STAMP)
+	$(BIN)/python -m replication.agents.numerics --avx2 -- $(BIN)/python -m pytest -m numerics tests
 
 clean-data:
 	rm -rf data/scenarios data/runs data/baseline data/validation data/calibration data/evaluation

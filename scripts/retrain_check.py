@@ -56,6 +56,11 @@ def main() -> int:
             print(f"{r.name}: {'SAME' if not bad else 'DIFFERS in ' + ', '.join(bad)}; "
                   f"wall time committed {_wall(r) / 60:.1f} min, now {_wall(d) / 60:.1f} min",
                   flush=True)
+    if failed:
+        from replication.agents.numerics import retrain_hint
+
+        print(retrain_hint().strip() or "This process should train as the committed runs "
+              "were trained: a difference is a change of the code.", flush=True)
     return 1 if failed else 0
 
 

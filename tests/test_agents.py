@@ -322,6 +322,7 @@ def assert_close_to_family(got: dict, want: dict, family: str) -> None:
     assert int(q.argmax()) == int(qw.argmax()), f"greedy action {where}"
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
                                   if n.startswith("sumo") else n for n in GOLDEN_RUNS])
 def test_training_reproduces_fixture_of_the_autograd_code(name):
@@ -363,6 +364,7 @@ def test_training_reproduces_fixture_of_the_autograd_code(name):
                   stacklevel=1)
 
 
+@pytest.mark.numerics
 def test_same_seed_twice_in_one_process_is_bit_identical():
     """The contract that holds on every processor: one seed, one result, in one process."""
     import golden_training
@@ -370,6 +372,7 @@ def test_same_seed_twice_in_one_process_is_bit_identical():
     assert golden_training.run("fake-dyna-huber") == golden_training.run("fake-dyna-huber")
 
 
+@pytest.mark.numerics
 def test_fixture_tolerance_separates_other_runs():
     """The tolerance path passes every recorded family's runs against the committed runs'
     (the measured spread between processors) and fails a run with another learning rate."""
@@ -611,6 +614,7 @@ def test_run_many_ray_missing_says_how_to_install(tmp_path):
                  env_fn=make_chain_env)
 
 
+@pytest.mark.numerics
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(GOLDEN["env"]))
 def test_env_step_reproduces_fixture_of_the_code_before_issue_12(name):
@@ -772,3 +776,99 @@ def test_persistence_model_keeps_the_cells_and_moves_the_platoon():
     _, s2, _ = model.transition(s, np.zeros(200, dtype=int))
     assert (s2[:, 1] == 0).all() and (s2[:, 0] >= s[:, 0]).all()
     assert model.state_dict() == {} and model.update(s[0]) is None
+
+
+# --------------------------------------------------------------------------------------
+# The greedy policy's action, the same on every processor (docs/assumptions.md A-30)
+# --------------------------------------------------------------------------------------
+
+POLICY_RUN = ROOT / "data" / "runs" / "dyna-seed0-5a75516691fe"  # Dyna-Q N = 20, Kalman
+"""A committed policy with a near-tie on a held-out state (the episode that changed between
+an AVX-512 and an AVX2 processor with float32 inference)."""
+
+
+def _policy_observations(n: int = 400) -> np.ndarray:
+    """Observations spread over the policy's input box (a fixed seed)."""
+    from replication.agents.dqn import GreedyPolicy
+
+    p = GreedyPolicy(POLICY_RUN / "policy.pt")
+    off, sc = p.net[0].offset.numpy(), p.net[0].scale.numpy()
+    rng = np.random.default_rng(3)
+    return (off + sc * rng.uniform(-1, 1, size=(n, off.size))).astype(np.float32)
+
+
+@pytest.mark.numerics
+def test_portable_greedy_is_the_reference_argmax():
+    """The fast pass returns the argmax of the fixed-order float64 Q values on every
+    observation (and agrees with float32 inference away from near-ties)."""
+    from replication.agents.dqn import GreedyPolicy, reference_q_values
+
+    p = GreedyPolicy(POLICY_RUN / "policy.pt")
+    obs = _policy_observations()
+    ref = [int(np.argmax(reference_q_values(o, *p._net64))) for o in obs]
+    assert [p(o) for o in obs] == ref
+    f32 = [int(np.argmax(p.q_values(o))) for o in obs]
+    assert sum(a != b for a, b in zip(f32, ref, strict=True)) <= 2
+
+
+@pytest.mark.numerics
+def test_portable_greedy_decides_ties_and_near_ties_by_the_reference():
+    """Two actions with the same weights tie exactly (lowest index wins); one ulp more bias
+    on the second makes the reference decide, and the fast pass follows it."""
+    from replication.agents.dqn import float64_layers, portable_greedy, reference_q_values
+
+    net = make_q_network(34, 9, (256, 256), np.zeros(34), np.full(34, 100.0))
+    with torch.no_grad():
+        net[-1].weight[4] = net[-1].weight[2]
+        net[-1].bias[4] = net[-1].bias[2]
+        net[-1].bias[2] -= 50.0  # far from a tie with the others
+        net[-1].bias[4] -= 50.0
+        net[-1].weight[[0, 1, 3, 5, 6, 7, 8]] = 0.0
+        net[-1].bias[[0, 1, 3, 5, 6, 7, 8]] = -1e6
+    layers = float64_layers(net)
+    obs = np.full(34, 40.0, np.float32)
+    assert portable_greedy(obs, *layers) == 2  # exact tie: the lowest index
+    with torch.no_grad():
+        net[-1].bias[4] = torch.nextafter(net[-1].bias[4], torch.tensor(np.inf))
+    layers = float64_layers(net)
+    assert portable_greedy(obs, *layers) == int(np.argmax(reference_q_values(obs, *layers)))
+
+
+_PORTABLE_CHILD = """
+import hashlib, json, sys
+import numpy as np
+sys.path.insert(0, {tests!r})
+import test_agents as t
+from replication.agents.dqn import GreedyPolicy, reference_q_values
+from replication.agents.numerics import environment
+p = GreedyPolicy(t.POLICY_RUN / "policy.pt")
+obs = t._policy_observations()
+h = hashlib.sha256()
+for o in obs:
+    h.update(reference_q_values(o, *p._net64).tobytes())
+print(json.dumps({{"actions": [p(o) for o in obs], "reference": h.hexdigest(),
+                  "openblas": environment()["OpenBLAS core"]}}))
+"""
+
+
+@pytest.mark.numerics
+@pytest.mark.slow
+def test_portable_greedy_is_the_same_under_the_avx2_kernels():
+    """The reference Q values are the same bits, and the actions the same, in a process
+    that takes the AVX2 family's kernels (numerics.AVX2_FAMILY) as in one that takes this
+    machine's own; float32 inference differs there (OpenBLAS's Haswell kernels)."""
+    from replication.agents.numerics import AVX2_FAMILY
+
+    code = _PORTABLE_CHILD.format(tests=str(TESTS))
+    clean = {k: v for k, v in os.environ.items() if k not in AVX2_FAMILY}
+    outs = [json.loads(subprocess.run([sys.executable, "-c", code], env=e, check=True,
+                                      capture_output=True, text=True).stdout)
+            for e in (clean, {**clean, **AVX2_FAMILY})]
+    assert outs[1]["openblas"] == "Haswell"
+    assert outs[0]["actions"] == outs[1]["actions"]
+    assert outs[0]["reference"] == outs[1]["reference"] == REFERENCE_Q_SHA256
+
+
+REFERENCE_Q_SHA256 = "d9e5afc63469517ccf1c2a7bc720245107fb399f4581482b0b2125676e957339"
+"""sha256 of the reference Q values of :func:`_policy_observations` under :data:`POLICY_RUN`:
+the same on every IEEE 754 processor (made on an AMD EPYC with AVX-512)."""

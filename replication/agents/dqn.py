@@ -47,6 +47,9 @@ __all__ = [
     "FusedTD",
     "DQNAgent",
     "GreedyPolicy",
+    "float64_layers",
+    "portable_greedy",
+    "reference_q_values",
     "load_greedy_policy",
     "seed_torch",
     "save_state",
@@ -640,8 +643,76 @@ class DQNAgent:
         self._np_net = numpy_layers(self.q_net)
 
 
+_U64 = 2.0 ** -53
+"""The unit roundoff of float64."""
+
+
+def float64_layers(net: nn.Sequential) -> tuple[np.ndarray, np.ndarray, list]:
+    """``(offset, scale, [(W, b, W^T, R, B), ...])`` of a Q network in float64 (exact copies
+    of the float32 parameters; ``R`` the largest row sum of ``|W|``, ``B`` the largest
+    ``|b|``), for :func:`portable_greedy`."""
+    offset, scale, linears = numpy_layers(net)
+    out = []
+    for w, b in linears:
+        w64, b64 = w.astype(np.float64), b.astype(np.float64)
+        out.append((w64, b64, np.ascontiguousarray(w64.T), float(np.abs(w64).sum(1).max()),
+                    float(np.abs(b64).max())))
+    return offset.astype(np.float64), scale.astype(np.float64), out
+
+
+def reference_q_values(obs: np.ndarray, offset: np.ndarray, scale: np.ndarray,
+                       layers: list) -> np.ndarray:
+    """Q values of one observation (obs_dim,) in float64, every sum in one fixed order
+    (the bias, then the inputs by index) and with elementwise operations only, so the same
+    bits on every IEEE 754 processor whatever its vector width or BLAS. Slow (a numpy
+    call per input of each layer, about 1 ms): :func:`portable_greedy` calls it only when
+    the fast path cannot vouch for the argmax."""
+    h = (np.asarray(obs, dtype=np.float64) - offset) / scale
+    last = len(layers) - 1
+    for i, (_, b, wt, _, _) in enumerate(layers):
+        acc = b.copy()
+        for k in range(wt.shape[0]):
+            acc += wt[k] * h[k]
+        h = np.maximum(acc, 0.0) if i < last else acc
+    return h
+
+
+def portable_greedy(obs: np.ndarray, offset: np.ndarray, scale: np.ndarray,
+                    layers: list) -> int:
+    """``argmax_a`` of :func:`reference_q_values` (ties: lowest index), at the speed of a
+    float64 BLAS forward pass.
+
+    The fast pass computes the Q values with the BLAS in float64 beside a bound on its
+    error: with ``A_0 = max|x|`` and ``A_l = R_l A_(l-1) + B_l`` (``R_l`` the largest row
+    sum of ``|W_l|``, ``B_l`` the largest ``|b_l|``; ReLU is 1-Lipschitz), any order of
+    summation leaves every Q value within ``sum_l gamma(n_l + 1) A_L`` of the exact one,
+    ``gamma(n) = n u / (1 - n u)`` (Higham, Accuracy and Stability of Numerical Algorithms,
+    Sec. 3.1); the bound is doubled for the rounding of ``A`` itself. Both the fast pass and
+    the reference obey it, so where the best action leads the second by more than four
+    times the bound the two argmaxes agree; otherwise (a near-tie: docs/assumptions.md
+    A-30) the reference decides. The action then does not depend on the processor, the
+    BLAS or its threads, where float32 inference through the BLAS did (one flipped action
+    changed a whole held-out episode between an AVX-512 and an AVX2 processor).
+    """
+    x = (np.asarray(obs, dtype=np.float64) - offset) / scale
+    h, A, gamma, last = x, float(np.abs(x).max()), 0.0, len(layers) - 1
+    for i, (w, b, _, R, B) in enumerate(layers):
+        n = w.shape[1] + 1
+        gamma += n * _U64 / (1.0 - n * _U64)
+        z = w @ h + b
+        A = R * A + B
+        h = np.maximum(z, 0.0) if i < last else z
+    err = 2.0 * gamma * A
+    top2 = np.partition(h, -2)[-2:]  # the second largest value, then the largest
+    if top2[1] - top2[0] > 4.0 * err:  # False for NaN: the reference decides
+        return int(np.argmax(h))
+    return int(np.argmax(reference_q_values(obs, offset, scale, layers)))
+
+
 class GreedyPolicy:
-    """A saved greedy policy: ``policy(obs) -> action``; ``policy.q_values(obs)``."""
+    """A saved greedy policy: ``policy(obs) -> action`` (:func:`portable_greedy`: the same
+    action on every processor); ``policy.q_values(obs)``, float32 as the agent computes
+    them while training."""
 
     def __init__(self, path: str | Path) -> None:
         torch.set_num_threads(1)
@@ -652,12 +723,13 @@ class GreedyPolicy:
                                   np.asarray(data["obs_low"]), np.asarray(data["obs_high"]))
         self.net.load_state_dict(data["q_net"])
         self._np_net = numpy_layers(self.net)
+        self._net64 = float64_layers(self.net)
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         return numpy_forward(obs, *self._np_net)
 
     def __call__(self, obs: np.ndarray) -> int:
-        return int(np.argmax(self.q_values(obs)))
+        return portable_greedy(obs, *self._net64)
 
 
 def load_greedy_policy(path: str | Path) -> Callable[[np.ndarray], int]:

@@ -37,8 +37,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVX2_FAMILY", "NUMERIC_VARIABLES", "environment", "fingerprint",
-           "processor", "torch_fingerprint", "numpy_fingerprint"]
+__all__ = ["AVX2_FAMILY", "NUMERIC_VARIABLES", "environment", "fingerprint", "describe",
+           "like_committed_runs", "scope_note", "retrain_hint", "processor", "torch_fingerprint",
+           "numpy_fingerprint"]
 
 AVX2_FAMILY: dict[str, str] = {
     "ATEN_CPU_CAPABILITY": "avx2",
@@ -185,3 +186,82 @@ def environment() -> dict[str, Any]:
         "variables": {k: os.environ[k] for k in NUMERIC_VARIABLES if k in os.environ},
         "fingerprint": fingerprint(),
     }
+
+
+def like_committed_runs(env: dict[str, Any] | None = None) -> bool:
+    """Whether this process likely trains as the committed runs were trained: an Intel
+    processor with AVX-512 (where MKL takes its AVX-512 paths), ATen at AVX-512 and no
+    variable selecting other kernels. The committed runs' family was not fingerprinted when
+    they were trained, so this is read from the processor, not proven (docs/assumptions.md
+    A-30)."""
+    env = env or environment()
+    return ("GenuineIntel" in env["processor"] and "avx512f" in env["processor"]
+            and env["torch CPU capability"] == "AVX512" and not env["variables"])
+
+
+def describe(env: dict[str, Any] | None = None) -> str:
+    """One line: the processor, the kernels each library chose and the fingerprint."""
+    env = env or environment()
+    var = "; " + ", ".join(f"{k}={v}" for k, v in env["variables"].items()) \
+        if env["variables"] else ""
+    return (f"{env['processor']}; torch {env['torch CPU capability']}, MKL {env['MKL']}, "
+            f"OpenBLAS {env['OpenBLAS core']}{var}; fingerprint {env['fingerprint']}")
+
+
+def scope_note(env: dict[str, Any] | None = None) -> str:
+    """What this process's numerical family means for the committed results (printed once
+    by ``reproduce``)."""
+    env = env or environment()
+    head = f"numerical environment: {describe(env)}."
+    if like_committed_runs(env):
+        return (head + " Training here should give the committed runs' bits (an Intel "
+                "processor with AVX-512, as trained them).")
+    return (head + " The evaluation's tables do not depend on it (greedy actions are "
+            "portable, docs/assumptions.md A-30); training here gives other bits than the "
+            "committed runs (trained on an Intel processor with AVX-512), within the "
+            "tolerances of A-30, so runs trained here are not the committed ones.")
+
+
+def retrain_hint() -> str:
+    """Empty where this process likely trains as the committed runs were trained; else a
+    sentence for a retraining check that differs: which processor, and why it may."""
+    env = environment()
+    if like_committed_runs(env):
+        return ""
+    return (f" This process computes on {env['processor']} (torch {env['torch CPU capability']}"
+            f", OpenBLAS {env['OpenBLAS core']}), not on an Intel processor with AVX-512 as "
+            f"the committed runs were trained: their bits are not expected here "
+            f"(docs/assumptions.md A-30).")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m replication.agents.numerics``: print this process's numerical environment;
+    ``--avx2 -- CMD ...``: run CMD under :data:`AVX2_FAMILY` (how ``make test-avx2`` and CI
+    run the processor-sensitive tests)."""
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m replication.agents.numerics",
+                                 description=main.__doc__.splitlines()[0])
+    ap.add_argument("--avx2", action="store_true",
+                    help="run the command that follows '--' under the AVX2 family's variables")
+    ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- CMD ARGS...")
+    args = ap.parse_args(argv)
+    cmd = args.cmd[1:] if args.cmd[:1] == ["--"] else args.cmd
+    if not args.avx2:
+        if cmd:
+            ap.error("a command is run only with --avx2")
+        print(json.dumps(environment(), indent=1))
+        return 0
+    if not cmd:
+        ap.error("--avx2 needs a command after '--'")
+    env = {**os.environ, **AVX2_FAMILY}
+    print(f"[numerics] {' '.join(f'{k}={v}' for k, v in AVX2_FAMILY.items())} {' '.join(cmd)}",
+          file=sys.stderr, flush=True)
+    os.execvpe(cmd[0], cmd, env)
+    return 1  # not reached
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -174,11 +174,13 @@ def provenance(profile: str, wall_time_s: float | None = None) -> dict[str, str]
     """Commit, date, profile, machine and wall time of this run."""
     import os
 
+    from replication.agents.numerics import describe
     from replication.provenance import code_commit, now
 
     return {"commit": code_commit(), "date": now(), "profile": profile,
             "machine": f"{platform.machine()}, {os.cpu_count()} cores reported, "
                        f"Python {platform.python_version()}, {platform.system()}",
+            "numerical environment": describe(),
             "wall time of the notebooks": "unknown" if wall_time_s is None
             else f"{wall_time_s / 60:.1f} min (their last runs)"}
 

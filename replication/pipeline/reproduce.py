@@ -110,6 +110,9 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     p = get_profile(profile, env_overrides, agent_overrides)  # validate before anything runs
     notebooks = _checked_notebooks(folder, only, n_workers, backend)
     resolve_data_paths()
+    from replication.agents.numerics import scope_note
+
+    print(f"[reproduce] {scope_note()}", flush=True)
     out_dir = out_dir or notebooks_dir() / "executed" / p.key
     out_dir.mkdir(parents=True, exist_ok=True)
     timings_path = data_dir() / "results" / p.key / "timings.json"

@@ -56,7 +56,7 @@ __all__ = ["Controller", "reference_controllers", "trained_controllers", "make_p
            "episode_steps", "record_windows", "load_window", "default_workers", "recording_path",
            "recording_key", "full_traces", "UNREAD_COLUMNS", "PolicyError", "checked_policy",
            "stand_entry_policy", "idle_rate", "idling_fuel_L", "backlog_fuel_L", "road_totals",
-           "trips_recording_path", "trips_recording_key"]
+           "trips_recording_path", "trips_recording_key", "GREEDY_RULE"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -286,14 +286,24 @@ def full_traces() -> bool:
     return os.environ.get("REPLICATION_FULL_TRACES", "") not in ("", "0")
 
 
+GREEDY_RULE = "portable: float64, near-ties by the fixed-order reference"
+"""How a saved greedy policy picks its action (:func:`replication.agents.dqn.portable_greedy`,
+docs/assumptions.md A-30), part of the key of every recording a policy drove: recordings
+made by float32 inference (before it) are simulated again."""
+
+
 def recording_key(cfg: EnvConfig, ctrl: Controller, episode: int, ev: EvalConfig
                   ) -> dict[str, Any]:
     """What a window recording is of (checked on every read): the environment's config hash,
-    the controller, the state, the window and whether it holds the full trace."""
+    the controller, the state, the window and whether it holds the full trace; for a
+    controller that commands the platoon, the greedy rule (:data:`GREEDY_RULE`)."""
     env = _as_agent(cfg)
-    return {"env": config_hash(env), "stem": ctrl.stem, "kind": ctrl.kind,
-            "controller": ctrl.name, "episode": int(episode), "window": float(ev.window),
-            "full": full_traces()}
+    key = {"env": config_hash(env), "stem": ctrl.stem, "kind": ctrl.kind,
+           "controller": ctrl.name, "episode": int(episode), "window": float(ev.window),
+           "full": full_traces()}
+    if ctrl.kind == "policy":
+        key["greedy"] = GREEDY_RULE
+    return key
 
 
 def _check_episodes(cfg: EnvConfig, episodes: Sequence[int]) -> None:

@@ -286,12 +286,16 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
     spec.check(cfg)
     redo = run_training(cfg, scratch, progress=False, policy_eval=spec)
     bad = retrained_differs(run_dir, redo)
+    if bad:
+        from replication.agents.numerics import retrain_hint
+
+        hint = retrain_hint()
     if bad and bad[0] != "metrics.csv":
         raise ConfigError(f"the retrained {redo / bad[0]} differs from {run_dir / bad[0]}; "
-                          f"the run cannot be given a curve it did not have")
+                          f"the run cannot be given a curve it did not have.{hint}")
     if bad:
         raise ConfigError(f"the retrained {redo / 'metrics.csv'} differs from "
-                          f"{run_dir / 'metrics.csv'} (beyond wall_time)")
+                          f"{run_dir / 'metrics.csv'} (beyond wall_time).{hint}")
     assert EVAL_FILE in FINISHED_FILES
     with run_lock(run_dir):
         with atomic_path(run_dir / EVAL_FILE) as tmp:
