@@ -703,6 +703,8 @@ def portable_greedy(obs: np.ndarray, offset: np.ndarray, scale: np.ndarray,
         A = R * A + B
         h = np.maximum(z, 0.0) if i < last else z
     err = 2.0 * gamma * A
+    if h.size < 2:
+        return 0
     top2 = np.partition(h, -2)[-2:]  # the second largest value, then the largest
     if top2[1] - top2[0] > 4.0 * err:  # False for NaN: the reference decides
         return int(np.argmax(h))
