@@ -15,6 +15,7 @@ import pytest
 from replication.pipeline import report
 from replication.pipeline.artifacts import Artifacts, MissingArtifact
 from replication.pipeline.report import Context, build_report
+from replication.pipeline.report import model as report_model
 from replication.profiles import get_profile
 
 
@@ -96,7 +97,7 @@ def test_the_rules_text_follows_its_constants(tmp_path, monkeypatch) -> None:
                         "untrained_abs": 0.5} for q in ("Density", "Speed")])
     ctx = _ctx(tmp_path, table1_policy=t1)
     assert report.row_t1_density(ctx).verdict == "differ"  # 0.2 is 67 % above 0.12
-    monkeypatch.setattr(report, "T1_TOLERANCE", 0.7)
+    monkeypatch.setattr(report_model, "T1_TOLERANCE", 0.7)
     row = report.row_t1_density(ctx)
     assert row.verdict == "agree" and "±70 %" in row.rule
 

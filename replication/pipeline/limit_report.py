@@ -1,9 +1,10 @@
-"""The limit's tables and report row, from the committed search alone (issue 21, items 3, 5).
+"""The limit's tables and the text of its report row, from the committed search alone.
 
 :func:`state_table` reads the per-state files of :mod:`replication.pipeline.limit_search`
 (``data/results/limit/state-*.json``) into one row per state, window and measure;
 :func:`summary_table` pairs them against Krauss, no platoon and the trained policies with
-paired bootstrap intervals; :func:`row_limit` builds the report's row "N-limit". Nothing here
+paired bootstrap intervals; :func:`row_text` words the report's row "N-limit"
+(:func:`replication.pipeline.report.road.row_limit`). Nothing here
 simulates: the README's main command regenerates the row without searching again.
 """
 
@@ -19,13 +20,8 @@ import pandas as pd
 from replication.io import atomic_to_csv
 from replication.studies.limit import SEED_PLAN_NAMES, Plan, corrected_fuel
 
-__all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_limit", "row_text",
-           "LIMIT_ROW_ID", "LIMIT_FINDING", "plan_kinds"]
-
-LIMIT_ROW_ID = "N-limit"
-LIMIT_FINDING = "the best any controller of the platoon could do for the road"
-"""The row's id and its words in the findings table (``report.FINDINGS``)."""
-
+__all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_text",
+           "plan_kinds"]
 
 def read_states(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The search's ``config.json`` and its finished states (those of its ``search_hash``),
@@ -268,33 +264,6 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
                    "drop discharge earlier: a platoon standing at the entry keeps out of the "
                    "lane drop's way much as removing it does (standing at the entry against no "
                    f"platoon {pct('rule_stand_entry', 'no_platoon')})"}
-
-
-def row_limit(ctx: Any, folder: Path | None = None) -> Any:
-    """The report's row "N-limit" (a :class:`replication.pipeline.report.Row`) for the
-    ``paper`` profile, from the committed search; None elsewhere or without results."""
-    from replication.pipeline.limit_search import limit_dir
-    from replication.pipeline.report import Row
-
-    if getattr(ctx.profile, "key", None) != "paper":
-        return None
-    folder = Path(folder) if folder is not None else limit_dir()
-    if not (folder / "config.json").is_file():
-        return None
-    text = row_text(folder)
-    if text is None:
-        return None
-    fig = ctx.art.figures / "fig_limit.png"
-    from replication.pipeline.benchmark import controllers_dir
-
-    road = road_reward_text(folder, controllers_dir(ctx.profile))
-    if road:
-        text["ours"] += "; " + road
-        text["verdict"] += "; learning with a reward of the road: " + road.split(": ", 1)[1]
-    return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
-               verdict=text["verdict"], short=text["short"], headline=text["headline"],
-               rule=text["rule"], rests_on="docs/assumptions.md, Issue 21: the limit",
-               why=text["why"], figure=ctx.figure("limit") if fig.exists() else "")
 
 
 def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
