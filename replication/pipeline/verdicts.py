@@ -1,4 +1,4 @@
-"""The training studies' verdicts: one family of comparisons, tested and corrected (issue 20).
+"""The training studies' verdicts: one family of comparisons, tested and corrected.
 
 The comparisons on which REPORT.md's row "F4 explained" rests (:func:`f4_family`: planning
 against none and against as many replayed updates at every N, the models against each
@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from replication.io import atomic_to_csv
+from replication.pipeline.registry import STUDIES
 from replication.studies import stats
 
 __all__ = ["VERDICT_METRICS", "PRIMARY_METRIC", "VERDICT_COLUMNS", "Pair", "Trend",
@@ -92,8 +93,6 @@ class ReportText:
 
 def f4_family() -> tuple[Pair | Trend, ...]:
     """The comparisons of F4 explained, in the report's order (one Holm family per metric)."""
-    from replication.pipeline.ablations import STUDIES
-
     ns = [int(v.name[2:]) for v in STUDIES["planning_steps"].variants if v.name != "N=0"]
     fam: list[Pair | Trend] = []
     for n in ns:
@@ -264,8 +263,6 @@ def write_verdicts(root: str | Path, fallback: str | Path | None = None) -> pd.D
     Returns:
         The whole table (:func:`verdict_table`).
     """
-    from replication.pipeline.ablations import STUDIES
-
     def tables(file: str) -> dict[str, pd.DataFrame]:
         found = {}
         for name in STUDIES:
