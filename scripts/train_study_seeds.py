@@ -7,7 +7,7 @@ Finished runs are reused and interrupted ones resume from their checkpoint, so t
 can be restarted at any time. It writes no study summary: the study tables are
 regenerated, once the runs are committed, by ``reproduce --profile paper --only 05``.
 With ``--backfill``, finished runs of those seeds that were trained without the curve get it
-(:func:`replication.training.policy_eval.backfill_policy_eval`: trained again in a scratch
+(:func:`replication.training.backfill.backfill_policy_eval`: trained again in a scratch
 folder, adopted only if the retraining equals the committed run).
 
     PYTHONPATH=$PWD .venv/bin/python scripts/train_study_seeds.py --seeds 3 4 5 6 7 8 9 \\
@@ -55,7 +55,8 @@ def main() -> None:
 def _backfill(args: argparse.Namespace) -> None:
     import tempfile
 
-    from replication.training.policy_eval import backfill_policy_eval, load_policy_eval
+    from replication.training.backfill import backfill_policy_eval
+    from replication.training.policy_eval import load_policy_eval
 
     spec = PolicyEval(every=args.policy_eval or 2_500)
     for arm in args.arms:

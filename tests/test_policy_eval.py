@@ -14,11 +14,11 @@ import pytest
 from replication.config import AgentConfig, ConfigError, EnvConfig, TrainConfig, config_hash
 from replication.pipeline.experiments import EVAL_SEED_OFFSET
 from replication.sim.env import PlatoonEnv
+from replication.training.backfill import backfill_policy_eval
 from replication.training.policy_eval import (
     EVAL_COLUMNS,
     HELD_OUT_SEED_OFFSET,
     PolicyEval,
-    backfill_policy_eval,
     load_policy_eval,
 )
 from replication.training.runfolder import check_finished, read_manifest

@@ -51,6 +51,15 @@ import numpy as np
 
 from replication.config import TrainConfig, config_hash, to_dict, to_json
 from replication.io import atomic_path, atomic_write_text
+from replication.training.episodes import (
+    INFO_KEYS,
+    TrainingDiverged,
+    _append_metrics,
+    _check_config,
+    _flatten,
+    _write_metrics,
+    episode_seed,
+)
 from replication.training.runfolder import (
     check_unfinished,
     record_finished,
@@ -59,18 +68,11 @@ from replication.training.runfolder import (
 )
 from replication.training.train import (
     CHECKPOINT_VERSION,
-    INFO_KEYS,
-    TrainingDiverged,
-    _append_metrics,
-    _check_config,
     _check_finite,
-    _flatten,
     _make_agent,
     _resume,
     _reuse,
-    _write_metrics,
     default_run_dir,
-    episode_seed,
 )
 
 __all__ = ["BATCH_ALGOS", "BatchedRunError", "WorkerDied", "EnvWorker", "check_batch",

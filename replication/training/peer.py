@@ -24,6 +24,17 @@ import gymnasium as gym
 import numpy as np
 
 from replication.config import TrainConfig
+from replication.training.episodes import (
+    INFO_KEYS,
+    TrainingDiverged,
+    _append_metrics,
+    _check_config,
+    _finish_files,
+    _write_metrics,
+    episode_seed,
+    nonfinite_parameter,
+)
+from replication.training.runfolder import check_unfinished
 
 __all__ = ["EpisodeLog", "train_peer"]
 
@@ -48,16 +59,12 @@ class EpisodeLog(gym.Wrapper):
         self._reset_sums()
 
     def _reset_sums(self) -> None:
-        from replication.training.train import INFO_KEYS
-
         self.reward, self.length = 0.0, 0
         self.sums = dict.fromkeys(INFO_KEYS, 0.0)
         self.seen: set[str] = set()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None
               ) -> tuple[Any, dict[str, Any]]:
-        from replication.training.train import episode_seed
-
         self._reset_sums()  # SB3's seed is ignored: our episodes' warm-up states
         return self.env.reset(seed=episode_seed(self.seed, self.episode), options=options)
 
@@ -89,32 +96,31 @@ def train_peer(cfg: TrainConfig, run_dir: Path, env_fn: Callable[[Any], Any] | N
     """
     from replication.agents.dqn import seed_torch
     from replication.agents.peer import NormalizedObservation, export_policy, make_sb3_dqn
-    from replication.training import train as tr
 
-    tr._check_config(run_dir, cfg)
-    tr.check_unfinished(run_dir)
+    _check_config(run_dir, cfg)
+    check_unfinished(run_dir)
     if env_fn is None:
         from replication.sim.env import PlatoonEnv
 
         env_fn = PlatoonEnv
     seed_torch(cfg.seed)
     metrics = run_dir / "metrics.csv"
-    tr._write_metrics(metrics, [])  # no checkpoint: a rerun starts over
+    _write_metrics(metrics, [])  # no checkpoint: a rerun starts over
     raw = env_fn(cfg.env)
     low, high = raw.observation_space.low, raw.observation_space.high
     model = None
     log = EpisodeLog(NormalizedObservation(raw), cfg.seed,
-                     lambda row: tr._append_metrics(metrics, row),
+                     lambda row: _append_metrics(metrics, row),
                      lambda: model.exploration_rate if model is not None else math.nan)
     try:
         model = make_sb3_dqn(log, cfg.agent, cfg.total_steps, cfg.seed)
         model.learn(total_timesteps=cfg.total_steps, progress_bar=False)
     finally:
         log.close()
-    bad = tr.nonfinite_parameter(model, ("q_net", "q_net_target"))
+    bad = nonfinite_parameter(model, ("q_net", "q_net_target"))
     if bad is not None:
-        raise tr.TrainingDiverged(f"training diverged: {bad} in SB3's DQN; {run_dir} is not "
+        raise TrainingDiverged(f"training diverged: {bad} in SB3's DQN; {run_dir} is not "
                                   f"marked finished")
     export_policy(model, np.asarray(low), np.asarray(high), cfg.agent, run_dir / "policy.pt")
-    tr._finish_files(cfg, run_dir, log.steps, log.episode, time.perf_counter() - log.t0)
+    _finish_files(cfg, run_dir, log.steps, log.episode, time.perf_counter() - log.t0)
     return run_dir

@@ -1,4 +1,4 @@
-"""The greedy policy's own learning curve: held-out evaluations during training (issue 20).
+"""The greedy policy's own learning curve: held-out evaluations during training.
 
 At the first episode end after every ``every`` real steps, the training process writes a
 snapshot of its greedy policy (:meth:`DQNAgent.save_policy`, which reads the Q network and
@@ -21,7 +21,8 @@ Hook (also for other trainers, e.g. a batched one): ``ev = PolicyEvaluator.start
 run_dir)`` (None when ``spec`` is None), then ``ev.after_episode(agent, step)`` after every
 finished episode, ``ev.sync()`` before every checkpoint and ``ev.finish(agent, step)`` (the
 final policy is the last point) before the run's manifest is recorded; ``ev.close()`` in a
-``finally``.
+``finally``. A finished run trained without it is given its curve by
+:func:`replication.training.backfill.backfill_policy_eval`.
 """
 
 from __future__ import annotations
@@ -36,10 +37,10 @@ from typing import Any
 import pandas as pd
 
 from replication.config import ConfigError, EnvConfig, TrainConfig
-from replication.io import atomic_path, atomic_to_csv
+from replication.io import atomic_to_csv
 
 __all__ = ["PolicyEval", "PolicyEvaluator", "EVAL_COLUMNS", "EVAL_FILE", "HELD_OUT_SEED_OFFSET",
-           "held_out_env", "evaluate_policy_file", "load_policy_eval", "backfill_policy_eval"]
+           "held_out_env", "evaluate_policy_file", "load_policy_eval"]
 
 HELD_OUT_SEED_OFFSET = 1000
 """The held-out states' scenario seed offset: the evaluation's
@@ -239,67 +240,3 @@ def load_policy_eval(run_dir: str | Path) -> pd.DataFrame | None:
     return pd.read_csv(path) if path.exists() else None
 
 
-def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | Path
-                         ) -> pd.DataFrame:
-    """Give a finished run that was trained without it its greedy learning curve.
-
-    The run is trained again from its own ``config.json`` in ``scratch`` with ``spec``
-    (the same seed gives the same run), and the curve is adopted only if the retrained run
-    is the committed one: ``policy.pt`` and ``model_params.npz`` equal to the bit and
-    ``metrics.csv`` equal except for its ``wall_time`` column. Then ``policy_eval.csv`` is
-    copied into the run folder and recorded in its manifest; nothing else of the folder
-    changes. A run that already has a curve is returned as it is.
-
-    Args:
-        run_dir: a finished run folder (``done.json``, verified manifest).
-        spec: the evaluation points and held-out states.
-        scratch: an empty or missing folder for the retraining (left in place).
-
-    Returns:
-        The adopted ``policy_eval.csv``.
-
-    Raises:
-        ConfigError: the run is not finished, or its retraining differs from it (the
-            message names the file).
-    """
-    import json
-
-    from replication.config import from_dict
-    from replication.training.runfolder import (
-        FINISHED_FILES,
-        check_finished,
-        finished_bytes,
-        record_finished,
-        retrained_differs,
-        run_lock,
-    )
-    from replication.training.train import run_training
-
-    run_dir, scratch = Path(run_dir), Path(scratch)
-    if not (run_dir / "done.json").exists():
-        raise ConfigError(f"run_dir must be a finished run (with done.json): {run_dir}")
-    check_finished(run_dir)
-    have = load_policy_eval(run_dir)
-    if have is not None:
-        return have
-    cfg = from_dict(TrainConfig, json.loads(finished_bytes(run_dir, "config.json")))
-    spec.check(cfg)
-    redo = run_training(cfg, scratch, progress=False, policy_eval=spec)
-    bad = retrained_differs(run_dir, redo)
-    if bad:
-        from replication.agents.numerics import retrain_hint
-
-        hint = retrain_hint()
-    if bad and bad[0] != "metrics.csv":
-        raise ConfigError(f"the retrained {redo / bad[0]} differs from {run_dir / bad[0]}; "
-                          f"the run cannot be given a curve it did not have.{hint}")
-    if bad:
-        raise ConfigError(f"the retrained {redo / 'metrics.csv'} differs from "
-                          f"{run_dir / 'metrics.csv'} (beyond wall_time).{hint}")
-    assert EVAL_FILE in FINISHED_FILES
-    with run_lock(run_dir):
-        with atomic_path(run_dir / EVAL_FILE) as tmp:
-            shutil.copyfile(redo / EVAL_FILE, tmp)
-        record_finished(run_dir)
-    check_finished(run_dir)
-    return load_policy_eval(run_dir)
