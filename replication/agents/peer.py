@@ -1,6 +1,6 @@
 """Stable-Baselines3's DQN with this project's hyperparameters: a peer implementation.
 
-Issue 13 asks whether our DQN learns as fast as it does because of our code. The peer is
+It tells whether our DQN learns as fast as it does because of our code. The peer is
 SB3's ``DQN`` (``stable_baselines3.DQN``, a widely used implementation) configured from the
 same :class:`~replication.config.AgentConfig`:
 

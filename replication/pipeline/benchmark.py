@@ -1,4 +1,4 @@
-"""Evaluate any controller on a profile's paired held-out states, in one call (issue 22).
+"""Evaluate any controller on a profile's paired held-out states, in one call.
 
 ``evaluate_controller(policy, profile="paper", states=64)`` drives the platoon with
 ``policy`` from the same held-out warm-up states as every controller of the project's own

@@ -1,4 +1,4 @@
-"""The limit's search over held-out states, resumable (issue 21, item 3).
+"""The limit's search over held-out states, resumable.
 
 One JSON file per state under the results folder (``state-<i>.json``, written atomically):
 the references measured on the state (Krauss, no platoon, the other references and the

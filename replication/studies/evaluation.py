@@ -1,5 +1,5 @@
 """Evaluation of every controller on the same held-out states: the paper's episode measures
-(Sec. 4.4, Figs. 5-6) and what the whole road experiences over a fixed window (issue 10).
+(Sec. 4.4, Figs. 5-6) and what the whole road experiences over a fixed window.
 
 Every controller (the Krauss baseline, the references that need no learning, and each
 trained run's greedy policy) drives the platoon from the same warm-up states, so the traffic

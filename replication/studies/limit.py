@@ -1,4 +1,4 @@
-"""The road's limit (issue 21, item 3): what any controller of the one platoon could achieve.
+"""The road's limit: what any controller of the one platoon could achieve.
 
 A **plan** is a target speed by position on the controlled road (piecewise linear between a
 few knots) and any number of stops (a position and a duration; a duration of at least the

@@ -1,4 +1,4 @@
-"""Verdicts on training comparisons that hold at their sample size (issue 20).
+"""Verdicts on training comparisons that hold at their sample size.
 
 Every "faster" or "slower" of the training studies comes from here:
 

@@ -1,4 +1,4 @@
-"""The road over longer windows and over a fixed set of trips (issue 21).
+"""The road over longer windows and over a fixed set of trips.
 
 The network measures of :mod:`replication.studies.evaluation` count what happens on the road
 during a fixed window. Two things can game them: SUMO burns no fuel for a vehicle waiting to
