@@ -10,6 +10,10 @@ normalised, so ``3600`` and ``3600.0`` give the same config and hash), then its 
 files and run folders.
 
 Imports point one way: this module imports nothing from the rest of the package.
+
+Why one module of about 1,000 lines: every field's documentation and range in one place is
+the project's contract (one file to read for every number); the dataclasses validate with
+shared helpers.
 """
 
 from __future__ import annotations

@@ -16,6 +16,9 @@ follow the in-place optimiser updates): for one observation a numpy forward pass
 
 Only this package imports torch. :func:`save_state` / :func:`load_state` write and read the
 final policy (checkpoints: :mod:`replication.agents.checkpoint`).
+
+Why one module of about 750 lines: CleanRL's one file per agent, read top to bottom; the
+fused update and the portable greedy rule sit beside the code whose bits they must equal.
 """
 
 from __future__ import annotations

@@ -17,6 +17,10 @@ veh*m/s per cell, and ``dt/dx * F`` is vehicles per step. A flow of ``q`` veh/s 
 State layout (see :mod:`replication.core.reward`): ``s = [x_p, v_p, rho_1..rho_n, vbar_1..vbar_n]``
 with ``x_p`` the platoon front in m from the start of the road and the cells running
 from ``x0 = scenario.preheat_length`` to ``road_length``.
+
+Why one module of about 700 lines: the model's equations (cell transmission, the platoon
+ODE, the Kalman filter) share their symbols and state layout, and the paper states them as one
+model; they are kept where the equation numbers can be read side by side.
 """
 
 from __future__ import annotations

@@ -40,6 +40,10 @@ it to Table 1 and Fig. 3 and compares the model with it at horizons h = 1, 5, 10
 
 :func:`run_validation` caches everything under ``data/validation/<variant>-<hash>/``.
 This module imports SUMO only through :mod:`replication.sim.env` and never imports torch.
+
+Why one module of about 900 lines: the recording, the one-step errors, Table 1, Fig. 3's
+curves and the calibration of the model's parameters all read the same recorded episode
+layout; split, each part would re-derive it.
 """
 
 from __future__ import annotations

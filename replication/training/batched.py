@@ -29,6 +29,10 @@ for ``wall_time`` and the ``trainer``/``batch_seeds`` fields of its done.json.
 A worker that dies (or a seed that diverges) stops only that seed: the others go on to the
 end of their current episode and write a checkpoint there, then :class:`BatchedRunError`
 names the failed seed(s) and run folder(s); running the batch again resumes every seed.
+
+Why one module of about 600 lines: the worker protocol, the resume logic and the run
+folders' writing are one runner's, and each needs the others' invariants in view (the same
+bits as a sequential run).
 """
 
 from __future__ import annotations
