@@ -182,10 +182,78 @@ def test_a_damaged_recording_is_refused_naming_the_file(tmp_path, damage) -> Non
     assert not recording_ok(path, {"episode": 3})
 
 
+def _flip_deep_in_compressed_data(path) -> None:
+    """Flip one byte in the middle of the largest array's deflate stream, at the first place
+    (from the middle on) where the stream no longer decodes (``zlib.error``)."""
+    import struct
+    import zipfile
+    import zlib
+
+    with zipfile.ZipFile(path) as zf:
+        info = max(zf.infolist(), key=lambda i: i.compress_size)
+    raw = bytearray(path.read_bytes())
+    name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:
+                                                    info.header_offset + 30])
+    start = info.header_offset + 30 + name_len + extra_len
+    for at in range(start + info.compress_size // 2, start + info.compress_size):
+        raw[at] ^= 0xFF
+        try:
+            zlib.decompressobj(-15).decompress(bytes(raw[start:start + info.compress_size]))
+        except zlib.error:
+            path.write_bytes(bytes(raw))
+            return
+        raw[at] ^= 0xFF
+    raise AssertionError("no byte of the stream breaks it")  # pragma: no cover
+
+
+@pytest.mark.parametrize("damage", ["flip", "folder"])
+def test_a_recording_that_does_not_decode_is_refused_and_replaced(tmp_path, damage) -> None:
+    """A flipped byte deep in the compressed data (``zlib.error`` inside numpy's reader) and
+    a folder in place of the file are damage like a failed hash: refused, reported once on
+    stderr by :func:`recording_ok`, and written over by the next recording (issue 33)."""
+    from replication.sim.rollout import (
+        RecordingError,
+        read_recording,
+        recording_ok,
+        write_recording,
+    )
+
+    path = write_recording(_window_like(), tmp_path / "w.npz", {"episode": 3})
+    if damage == "flip":
+        _flip_deep_in_compressed_data(path)
+        with pytest.raises(RecordingError, match=str(path.name)):
+            read_recording(path, {"episode": 3})
+    else:
+        path.unlink()
+        (path / "inside").mkdir(parents=True)
+    assert not recording_ok(path, {"episode": 3})
+    write_recording(_window_like(), path, {"episode": 3})
+    pd.testing.assert_frame_equal(read_recording(path, {"episode": 3}), _window_like(),
+                                  check_dtype=False)
+
+
+def test_no_flipped_bit_of_a_recording_escapes_as_another_error(tmp_path) -> None:
+    """Every single-bit flip of a small recording is a :class:`RecordingError` (or reads
+    back the same values), never zlib's, zip's or numpy's own exception (issue 33)."""
+    from replication.sim.rollout import RecordingError, read_recording, write_recording
+
+    path = write_recording(_window_like(), tmp_path / "w.npz", {"episode": 3})
+    good = path.read_bytes()
+    for at in range(len(good)):
+        raw = bytearray(good)
+        raw[at] ^= 1 << (at % 8)
+        path.write_bytes(bytes(raw))
+        try:
+            read_recording(path, {"episode": 3})
+        except RecordingError:
+            pass
+
+
 @pytest.mark.slow
 def test_a_damaged_window_is_simulated_again_and_parallel_equals_serial(tmp_path) -> None:
     """Windows recorded over two processes equal those of one, value for value, and a
-    truncated, edited, emptied or swapped recording is simulated again (real SUMO)."""
+    truncated, edited, emptied, swapped or bit-flipped recording (``zlib.error``) and a
+    folder in its place are simulated again (real SUMO)."""
     import dataclasses
 
     from replication.config import EvalConfig
@@ -212,13 +280,18 @@ def test_a_damaged_window_is_simulated_again_and_parallel_equals_serial(tmp_path
                                                     ).read_bytes()
     paths = [recording_path(cfg, ctrls[1], i, ev, tmp_path / "serial") for i in (0, 1)]
     good = paths[0].read_bytes()
-    for damage in ("truncate", "edit", "empty", "swap"):
+    for damage in ("truncate", "edit", "empty", "swap", "flip", "folder"):
         if damage == "truncate":
             paths[0].write_bytes(good[: len(good) // 3])
         elif damage == "edit":
             _edit_values(paths[0])
         elif damage == "empty":
             paths[0].write_bytes(b"")
+        elif damage == "flip":  # zlib.error deep in the data (issue 33)
+            _flip_deep_in_compressed_data(paths[0])
+        elif damage == "folder":
+            paths[0].unlink()
+            (paths[0] / "inside").mkdir(parents=True)
         else:
             paths[0].write_bytes(paths[1].read_bytes())
         again = evaluate(cfg, ctrls, [0, 1], ev, tmp_path / "serial", workers=1)

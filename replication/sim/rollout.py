@@ -5,15 +5,21 @@ the narrowest dtype that holds its values exactly (the observation's float32 val
 float32, counts as int32), the columns stored alike stacked into one array, constant
 identity columns once, and a manifest (``__meta__``: columns, kinds, where each is stored,
 rows, the recording's key and the SHA-256 of the arrays) that :func:`read_recording`
-checks. A truncated, edited, empty or swapped recording (another key) is never used:
-:func:`record_missing` simulates it again.
+checks. A truncated, edited, empty or swapped recording (another key), one that does not
+decode (a flipped bit in its compressed data: zlib, zip or npy errors) and a folder in its
+place are never used: :func:`record_missing` says so once on stderr and simulates it again.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+import struct
+import sys
 import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -111,6 +117,16 @@ class RecordingError(ValueError):
     """A recording that cannot be used (truncated, edited, empty, of another key)."""
 
 
+_DECODING_ERRORS = (OSError, ValueError, KeyError, IndexError, EOFError, TypeError,
+                    AttributeError, SyntaxError, zipfile.BadZipFile, zlib.error, struct.error,
+                    NotImplementedError, RuntimeError, MemoryError)
+"""What reading a damaged ``.npz`` raises: the OS (a folder in its place), the zip container
+(a bad CRC, an unknown compression method or a flag that says encrypted, which are
+``NotImplementedError`` and ``RuntimeError``), zlib (a flipped bit in compressed data), numpy's
+npy header and data (``ValueError``, ``EOFError``, ``SyntaxError``, a huge shape) and the
+manifest's JSON (``ValueError``)."""
+
+
 def _column_array(col: pd.Series) -> tuple[np.ndarray, str]:
     """The array a column is stored as, and its kind (how it is restored)."""
     values = col.to_numpy()
@@ -188,6 +204,7 @@ def write_recording(df: pd.DataFrame, path: Path, key: dict[str, Any]) -> Path:
     meta = {"format": _FORMAT, "key": key, "rows": len(df), "columns": columns,
             "kinds": kinds, "const": const, "place": place,
             "sha256": _digest([arrays[f"g{g}"] for g in range(len(arrays))])}
+    _clear_the_way(Path(path))
     with atomic_path(Path(path)) as tmp:
         _savez(tmp, {"__meta__": np.asarray(json.dumps(meta, sort_keys=True)), **arrays})
     return Path(path)
@@ -221,9 +238,12 @@ def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFram
             meta = json.loads(str(z["__meta__"]))
             columns, kinds = meta["columns"], meta["kinds"]
             arrays = {name: z[name] for name in z.files if name != "__meta__"}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, TypeError) as exc:
+    except _DECODING_ERRORS as exc:
         raise RecordingError(f"recording {path} is unreadable ({type(exc).__name__}: "
                              f"{exc}); it is simulated again") from exc
+    if not isinstance(meta, dict) or not isinstance(columns, list) or \
+            not isinstance(kinds, list):
+        raise RecordingError(f"recording {path} has an unknown layout")
     place = meta.get("place")
     if meta.get("format") != _FORMAT or not isinstance(place, list) or \
             not len(columns) == len(kinds) == len(place):
@@ -232,8 +252,8 @@ def read_recording(path: Path, key: dict[str, Any] | None = None) -> pd.DataFram
     if any(a is None or a.ndim != 2 for a in stored) or _digest(stored) != meta.get("sha256"):
         raise RecordingError(f"recording {path} does not match its manifest's SHA-256 "
                              f"(edited or damaged)")
-    rows = int(meta["rows"])
-    if rows < 1 or any(a.shape[1] != rows for a in stored):
+    rows = meta.get("rows")
+    if not isinstance(rows, int) or rows < 1 or any(a.shape[1] != rows for a in stored):
         raise RecordingError(f"recording {path} has {rows} rows, columns of other lengths "
                              f"or none")
     if key is not None and meta.get("key") != json.loads(json.dumps(key)):
@@ -271,9 +291,32 @@ def recording_ok(path: Path, key: dict[str, Any] | None = None) -> bool:
         return True
     try:
         read_recording(path, key)  # marks the version verified (unless it changed meanwhile)
-    except RecordingError:
+    except RecordingError as exc:
+        _report_damaged(version, str(exc))
         return False
     return True
+
+
+_REPORTED: set[tuple[str, int, int, int, str]] = set()
+
+
+def _report_damaged(version: tuple[str, int, int, int, str], message: str) -> None:
+    """Say once per file version, on stderr, that a recording is damaged (simulated again)."""
+    if version not in _REPORTED:
+        _REPORTED.add(version)
+        text = " ".join(message.split())
+        print(text if "simulated again" in text else f"{text}; it is simulated again",
+              file=sys.stderr, flush=True)
+
+
+def _clear_the_way(path: Path) -> None:
+    """A folder where a recording belongs is damage too: said once and removed (set aside
+    first, so that the recording's name is free at once)."""
+    if path.is_dir() and not path.is_symlink():
+        _report_damaged(_version(path, None), f"recording {path} is a folder, not a file")
+        aside = path.with_name(f".damaged-{path.name}-{os.getpid()}")
+        path.rename(aside)
+        shutil.rmtree(aside, ignore_errors=True)
 
 
 def record_episodes(cfg: EnvConfig, name: str, policy: Policy | None, episodes: Sequence[int],
