@@ -440,13 +440,16 @@ def _one_line(exc: BaseException | str, status: int) -> int:
 
 
 def _check_data_folders() -> None:
-    """``REPLICATION_DATA`` / ``REPLICATION_FIGURES`` must be folders (or not exist yet); the
-    temporary files an interrupted write left in the data folder's caches are removed."""
+    """``REPLICATION_DATA`` / ``REPLICATION_FIGURES`` must be folders (or not exist yet) and the
+    boolean variables booleans (:func:`replication.config.check_env_flags`); the temporary
+    files an interrupted write left in the data folder's caches are removed."""
     import os
     from pathlib import Path
 
+    from replication.config import check_env_flags
     from replication.io import StorageError, remove_stale_temporaries
 
+    check_env_flags()
     for var in ("REPLICATION_DATA", "REPLICATION_FIGURES"):
         value = os.environ.get(var)
         if value and Path(value).exists() and not Path(value).is_dir():

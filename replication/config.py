@@ -57,6 +57,43 @@ class ConfigError(ValueError):
     """An invalid configuration value; the message names the field and its allowed range."""
 
 
+BOOLEAN_VARIABLES = ("REPLICATION_FULL_TRACES",)
+"""The boolean environment variables the package reads (:func:`env_flag`)."""
+
+_TRUE, _FALSE = ("1", "true", "yes"), ("0", "false", "no")
+
+
+def env_flag(name: str, default: bool = False) -> bool:
+    """The boolean environment variable ``name``, parsed strictly.
+
+    ``0/1/true/false/yes/no`` in any case (surrounding spaces ignored); unset or empty is
+    ``default``.
+
+    Raises:
+        ConfigError: any other value, naming the variable and the values allowed.
+    """
+    import os
+
+    value = os.environ.get(name, "")
+    text = value.strip().lower()
+    if not text:
+        return default
+    if text in _TRUE:
+        return True
+    if text in _FALSE:
+        return False
+    raise ConfigError(f"{name}={value!r} is not a boolean: use 1, true or yes to turn it on, "
+                      f"0, false or no to turn it off (any case), or leave it unset or empty "
+                      f"for the default ({'on' if default else 'off'})")
+
+
+def check_env_flags() -> None:
+    """Every variable of :data:`BOOLEAN_VARIABLES` parsed (:func:`env_flag`), so that a bad
+    value is refused before a command starts rather than deep inside it."""
+    for name in BOOLEAN_VARIABLES:
+        env_flag(name)
+
+
 # --------------------------------------------------------------------------------------
 # Types: every field is checked and normalised before its range is (one path for the CLI,
 # gymnasium.make keywords, notebook parameters and config JSON)
@@ -122,7 +159,9 @@ def _normalise(name: str, hint: Any, value: Any) -> Any:
         else:
             kind, n = args[0], len(args)
         what = f"a list of {n if n is not None else 'one or more'} " \
-               f"{'integers' if kind is int else 'numbers'}"
+               f"{'integers' if kind is int else 'names' if kind is str else 'numbers'}"
+        if kind is str and n is None and isinstance(value, str):
+            value = (value,)  # one name is a list of one (``--set references=krauss``)
         if isinstance(value, (list, tuple)) and (n is None or len(value) == n):
             return tuple(_normalise(f"{name}[{i}]", kind, v) for i, v in enumerate(value))
         raise ConfigError(f"{name} must be {what}, got {_shown(value)}")

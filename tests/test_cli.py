@@ -95,3 +95,11 @@ def test_help_lists_the_notebooks_the_studies_and_examples(capsys) -> None:
             main(argv)
         out = capsys.readouterr().out
         assert exc.value.code == 0 and all(w in out for w in words), (argv, out)
+
+
+def test_a_bad_boolean_variable_is_one_line_before_the_command_runs(monkeypatch, capsys
+                                                                    ) -> None:
+    monkeypatch.setenv("REPLICATION_FULL_TRACES", "maybe")
+    assert main(["scenario", "--variant", "paper"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "REPLICATION_FULL_TRACES='maybe'" in err

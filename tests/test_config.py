@@ -107,3 +107,58 @@ def test_json_round_trip_and_hash() -> None:
     assert config_hash(back) == config_hash(cfg)
     other = dataclasses.replace(cfg, seed=4)
     assert config_hash(other) != config_hash(cfg)
+
+
+# -- boolean environment variables and one-name lists (issue 33 item 7) ---------------------
+
+@pytest.mark.parametrize(("value", "expected"), [
+    ("", False), ("0", False), ("1", True), ("true", True), ("FALSE", False),
+    ("Yes", True), ("no", False), (" 1 ", True), (None, False)])
+def test_boolean_variables_are_parsed_strictly(monkeypatch, value, expected) -> None:
+    from replication.config import BOOLEAN_VARIABLES, env_flag
+    from replication.studies.evaluation import full_traces
+
+    assert "REPLICATION_FULL_TRACES" in BOOLEAN_VARIABLES
+    if value is None:
+        monkeypatch.delenv("REPLICATION_FULL_TRACES", raising=False)
+    else:
+        monkeypatch.setenv("REPLICATION_FULL_TRACES", value)
+    assert env_flag("REPLICATION_FULL_TRACES") is expected
+    assert full_traces() is expected
+
+
+@pytest.mark.parametrize("value", ["maybe", "2", "on", "-1", "truee"])
+def test_a_boolean_variable_of_another_value_is_refused_naming_it(monkeypatch, value) -> None:
+    """``REPLICATION_FULL_TRACES=false`` turned full traces on (any value but 0 did)."""
+    from replication.config import check_env_flags
+    from replication.studies.evaluation import full_traces
+
+    monkeypatch.setenv("REPLICATION_FULL_TRACES", value)
+    for check in (full_traces, check_env_flags):
+        with pytest.raises(ConfigError, match=r"REPLICATION_FULL_TRACES=.*not a boolean.*"
+                                              r"1, true or yes.*0, false or no"):
+            check()
+
+
+def test_false_turns_full_traces_off(monkeypatch) -> None:
+    from replication.studies.evaluation import full_traces
+
+    monkeypatch.setenv("REPLICATION_FULL_TRACES", "false")
+    assert full_traces() is False
+
+
+def test_references_take_one_name_or_a_list() -> None:
+    """``--set references=krauss`` is a list of one name (it was refused as "a list of one
+    or more numbers"); a list is as before; a bad name is named."""
+    from replication.config import EvalConfig, normalise_field
+    from replication.params import parse_sets, split_evaluation
+
+    _, ev = split_evaluation(parse_sets(["references=krauss"]))
+    assert ev["references"] == ("krauss",)
+    _, ev = split_evaluation(parse_sets(['references=["krauss", "random"]']))
+    assert ev["references"] == ("krauss", "random")
+    assert normalise_field(EvalConfig, "trip_references", "stand_entry") == ("stand_entry",)
+    with pytest.raises(ConfigError, match="references must be a list of one or more names"):
+        normalise_field(EvalConfig, "references", 3)
+    with pytest.raises(ConfigError, match="references"):
+        split_evaluation(parse_sets(["references=nope"]))

@@ -207,7 +207,8 @@ def _flip_deep_in_compressed_data(path) -> None:
 
 
 @pytest.mark.parametrize("damage", ["flip", "folder"])
-def test_a_recording_that_does_not_decode_is_refused_and_replaced(tmp_path, damage) -> None:
+def test_a_recording_that_does_not_decode_is_refused_and_replaced(tmp_path, damage,
+                                                                   capsys) -> None:
     """A flipped byte deep in the compressed data (``zlib.error`` inside numpy's reader) and
     a folder in place of the file are damage like a failed hash: refused, reported once on
     stderr by :func:`recording_ok`, and written over by the next recording (issue 33)."""
@@ -226,8 +227,12 @@ def test_a_recording_that_does_not_decode_is_refused_and_replaced(tmp_path, dama
     else:
         path.unlink()
         (path / "inside").mkdir(parents=True)
+    capsys.readouterr()
     assert not recording_ok(path, {"episode": 3})
+    assert not recording_ok(path, {"episode": 3})  # checked again, said once
     write_recording(_window_like(), path, {"episode": 3})
+    said = capsys.readouterr().err.splitlines()
+    assert len(said) == 1 and path.name in said[0] and "simulated again" in said[0], said
     pd.testing.assert_frame_equal(read_recording(path, {"episode": 3}), _window_like(),
                                   check_dtype=False)
 

@@ -34,7 +34,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.config import FUEL_MODES, EnvConfig, EvalConfig, config_hash, to_json
+from replication.config import (
+    FUEL_MODES,
+    EnvConfig,
+    EvalConfig,
+    config_hash,
+    env_flag,
+    to_json,
+)
 from replication.core.reward import REWARD_KEYS, step_fuel
 from replication.core.state import StateLayout
 from replication.io import atomic_write_text
@@ -293,8 +300,13 @@ test reads from a window recording: left out unless :func:`full_traces`."""
 def full_traces() -> bool:
     """Whether window recordings keep every per-step column (``REPLICATION_FULL_TRACES=1``);
     by default :data:`UNREAD_COLUMNS` are left out. The choice is part of the recording's
-    key, so switching it simulates the windows again."""
-    return os.environ.get("REPLICATION_FULL_TRACES", "") not in ("", "0")
+    key, so switching it simulates the windows again.
+
+    Raises:
+        ConfigError: a value other than 0/1/true/false/yes/no or empty
+            (:func:`replication.config.env_flag`).
+    """
+    return env_flag("REPLICATION_FULL_TRACES")
 
 
 GREEDY_RULE = "portable: float64, near-ties by the fixed-order reference"
