@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -199,3 +202,87 @@ def test_one_backlog_fuel_formula_for_the_limit_and_the_evaluation() -> None:
     vs = 100 * cfg.scenario.dt
     assert backlog_fuel_L(n, cfg) == idling_fuel_L(vs, idle_rate(cfg)) > 0
     assert corrected_fuel(1.0, vs, idle_rate(cfg)) == 1.0 + backlog_fuel_L(n, cfg)
+
+
+# -- scripts/run_limit_search.py behaves like the command line (issue 33 item 4) ------------
+
+SCRIPT = repo_root() / "scripts" / "run_limit_search.py"
+
+
+def _script(args: list[str], data) -> subprocess.CompletedProcess[str]:
+    """The script run in a child process on the worktree's code and the data folder ``data``."""
+    env = {**os.environ, "PYTHONPATH": str(repo_root()), "REPLICATION_DATA": str(data)}
+    return subprocess.run([sys.executable, str(SCRIPT), *args], env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+def _load_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_limit_search", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--states", "0"], "--states must be in [1, 64]"),
+    (["--states", "65"], "--states must be in [1, 64]"),
+    (["--trials", "0"], "trials"),
+    (["--perturbations", "-1"], "perturbations"),
+    (["--workers", "0"], "--workers must be an integer >= 1"),
+    (["--window", "100"], "window must be in [400, inf] s"),
+    (["--window", "nan"], "--window must be a finite number"),
+    (["--idle-rate", "-1"], "idle_rate_ml_s"),
+    (["--seed", "-1"], "seed"),
+    (["--profile", "nope"], "profile must be one of"),
+    (["--states", "many"], "invalid int value"),
+    (["--out", str(SCRIPT)], "is a file, not a folder"),
+    (["--no-trained", "--profile", "quick"], "--states must be in [1, 8]"),
+    ([], "is not finished"),  # the trained policies missing: refused before config.json
+])
+def test_the_limit_script_refuses_bad_input_in_one_line_writing_nothing(tmp_path, args,
+                                                                        words) -> None:
+    """Each bad input is one line on stderr and exit status 2 (they were tracebacks), and
+    nothing is written: ``--states 0`` left a ``config.json`` behind."""
+    data, out = tmp_path / "data", tmp_path / "out"
+    given = ["--idle-rate", "0.6646"] if "--idle-rate" not in args else []
+    if "--out" not in args:
+        given += ["--out", str(out)]
+    proc = _script([*given, *args], data)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], lines
+    assert not out.exists()
+    assert not data.exists() or not any(data.rglob("*")), sorted(data.rglob("*"))
+
+
+def test_the_limit_script_takes_any_window_from_the_time_limit_on() -> None:
+    """``--window 600`` (documented as allowed) was refused: the default report windows
+    (600, 900 s) did not fit under it; the committed search keeps its windows (its hash)."""
+    mod = _load_script()
+    assert mod.report_windows(SearchConfig.window) == SearchConfig.report_windows
+    assert mod.report_windows(900.0) == (600.0,)
+    assert mod.report_windows(600.0) == (600.0,)
+    assert mod.report_windows(400.0) == (400.0,)
+    for window in ("400", "600", "900", "1200", "1500"):
+        args = mod._parser().parse_args(["--window", window, "--no-trained", "--idle-rate",
+                                         "0.6646"])
+        search, cfg = mod._check(args)  # checked against the paper profile, nothing run
+        assert search.window == float(window) and max(search.report_windows) <= search.window
+    default = mod._check(mod._parser().parse_args(["--no-trained", "--idle-rate", "0"]))[0]
+    assert default == SearchConfig()
+
+
+@pytest.mark.slow
+def test_the_limit_script_searches_a_600_s_window(tmp_path) -> None:
+    """``--window 600`` end to end (real SUMO, one state, one plan): it was a traceback
+    (report_windows must be in [400, 600] s, got 900.0)."""
+    out = tmp_path / "out"
+    proc = _script(["--profile", "quick", "--states", "1", "--trials", "1", "--perturbations",
+                    "0", "--window", "600", "--idle-rate", "0.6646", "--no-trained", "--out",
+                    str(out)], tmp_path / "data")
+    assert proc.returncode == 0, proc.stderr
+    search = json.loads((out / "config.json").read_text())["search"]
+    assert search["window"] == 600.0 and search["report_windows"] == [600.0]
+    assert (out / "summary.csv").is_file() and (out / "state-000.json").is_file()
