@@ -160,8 +160,6 @@ def _normalise(name: str, hint: Any, value: Any) -> Any:
             kind, n = args[0], len(args)
         what = f"a list of {n if n is not None else 'one or more'} " \
                f"{'integers' if kind is int else 'names' if kind is str else 'numbers'}"
-        if kind is str and n is None and isinstance(value, str):
-            value = (value,)  # one name is a list of one (``--set references=krauss``)
         if isinstance(value, (list, tuple)) and (n is None or len(value) == n):
             return tuple(_normalise(f"{name}[{i}]", kind, v) for i, v in enumerate(value))
         raise ConfigError(f"{name} must be {what}, got {_shown(value)}")

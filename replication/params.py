@@ -106,11 +106,16 @@ EVAL_NAMES = frozenset(f for f in EvalConfig.__dataclass_fields__) | {"eval_stat
 :class:`EvalConfig` and ``eval_states`` (the number of held-out states)."""
 
 
+_NAME_LISTS = frozenset({"references", "trip_references"})
+"""Evaluation settings that are lists of names: one name given alone is a list of one."""
+
+
 def split_evaluation(overrides: dict[str, Any] | None
                      ) -> tuple[dict[str, Any], dict[str, Any]]:
     """``env_overrides`` split into environment fields and evaluation settings, the latter
     checked and normalised (``window``, ``references``, ... as :class:`EvalConfig` fields;
-    ``eval_states`` an integer >= 2).
+    ``eval_states`` an integer >= 2; one name alone is a list of one in ``references`` and
+    ``trip_references``).
 
     Raises:
         ConfigError: an evaluation setting of the wrong type or out of range.
@@ -129,6 +134,8 @@ def split_evaluation(overrides: dict[str, Any] | None
                                   f"warm-up states' range), an integer, got {value!r}")
             ev[key] = int(value)
         else:
+            if key in _NAME_LISTS and isinstance(value, str):
+                value = [value]  # one name is a list of one (``--set references=krauss``)
             ev[key] = normalise_field(EvalConfig, key, value)
     if any(k != "eval_states" for k in ev):  # the fields together (references' own checks)
         EvalConfig(**{k: v for k, v in ev.items() if k != "eval_states"})

@@ -157,7 +157,15 @@ def test_references_take_one_name_or_a_list() -> None:
     assert ev["references"] == ("krauss",)
     _, ev = split_evaluation(parse_sets(['references=["krauss", "random"]']))
     assert ev["references"] == ("krauss", "random")
-    assert normalise_field(EvalConfig, "trip_references", "stand_entry") == ("stand_entry",)
+    from replication.profiles import get_profile
+
+    one = get_profile("quick", parse_sets(["references=krauss"]))  # as the commands build it
+    assert one.evaluation.references == ("krauss",)
+    assert one == get_profile("quick", parse_sets(['references=["krauss"]']))
+    _, ev = split_evaluation({"trip_references": "stand_entry"})  # env_overrides alike
+    assert ev["trip_references"] == ("stand_entry",)
+    with pytest.raises(ConfigError, match="trip_references must be a list of one or more"):
+        EvalConfig(trip_references="stand_entry")  # the Python API stays strict in its types
     with pytest.raises(ConfigError, match="references must be a list of one or more names"):
         normalise_field(EvalConfig, "references", 3)
     with pytest.raises(ConfigError, match="references"):
