@@ -315,7 +315,10 @@ def _clear_the_way(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         _report_damaged(_version(path, None), f"recording {path} is a folder, not a file")
         aside = path.with_name(f".damaged-{path.name}-{os.getpid()}")
-        path.rename(aside)
+        try:
+            path.rename(aside)
+        except FileNotFoundError:  # another process set it aside first
+            return
         shutil.rmtree(aside, ignore_errors=True)
 
 
