@@ -17,9 +17,12 @@ _CHILD = ("import json; from replication.agents import numerics as n; "
           "print(json.dumps(n.environment()))")
 
 
-def _child(extra: dict[str, str]) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in numerics.NUMERIC_VARIABLES}
-    out = subprocess.run([sys.executable, "-c", _CHILD], env={**env, **extra}, check=True,
+def _child(extra: dict[str, str] | None = None) -> dict:
+    """The environment of a fresh process: this one's variables, or (with ``extra``) none of
+    the kernel-selecting ones but ``extra``."""
+    env = dict(os.environ) if extra is None else {
+        **{k: v for k, v in os.environ.items() if k not in numerics.NUMERIC_VARIABLES}, **extra}
+    out = subprocess.run([sys.executable, "-c", _CHILD], env=env, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out)
 
@@ -36,8 +39,8 @@ def test_environment_names_the_kernels_and_the_fingerprint():
 
 
 def test_fingerprint_is_the_same_in_a_fresh_process():
-    """The probes are deterministic: a second process on this machine agrees."""
-    assert _child({})["fingerprint"] == numerics.fingerprint()
+    """The probes are deterministic: a second process with the same variables agrees."""
+    assert _child()["fingerprint"] == numerics.fingerprint()
 
 
 @pytest.mark.slow
