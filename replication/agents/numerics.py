@@ -92,7 +92,9 @@ def _openblas_core() -> str:
     except OSError:
         return "unknown"
     libs = sorted({line.split()[-1] for line in maps.splitlines()
-                   if "openblas" in line.lower() and line.split()[-1].startswith("/")})
+                   if "openblas" in line.lower() and line.split()[-1].startswith("/")},
+                  key=lambda lib: ("numpy" not in lib, lib))  # numpy's own first (scipy
+    # bundles another OpenBLAS, which may name the core otherwise)
     for lib in libs:
         try:
             dll = ctypes.CDLL(lib)
