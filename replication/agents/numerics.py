@@ -64,21 +64,17 @@ actions), the shapes the probes run at: the BLAS picks its kernels by shape."""
 def processor() -> str:
     """The processor's model name and the vector extensions that decide the kernels,
     e.g. ``"AMD EPYC (AuthenticAMD, avx2, avx512f), 2 cores"``."""
-    model, vendor, flags = platform.processor() or platform.machine(), "", set()
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
         text = ""
-    for key, pattern in (("model", r"^model name\s*:\s*(.+)$"),
-                         ("vendor", r"^vendor_id\s*:\s*(.+)$"),
-                         ("flags", r"^flags\s*:\s*(.+)$")):
-        m = re.search(pattern, text, flags=re.MULTILINE)
-        if m and key == "model":
-            model = m.group(1).strip()
-        elif m and key == "vendor":
-            vendor = m.group(1).strip()
-        elif m:
-            flags = set(m.group(1).split())
+
+    def field(name: str) -> str:
+        m = re.search(rf"^{name}\s*:\s*(.+)$", text, flags=re.MULTILINE)
+        return m.group(1).strip() if m else ""
+
+    model = field("model name") or platform.processor() or platform.machine()
+    vendor, flags = field("vendor_id"), set(field("flags").split())
     ext = [f for f in ("avx2", "fma", "avx512f") if f in flags]
     parts = ", ".join([p for p in (vendor, *ext) if p])
     return f"{model} ({parts}), {os.cpu_count()} cores" if parts else \
@@ -230,9 +226,8 @@ def retrain_hint() -> str:
     env = environment()
     if like_committed_runs(env):
         return ""
-    return (f" This process computes on {env['processor']} (torch {env['torch CPU capability']}"
-            f", OpenBLAS {env['OpenBLAS core']}), not on an Intel processor with AVX-512 as "
-            f"the committed runs were trained: their bits are not expected here "
+    return (f" This process does not compute as the Intel processor with AVX-512 that trained "
+            f"the committed runs ({describe(env)}): their bits are not expected here "
             f"(docs/assumptions.md A-30).")
 
 
