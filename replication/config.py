@@ -37,6 +37,7 @@ __all__ = [
     "AgentConfig",
     "TrainConfig",
     "EvalConfig",
+    "DropConfig",
     "REFERENCE_CONTROLLERS",
     "VARIANTS",
     "FUEL_MODES",
@@ -431,6 +432,20 @@ VARIANTS: dict[str, dict[str, Any]] = {
         # the excess waits in SUMO's insertion queue); the platoon departs at 400 s into it.
         "warmup": 300.0,
     },
+    # The calibrated road with a capacity drop (issue 35, docs/calibration.md "The capacity
+    # drop"): drivers accelerate at 1.0 m/s^2 instead of SUMO's 2.6, so the vehicles that
+    # merge at the drop and leave the queue's head accelerate slowly and the queue discharges
+    # below the flow the drop carries before it breaks down (measured: about 3100 veh/h
+    # before breakdown, 2700 after; Leclercq, Laval and Chiabaut 2011 explain real merges'
+    # capacity drop by the same bounded acceleration). Every other field is the calibrated
+    # road's.
+    "capacity_drop": {
+        "depart_lane": "free",
+        "hdv_tau": 1.5,
+        "hdv_accel": 1.0,
+        "platoon_depart_lane": "first",
+        "warmup": 300.0,
+    },
 }
 """Named scenario variants: field overrides applied on top of the defaults."""
 
@@ -773,6 +788,61 @@ evaluation of the held-out states, :attr:`EvalConfig.trip_references`)."""
 _ENTRY_MARGIN = 60.0
 """Seconds allowed for the platoon to reach the three-lane section after its departure
 (the trip-set rollout must end before the demand does)."""
+
+
+@dataclass(frozen=True)
+class DropConfig:
+    """How the capacity drop of a road is measured (issue 35; docs/calibration.md, "The
+    capacity drop"; :mod:`replication.studies.capacity`).
+
+    Every (road, demand, seed) is one run of the road with the platoon left to SUMO, from an
+    empty road; minute by minute it records the flow past the lane drop and the mean speed in
+    the densities of the three-lane section before it.
+    """
+
+    variants: tuple[str, ...] = ("paper", "calibrated", "capacity_drop")
+    """Scenario variants (roads) measured, names of :data:`VARIANTS`."""
+    demands: tuple[float, ...] = tuple(float(q) for q in range(2400, 4001, 100))
+    """Demands, veh/h (all lanes); a fine grid around the roads' capacities."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """SUMO seeds per demand (each its own run)."""
+    duration: float = 1800.0
+    """Simulated seconds per run (from an empty road)."""
+    start: float = 180.0
+    """Seconds before measuring: the road fills from empty in about 70 s at 15 m/s."""
+    queue_density: float = 8.0
+    """Density (HDVs per 50 m cell, all lanes) above which a minute is queued, in any cell
+    of the three-lane section (its minute mean): at the drop's capacity the cells hold
+    3.5-5 vehicles, a standing queue 10-17."""
+    breakdown_minutes: int = 3
+    """Consecutive queued minutes that make a breakdown; its first minute is the onset."""
+    pre_minutes: int = 5
+    """Minutes before the onset over which the flow before breakdown is measured."""
+    settle_minutes: int = 2
+    """Minutes after the onset left out of the queue discharge (the queue forming)."""
+
+    def __post_init__(self) -> None:
+        _normalise_all(self)
+        if not isinstance(self.variants, tuple) or not self.variants:
+            raise ConfigError(f"variants must be a non-empty tuple of variant names "
+                              f"({', '.join(map(repr, VARIANTS))}), got {self.variants!r}")
+        for v in self.variants:
+            _check_choice("variants", v, tuple(VARIANTS))
+        if not isinstance(self.demands, tuple) or not self.demands:
+            raise ConfigError(f"demands must be a non-empty tuple of veh/h, got {self.demands!r}")
+        for q in self.demands:
+            _check("demands", q, 0.0, 20_000.0, lo_open=True, unit="veh/h")
+        if not isinstance(self.seeds, tuple) or not self.seeds:
+            raise ConfigError(f"seeds must be a non-empty tuple of integers, got {self.seeds!r}")
+        for s in self.seeds:
+            _check_int("seeds", s, 0, 2**31 - 1)
+        _check("duration", self.duration, 600.0, 86_400.0, unit="s")
+        _check("start", self.start, 0.0, self.duration - 600.0, unit="s")
+        _check("queue_density", self.queue_density, 0.0, 100.0, lo_open=True,
+               unit="veh/cell")
+        _check_int("breakdown_minutes", self.breakdown_minutes, 1, 30)
+        _check_int("pre_minutes", self.pre_minutes, 1, 30)
+        _check_int("settle_minutes", self.settle_minutes, 0, 30)
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from replication.config import ConfigError, EvalConfig
+from replication.config import ConfigError, DropConfig, EvalConfig
 
 __all__ = ["Profile", "PROFILES", "get_profile"]
 
@@ -45,6 +45,8 @@ class Profile:
     over the window (notebook 04); ``eval_episodes`` serve the baseline and the validation."""
     evaluation: EvalConfig = field(default_factory=EvalConfig)
     """How the controllers are evaluated (window, references, demand sweep)."""
+    capacity_drop: DropConfig = field(default_factory=DropConfig)
+    """How each road's capacity drop is measured (notebook 01; issue 35)."""
 
     @property
     def key(self) -> str:
@@ -78,7 +80,9 @@ PROFILES: dict[str, Profile] = {
                      agent=(("eps_decay_steps", 1_500), ("learning_starts", 500),
                             ("target_update", 250)),
                      eval_states=2,
-                     evaluation=EvalConfig(sweep_inflows=(3000.0,), sweep_states=2)),
+                     evaluation=EvalConfig(sweep_inflows=(3000.0,), sweep_states=2),
+                     capacity_drop=DropConfig(variants=("calibrated", "capacity_drop"),
+                                              demands=(2800.0, 3400.0), seeds=(0,))),
     "short": Profile(name="short", variant="calibrated", seeds=(0, 1, 2), train_steps=50_000,
                      checkpoint_every=5_000, eval_episodes=(0, 1, 2, 3, 4, 5, 6, 7),
                      sweep_inflows=(1800.0, 2400.0, 2800.0, 3000.0, 3200.0, 3600.0, 4000.0,

@@ -12,6 +12,14 @@ The committed search (docs/benchmarks.md has its measured cost):
     PYTHONPATH=$PWD .venv/bin/python scripts/run_limit_search.py --states 16 --trials 50 \\
         --perturbations 6 --idle-rate 0.6646
 
+The second method over the same family (issue 35), and the 600 s window searched for its own
+objective:
+
+    PYTHONPATH=$PWD .venv/bin/python scripts/run_limit_search.py --states 16 --trials 100 \
+        --method cmaes --perturbations 6 --idle-rate 0.6646 --out data/results/limit-cmaes
+    PYTHONPATH=$PWD .venv/bin/python scripts/run_limit_search.py --states 16 --trials 50 \
+        --window 600 --perturbations 6 --idle-rate 0.6646 --out data/results/limit-600
+
 A bigger one, elsewhere (and on two cores): ``--trials 300 --states 32 --workers 2 --out
 data/results/limit-big``. ``--window`` is any length from the profile's time limit on (400 s on
 the named profiles); the shorter windows also measured are those of the default (600 and
@@ -46,6 +54,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="seconds the search minimises over, at least the profile's time "
                     "limit")
     ap.add_argument("--seed", type=int, default=SearchConfig.seed)
+    ap.add_argument("--method", default=SearchConfig.method,
+                    help="search method: tpe (Optuna's TPE, the committed search) or cmaes "
+                    "(CMA-ES over the same plan family)")
     ap.add_argument("--idle-rate", type=float, default=None, metavar="ML_S",
                     help="fuel of an idling vehicle, ml/s (default: SUMO's, measured once)")
     ap.add_argument("--workers", type=int, default=1)
@@ -53,6 +64,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="do not measure the trained policies on the states")
     ap.add_argument("--out", type=Path, default=None, help="results folder (default "
                     "data/results/limit)")
+    ap.add_argument("--bound", action="store_true",
+                    help="only write the bound (bound.csv, envelope.csv) into the committed "
+                    "search's folder data/results/limit, with the plans of every search "
+                    "(limit, limit-cmaes, limit-600); simulates only reference windows not "
+                    "recorded yet")
     return ap
 
 
@@ -86,7 +102,7 @@ def _check(args: argparse.Namespace) -> tuple[Any, Any]:
             raise ConfigError(f"{flag} must be a finite number, got {value}")
     search = SearchConfig(trials=args.trials, perturbations=args.perturbations,
                           window=args.window, report_windows=report_windows(args.window),
-                          seed=args.seed,
+                          seed=args.seed, method=args.method,
                           idle_rate_ml_s=0.0 if args.idle_rate is None else args.idle_rate)
     search.check(cfg)
     if args.out is not None and args.out.exists() and not args.out.is_dir():
@@ -105,6 +121,16 @@ def _run(args: argparse.Namespace) -> int:
     from replication.pipeline.limit_report import write_summary
     from replication.pipeline.limit_search import limit_dir, run_limit_search
 
+    if args.bound:
+        from replication.pipeline.limit_bound import SEARCHES, bracket_summary, write_bound
+
+        home = limit_dir()
+        others = [home.parent / name for _, name in SEARCHES if name != home.name]
+        t0 = time.perf_counter()
+        table = write_bound(args.profile, home, [p for p in others if p.is_dir()])
+        print(bracket_summary(table).round(2).to_string(index=False))
+        print(f"bound written to {home} in {time.perf_counter() - t0:.0f} s")
+        return 0
     search, cfg = _check(args)
     if args.idle_rate is None:  # SUMO's, measured once the settings are known to be good
         from replication.studies.evaluation import idle_rate

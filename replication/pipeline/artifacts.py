@@ -34,6 +34,11 @@ class Artifact:
 
 
 TABLES: dict[str, Artifact] = {
+    "capacity_drop": Artifact("capacity_drop.csv", "01_scenario",
+                              "per road: the flow before breakdown C, the queue discharge q_d "
+                              "and the capacity drop (issue 35)"),
+    "breakdown": Artifact("breakdown.csv", "01_scenario",
+                          "per road and demand: the probability of breakdown (issue 35)"),
     "table1_krauss": Artifact("table1_krauss.csv", "02_model_validation",
                               "Table 1 on the Krauss-driven platoon"),
     "errors_krauss": Artifact("errors_krauss.csv", "02_model_validation",
@@ -85,6 +90,9 @@ TABLES: dict[str, Artifact] = {
 FIGURES: dict[str, Artifact] = {
     "road": Artifact("fig2_road.png", "01_scenario", "the road (Fig. 2)"),
     "capacity": Artifact("capacity.png", "01_scenario", "discharge against demand"),
+    "capacity_drop": Artifact("capacity_drop.png", "01_scenario",
+                              "each road's flow before breakdown, queue discharge and "
+                              "probability of breakdown against demand (issue 35)"),
     "krauss_density": Artifact("fig6a_krauss_density.png", "01_scenario",
                                "density of one Krauss episode"),
     "speed_error": Artifact("fig3_speed_error.png", "02_model_validation",

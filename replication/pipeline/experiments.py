@@ -88,6 +88,46 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     return pd.concat(frames, ignore_index=True)
 
 
+def capacity_drop(profile: Profile | str) -> pd.DataFrame:
+    """The capacity-drop runs of every road of the profile's :class:`DropConfig` (cached CSV
+    per road under ``data/calibration/``, keyed by the road and the measurement).
+
+    Returns:
+        :func:`replication.studies.capacity.drop_runs` rows of every road.
+    """
+    from replication.studies.capacity import drop_runs
+    from replication.studies.evaluation import default_workers
+
+    p = get_profile(profile)
+    dc = p.capacity_drop
+    frames = []
+    for v in dc.variants:
+        cfg = sweep_scenario(p, v)
+        key = config_hash({"cfg": to_json(cfg), "drop": to_json(dc)})
+        path = data_dir() / "calibration" / f"drop-{v}-{key}.csv"
+        if not path.exists():
+            atomic_to_csv(drop_runs(cfg, dc, workers=default_workers()), path)
+        frames.append(pd.read_csv(path))
+    return pd.concat(frames, ignore_index=True)
+
+
+def capacity_drop_tables(profile: Profile | str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The capacity drop of every road (:func:`capacity_drop`), summarised and written as the
+    profile's ``capacity_drop.csv`` and ``breakdown.csv``.
+
+    Returns:
+        The runs and :func:`replication.studies.capacity.drop_summary`.
+    """
+    from replication.studies.capacity import breakdown_curve, drop_summary
+
+    runs = capacity_drop(profile)
+    art = artifacts(profile)
+    summary = drop_summary(runs)
+    atomic_to_csv(summary, art.table("capacity_drop"))
+    atomic_to_csv(breakdown_curve(runs), art.table("breakdown"))
+    return runs, summary
+
+
 def train_configs(profile: Profile | str, env: EnvConfig | None = None) -> list[TrainConfig]:
     """One TrainConfig per (algorithm, seed) of the profile."""
     p = get_profile(profile)

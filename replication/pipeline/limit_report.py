@@ -236,34 +236,83 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
             f"{pct('dqn')} ({_share(s, w, 'dqn')}); {_stops(folder, n)}")
     real = [r for r in (per_k, rule_k) if r is not None and r["ci_low"] > 0]
     room = lim_k["reduction_pct"] if lim_k is not None else float("nan")
+    bracket = bracket_text(Path(folder), w)
+    if bracket is not None:
+        ours = bracket["ours"] + "; " + ours
+        found, most = bracket["found"], bracket["bound"]
+        verdict = f"at least {found:.1f} % less time than Krauss is achievable, at most " \
+                  f"{most:.1f} % possible"
+        short = f"at least {found:.1f} %, at most {most:.1f} % of the road's time to gain"
+    else:
+        verdict = f"at least {room:.1f} % less time than Krauss is achievable (no bound)"
+        short = f"at least {room:.1f} % of the road's time to gain"
     if real:
         top = max(real, key=lambda r: r["reduction_pct"])
-        verdict = (f"room for at most {room:.1f} % less time than Krauss; "
-                   f"{top['reduction_pct']:.1f} % holds without luck "
-                   f"({'standing at the entry' if top is rule_k else 'perturbed best'})")
+        verdict += (f"; {top['reduction_pct']:.1f} % holds without luck "
+                    f"({'standing at the entry' if top is rule_k else 'perturbed best'})")
+        short += f", {top['reduction_pct']:.1f} % reliably"
     else:
-        verdict = (f"room for at most {room:.1f} % less time than Krauss, none of it reliable "
-                   f"under perturbation")
+        verdict += "; none of it reliable under perturbation"
+        short += ", none reliably"
     verdict += f"; Dyna-Q {pct('dyna')}"
     return {"ours": ours, "verdict": verdict,
-            "short": f"at most {room:.1f} % of the road's time to gain" + (
-                f", {max(r['reduction_pct'] for r in real):.1f} % reliably" if real else
-                ", none reliably"),
+            "short": short,
             "headline": f"the road's time spent, % less than under Krauss: searched best "
                         f"{pct('limit')}, perturbed {pct('limit_perturbed')}, standing at "
                         f"the entry {pct('rule_stand_entry')}, Dyna-Q {pct('dyna')} "
                         f"({w:g} s, n = {n} states)",
             "rule": "per state, the plan of least total time spent among the searched ones "
-                    "(Optuna TPE, seeded), the mean of its perturbed replays and the fixed "
-                    "rules the search starts with, against each controller on the same state: "
-                    "reduction of the means with a 95 % paired bootstrap interval; a gain holds "
-                    "without luck if the perturbed or a fixed rule's interval is above 0",
-            "why": "the searched best is an optimistic bound (the least of many noisy windows "
-                   "on one random stream); what survives the perturbations, or a fixed rule "
+                    "(Optuna TPE and CMA-ES, seeded: at least this much is achievable), the "
+                    "least any controller can reach (the identity TTS = sum of vehicles "
+                    "present, with departures bounded by the exit's measured envelope: at "
+                    "most this much is possible), the mean of the best plan's perturbed "
+                    "replays and the fixed rules the search starts with, against each "
+                    "controller on the same state: reduction of the means with a 95 % paired "
+                    "bootstrap interval; a gain holds without luck if the perturbed or a "
+                    "fixed rule's interval is above 0",
+            "why": "the searched best is what one plan achieved with hindsight on one random "
+                   "stream, a lower end of what is possible; the bound is the upper end; "
+                   "what survives the perturbations, or a fixed rule "
                    "with no hindsight, is the road's; the only way to gain is to let the lane "
                    "drop discharge earlier: a platoon standing at the entry keeps out of the "
                    "lane drop's way much as removing it does (standing at the entry against no "
                    f"platoon {pct('rule_stand_entry', 'no_platoon')})"}
+
+
+def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
+    """The bracket of row N-limit over ``window``: the best found by every search and the
+    bound (``bound.csv``, :func:`replication.pipeline.limit_bound.write_bound`), with the
+    searches' convergence; None without ``bound.csv``."""
+    from replication.pipeline.limit_bound import SEARCHES, bracket_summary, convergence_table
+
+    path = Path(folder) / "bound.csv"
+    if not path.is_file():
+        return None
+    b = bracket_summary(path)
+    row = b[b["window"] == window]
+    if row.empty:
+        return None
+    r = row.iloc[0]
+    searches = [Path(folder).parent / name for _, name in SEARCHES]
+    conv = convergence_table([p for p in searches if p.is_dir()])
+    tails = []
+    for _name, g in conv.groupby("folder", sort=False):
+        g = g.sort_values("n")
+        n = int(g["n"].max())
+        half = g[g["n"] == max(1, n // 2)]["found_pct"].iloc[0]
+        last = g["found_pct"].iloc[-1]
+        tails.append(f"{g['method'].iloc[0]} over {g['window'].iloc[0]:g} s, {n} trials: "
+                     f"{last:+.2f} %, {last - half:+.2f} points in its last {n - n // 2}")
+    others = ", ".join(f"{w:g} s: {x.found_pct:.1f} % to {x.bound_pct:.1f} %"
+                       for w, x in zip(b["window"], b.itertuples(), strict=True) if w != window)
+    ours = (f"the bracket over {window:g} s, {int(r['n'])} states: at least "
+            f"{r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, {r['found_ci_high']:.1f}] less "
+            f"time than Krauss achievable (the best of {int(r['plans'])} searched plans), at "
+            f"most {r['bound_pct']:.1f} % [{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] "
+            f"possible under the exit's measured envelope, at most {r['headway_pct']:.0f} % "
+            f"by Krauss's headway alone; {int(r['below_bound'])} searched plans below the "
+            f"bound; other windows: {others}; best so far: " + "; ".join(tails))
+    return {"ours": ours, "found": float(r["found_pct"]), "bound": float(r["bound_pct"])}
 
 
 def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:

@@ -56,8 +56,11 @@ def search_spec(profile: str, search: SearchConfig, with_trained: bool = True
         raise ConfigError("the limit is searched on a named profile's held-out states, got a "
                           "profile with overrides")
     cfg = evaluation_env_config(p)
+    fields = dataclasses.asdict(search)
+    if fields["method"] == "tpe":  # the default: the committed TPE search keeps its hash
+        del fields["method"]
     return {"profile": p.key, "env": to_dict(cfg), "env_hash": config_hash(cfg),
-            "search": dataclasses.asdict(search), "references": list(LIMIT_REFERENCES),
+            "search": fields, "references": list(LIMIT_REFERENCES),
             "trained": bool(with_trained)}
 
 

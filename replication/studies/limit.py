@@ -37,7 +37,8 @@ from replication.config import ConfigError, EnvConfig, EvalConfig, _check, _chec
 __all__ = ["Plan", "SearchConfig", "plan_policy", "full_speed_plan", "stand_plan",
            "perturb_plan", "plan_from_params", "window_measures", "corrected_fuel",
            "search_state", "REFERENCE_PLANS", "reference_policy", "APPROACH_DECEL",
-           "STOP_REACH", "WINDOW_KEYS", "reference_measures", "SEED_PLAN_NAMES", "seed_plan"]
+           "STOP_REACH", "WINDOW_KEYS", "reference_measures", "SEED_PLAN_NAMES", "seed_plan",
+           "SEARCH_METHODS", "cmaes_plan"]
 
 Policy = Callable[[np.ndarray], int]
 
@@ -198,6 +199,9 @@ def stand_plan(cfg: EnvConfig, position: float, duration: float | None = None) -
     return plan
 
 
+SEARCH_METHODS = ("tpe", "cmaes")
+"""Search methods of :class:`SearchConfig` (``method``)."""
+
 SEED_PLAN_NAMES = ("full_speed", "hold_8", "crawl_4", "stand_entry", "stand_before_drop")
 """Names of :meth:`SearchConfig.seed_plans`, in their order (trials 0-4 of every search): each
 is a fixed rule, the same on every state, so its trial is that rule's evaluation."""
@@ -221,6 +225,9 @@ class SearchConfig:
         seed: seed of the sampler (plus the state's index) and of the perturbations.
         idle_rate_ml_s: fuel of a vehicle idling, ml/s, charged per vehicle-second waiting to
             be inserted in the corrected fuel (:func:`corrected_fuel`).
+        method: ``tpe`` (Optuna's seeded TPE sampler) or ``cmaes`` (CMA-ES of the ``cmaes``
+            library over the same family, issue 35: a second search method); both start with
+            :meth:`seed_plans`.
     """
 
     trials: int = 50
@@ -235,6 +242,7 @@ class SearchConfig:
     jitter_duration: float = 10.0
     seed: int = 0
     idle_rate_ml_s: float = 0.0
+    method: str = "tpe"
 
     def check(self, cfg: EnvConfig) -> None:
         """Raise :class:`ConfigError` naming the field and its range (before any simulation)."""
@@ -252,6 +260,9 @@ class SearchConfig:
         for name in ("jitter_speed", "jitter_position", "jitter_duration", "idle_rate_ml_s"):
             _check(name, getattr(self, name), 0.0, None)
         _check_int("seed", self.seed, 0)
+        if self.method not in SEARCH_METHODS:
+            raise ConfigError(f"method must be one of {', '.join(map(repr, SEARCH_METHODS))}; "
+                              f"got {self.method!r}")
 
     def seed_plans(self, cfg: EnvConfig) -> list[dict[str, Any]]:
         """The first trials (Optuna's ``enqueue_trial``): full speed, a slow three-lane
@@ -362,7 +373,7 @@ def window_measures(df: pd.DataFrame, cfg: EnvConfig, windows: Sequence[float]
             raise ValueError(f"the recording has {len(df) - 1} steps, fewer than the window "
                              f"of {w:g} s")
         part = df.iloc[:steps + 1]
-        m = episode_metrics(part, cfg, EvalConfig(window=w))
+        m = episode_metrics(part, cfg, EvalConfig(window=w, long_windows=()))
         m["pending_vs"] = float(part["n_pending"].iloc[1:].sum()) * dt
         out[f"{w:g}"] = {k: float(m[k]) if k in m else float("nan") for k in WINDOW_KEYS}
     return out
@@ -418,29 +429,23 @@ def search_state(cfg: EnvConfig, state: int, search: SearchConfig,
     Raises:
         ConfigError: a search setting out of range (before any simulation).
     """
-    import optuna
-
     search.check(cfg)
     _check_int("state", state, 0, cfg.n_warmup_states - 1)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     wkey = f"{search.window:g}"
     runner = _Runner(cfg, state, search)
     trials: list[dict[str, Any]] = []
     try:
-        sampler = optuna.samplers.TPESampler(seed=search.seed + state)
-        study = optuna.create_study(direction="minimize", sampler=sampler)
-        for params in search.seed_plans(cfg):
-            study.enqueue_trial(params)
-
-        def objective(trial: Any) -> float:
-            plan = _suggest(trial, search, cfg)
+        def objective_of(plan: Plan) -> float:
             m = runner.measure(plan)
-            trials.append({"number": trial.number, "plan": plan.to_dict(), "measures": m})
+            trials.append({"number": len(trials), "plan": plan.to_dict(), "measures": m})
             if progress is not None:
-                progress(trial.number, m[wkey]["tts_vehh"])
+                progress(len(trials) - 1, m[wkey]["tts_vehh"])
             return m[wkey]["tts_vehh"]
 
-        study.optimize(objective, n_trials=search.trials)
+        if search.method == "cmaes":
+            _search_cmaes(objective_of, cfg, state, search)
+        else:
+            _search_tpe(objective_of, cfg, state, search)
         best = min(trials, key=lambda t: (t["measures"][wkey]["tts_vehh"], t["number"]))
 
         def fuel_of(t: dict[str, Any]) -> float:
@@ -467,6 +472,68 @@ def search_state(cfg: EnvConfig, state: int, search: SearchConfig,
         runner.close()
 
 
+def _search_tpe(objective_of: Callable[[Plan], float], cfg: EnvConfig, state: int,
+                search: SearchConfig) -> None:
+    """Optuna's TPE, seeded with ``search.seed + state``, the fixed rules enqueued first."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=search.seed + state)
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    for params in search.seed_plans(cfg):
+        study.enqueue_trial(params)
+    study.optimize(lambda trial: objective_of(_suggest(trial, search, cfg)),
+                   n_trials=search.trials)
+
+
+def cmaes_plan(x: np.ndarray, search: SearchConfig, cfg: EnvConfig) -> Plan:
+    """The plan of one CMA-ES point ``x`` in [0, 1]^(K + 2): K knot speeds across
+    ``speed_range``, then the stop's position across the controlled road and its duration
+    across ``[0, time limit]``; a duration below :data:`CMAES_NO_STOP` of the range (or
+    ``max_stops`` 0) is no stop, so the family is TPE's without a categorical parameter."""
+    sc = cfg.scenario
+    lo, hi = search.speed_range
+    k = len(search.knots)
+    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    params: dict[str, Any] = {f"v{j}": lo + float(x[j]) * (hi - lo) for j in range(k)}
+    params["stop"] = bool(search.max_stops) and float(x[k + 1]) >= CMAES_NO_STOP
+    if params["stop"]:
+        first, last = float(sc.preheat_length), float(sc.road_length) - 5.0
+        params["stop_position"] = first + float(x[k]) * (last - first)
+        params["stop_duration"] = float(x[k + 1]) * float(cfg.time_limit * sc.dt)
+    return plan_from_params(params, search, cfg)
+
+
+CMAES_NO_STOP = 0.02
+"""Below this share of the time limit a CMA-ES point's stop duration means no stop."""
+
+
+def _search_cmaes(objective_of: Callable[[Plan], float], cfg: EnvConfig, state: int,
+                  search: SearchConfig) -> None:
+    """CMA-ES (``cmaes.CMA``, seeded with ``search.seed + state``) over :func:`cmaes_plan`'s
+    box, from its centre with a step of 0.3 of each side, after the fixed rules; generations
+    are told whole, the last one cut at the budget."""
+    from cmaes import CMA
+
+    seeds = [plan_from_params(p, search, cfg) for p in search.seed_plans(cfg)]
+    for plan in seeds:
+        objective_of(plan)
+    left = search.trials - len(seeds)
+    dim = len(search.knots) + 2
+    opt = CMA(mean=np.full(dim, 0.5), sigma=0.3, bounds=np.tile([0.0, 1.0], (dim, 1)),
+              seed=search.seed + state)
+    while left > 0:
+        told = []
+        for _ in range(opt.population_size):
+            if left == 0:
+                break
+            x = opt.ask()
+            told.append((x, objective_of(cmaes_plan(x, search, cfg))))
+            left -= 1
+        if len(told) == opt.population_size:
+            opt.tell(told)
+
+
 def reference_measures(cfg: EnvConfig, state: int, search: SearchConfig,
                        controllers: Sequence[Any], root: Any = None
                        ) -> dict[str, dict[str, dict[str, float]]]:
@@ -480,7 +547,7 @@ def reference_measures(cfg: EnvConfig, state: int, search: SearchConfig,
     """
     from replication.studies.evaluation import load_window
 
-    ev = EvalConfig(window=search.window)
+    ev = EvalConfig(window=search.window, long_windows=())
     windows = (*search.report_windows, search.window)
     return {c.name: window_measures(load_window(cfg, c, state, ev, root), cfg, windows)
             for c in controllers}

@@ -48,6 +48,7 @@ from replication.pipeline.plots.road import (
     LIMIT_PLANS,
     lane_drop_cell,
     plot_capacity,
+    plot_capacity_drop,
     plot_density_heatmaps,
     plot_limit,
     plot_network_sweep,
@@ -59,6 +60,7 @@ from replication.pipeline.plots.road import _density_legend as _density_legend
 from replication.pipeline.plots.road import _density_panel as _density_panel
 
 __all__ = ["plot_speed_error", "plot_multistep", "plot_road", "plot_capacity",
+           "plot_capacity_drop",
            "plot_density_heatmaps", "plot_learning_curves", "plot_fuel_rate",
            "plot_fuel_rate_all", "plot_trajectories", "plot_network_sweep",
            "plot_speed_error_predictors", "plot_predictor_horizons", "plot_study",

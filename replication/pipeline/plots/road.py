@@ -14,6 +14,65 @@ from replication.pipeline import style as st
 from replication.pipeline.plots.canvas import _new_figure, _read, _save
 
 
+def plot_capacity_drop(runs: pd.DataFrame | str | Path, summary: pd.DataFrame | str | Path,
+                       path: str | Path) -> Path:
+    """Each road's capacity drop: flow past the lane drop against demand, per run (the flow
+    of runs that did not break down; the queue discharge of those that did), the capacity C
+    and the queue discharge q_d, and the probability of breakdown below.
+
+    Args:
+        runs: :func:`replication.studies.capacity.drop_runs` rows of every road.
+        summary: :func:`replication.studies.capacity.drop_summary` of them.
+        path: PNG file to write.
+    """
+    from replication.studies.capacity import breakdown_curve
+
+    df, summ = _read(runs), _read(summary)
+    roads = list(dict.fromkeys(df["variant"]))
+    fig = _new_figure(3.3 * len(roads) + 0.6, 5.0)
+    axes = fig.subplots(2, len(roads), sharex=True, squeeze=False,
+                        gridspec_kw={"height_ratios": (2.2, 1.0)})
+    curve = breakdown_curve(df)
+    for j, road in enumerate(roads):
+        g = df[df["variant"] == road]
+        ok = g[~g["broke_down"].astype(bool)]
+        bad = g[g["broke_down"].astype(bool)]
+        ax = axes[0, j]
+        ax.plot(ok["demand"], ok["pre_flow"], "o", ms=3, color="tab:blue",
+                label="no breakdown: flow")
+        ax.plot(bad["demand"], bad["discharge"], "x", ms=4, color="tab:red",
+                label="broke down: queue discharge")
+        lo, hi = float(g["demand"].min()), float(g["demand"].max())
+        ax.plot([lo, hi], [lo, hi], color="0.6", lw=0.8, ls=":", label="flow = demand")
+        r = summ[summ["variant"] == road].iloc[0]
+        title = road
+        if np.isfinite(r["capacity"]):
+            ax.axhline(r["capacity"], color="tab:blue", lw=0.8, ls="--")
+        if np.isfinite(r["discharge"]):
+            ax.axhline(r["discharge"], color="tab:red", lw=0.8, ls="--")
+        if np.isfinite(r["drop_pct"]):
+            title += (f"\nC {r['capacity']:.0f}, q_d {r['discharge']:.0f} veh/h: drop "
+                      f"{r['drop_pct']:.1f} % [{r['drop_ci_low']:.1f}, {r['drop_ci_high']:.1f}]")
+        else:
+            title += "\nno breakdown at any demand"
+        ax.set_title(title, fontsize=8)
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.set_ylabel("flow past the lane drop (veh/h)")
+            ax.legend(fontsize=6, loc="upper left")
+        c = curve[curve["variant"] == road]
+        axes[1, j].plot(c["demand"], c["p_breakdown"], "o-", ms=3, color="k")
+        axes[1, j].set_ylim(-0.05, 1.05)
+        axes[1, j].set_xlabel("demand (veh/h)")
+        axes[1, j].grid(alpha=0.3)
+        if j == 0:
+            axes[1, j].set_ylabel("P(breakdown)")
+    n = int(df.groupby(["variant", "demand"]).size().max())
+    fig.suptitle(f"The lane drop's capacity drop, per road ({n} seeds per demand)",
+                 fontsize=10)
+    return _save(fig, path)
+
+
 def plot_road(cfg, path: str | Path) -> Path:
     """Fig. 2: the road, its lanes, the lane drop and the 16 cells of the state.
 

@@ -20,7 +20,12 @@ from replication.pipeline.report.appendix import (
     user_overrides,
 )
 from replication.pipeline.report.base import VERDICTS, Context, Row, verdict_class
-from replication.pipeline.report.road import LIMIT_FINDING, LIMIT_ROW_ID
+from replication.pipeline.report.road import (
+    CAPACITY_FINDING,
+    CAPACITY_ROW_ID,
+    LIMIT_FINDING,
+    LIMIT_ROW_ID,
+)
 from replication.pipeline.report.rows import _WHY, _WHY_LITERAL, report_rows
 from replication.pipeline.report.studies import study_standing
 from replication.pipeline.report.text import clip
@@ -82,6 +87,7 @@ FINDINGS: dict[str, str] = {
     "N-sweep": "the road's time at other demands",
     "B-standing": "where the platoon stands",
     "B-standing in the studies": "standing of the ablations' policies",
+    CAPACITY_ROW_ID: CAPACITY_FINDING,
     LIMIT_ROW_ID: LIMIT_FINDING,
 }
 """Findings that are not claims of the paper (rows of the second table), by row id."""

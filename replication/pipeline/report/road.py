@@ -386,6 +386,64 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
                why=text["why"], figure=ctx.figure("limit") if fig.exists() else "")
 
 
+CAPACITY_ROW_ID = "N-capacity-drop"
+CAPACITY_FINDING = "how much less the lane drop discharges once it queues, per road"
+CAPACITY_HEADROOM_PCT = 5.0
+"""A road whose capacity drop's interval lies above this many per cent leaves a controller
+room to gain by preventing the breakdown (real lane drops: 5-15 %, Cassidy and Bertini
+1999); one whose interval lies below it leaves at most a few vehicles per hour (issue 35)."""
+
+
+def row_capacity_drop(ctx: Context) -> Row | None:
+    """The report's row "N-capacity-drop": each road's flow before breakdown C, queue
+    discharge q_d and drop (C - q_d) / C (``capacity_drop.csv``, notebook 01); None without
+    the table."""
+    from replication.studies.capacity import describe
+
+    if not ctx.has("capacity_drop"):
+        return None
+    t = ctx.read("capacity_drop")
+    roads = {r["variant"]: r for r in t.to_dict("records")}
+    runs = int(t["runs"].max())
+
+    def word(r: dict[str, Any]) -> str:
+        if not np.isfinite(r["drop_pct"]):
+            return f"{r['variant']}: no breakdown"
+        if r["drop_ci_low"] > CAPACITY_HEADROOM_PCT:
+            return f"{r['variant']}: a drop of {r['drop_pct']:.1f} % (room to gain)"
+        if r["drop_ci_high"] < CAPACITY_HEADROOM_PCT:
+            return f"{r['variant']}: {r['drop_pct']:.1f} %, below {CAPACITY_HEADROOM_PCT:g} %"
+        return f"{r['variant']}: {r['drop_pct']:.1f} %, not decided against " \
+               f"{CAPACITY_HEADROOM_PCT:g} %"
+
+    main = roads.get(ctx.profile.variant)
+    verdict = "; ".join(word(r) for r in roads.values())
+    headline = "; ".join(
+        f"{r['variant']} {r['drop_pct']:.1f} % [{r['drop_ci_low']:.1f}, {r['drop_ci_high']:.1f}]"
+        if np.isfinite(r["drop_pct"]) else f"{r['variant']} none" for r in roads.values())
+    why = ("a controller of the platoon lowers the road's time only by making vehicles leave "
+           "sooner, and through a lane drop they leave at its discharge rate: only a drop "
+           "that discharges less once it queues (C > q_d) leaves anything to save by "
+           "preventing or delaying the breakdown")
+    if main is not None and np.isfinite(main["drop_pct"]) and \
+            main["drop_ci_high"] < CAPACITY_HEADROOM_PCT:
+        why += (f"; the road trained and evaluated on ({main['variant']}) discharges at its "
+                f"capacity whatever anyone does, which bounds every controller's gain there "
+                f"(N-limit)")
+    fig = ctx.art.figures / "capacity_drop.png"
+    return Row(id=CAPACITY_ROW_ID, paper="(not in the paper)",
+               ours=describe(t) + f" Up to {runs} runs per road over the demand grid.",
+               verdict=verdict, short=verdict, headline=f"drop (C - q_d) / C: {headline}",
+               rule=("per road, runs from an empty road over a demand grid and several seeds "
+                     "with the platoon left to SUMO; C is the highest mean flow carried for a "
+                     "whole run without a queue forming, at a demand where at most half the "
+                     "seeds broke down; q_d the mean flow past the drop in queued minutes "
+                     "after a breakdown; 95 % bootstrap over the runs; a drop whose interval "
+                     f"lies above {CAPACITY_HEADROOM_PCT:g} % leaves room to gain"),
+               rests_on="docs/calibration.md, The capacity drop; docs/assumptions.md, Issue 35",
+               why=why, figure=ctx.figure("capacity_drop") if fig.exists() else "")
+
+
 WHY: dict[str, dict[str, str]] = {
     "F6": {
         "differ": "our jam is the queue of a demand (3600 veh/h) above the drop's discharge "

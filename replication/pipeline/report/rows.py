@@ -26,6 +26,7 @@ from replication.pipeline.report.model import (
     row_t1_speed,
 )
 from replication.pipeline.report.road import (
+    row_capacity_drop,
     row_f6,
     row_limit,
     row_n_discharge,
@@ -41,7 +42,7 @@ ROWS: list[Callable[[Context], Row | None]] = [
     row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
-    row_n_sweep, row_limit, row_behaviour, row_standing_studies,
+    row_n_sweep, row_capacity_drop, row_limit, row_behaviour, row_standing_studies,
 ]
 """The report's rows in order; each returns None where it does not apply to the profile."""
 

@@ -1,0 +1,186 @@
+"""The limit from both sides: the best plans found and a bound no plan can beat (issue 35).
+
+:func:`write_bound` measures, on every state of the committed search, the exit's envelope
+from the recorded windows of every controller the search measured (Krauss, no platoon, full
+speed, holding 8 m/s, the trained policies; :func:`replication.studies.bound.envelope`) and
+writes ``bound.csv`` (per state and window: Krauss's total time spent, the least any
+controller can reach under the measured envelope and under Krauss's headway alone, the best
+found by every search and how many searched plans fall below the bound: none may) and
+``envelope.csv`` beside the search's files. :func:`convergence_table` reads the searches'
+trials into best-so-far curves. Nothing here searches; :func:`write_bound` simulates only the
+reference windows that are not recorded yet (``scripts/run_limit_search.py --bound``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replication.io import atomic_to_csv
+
+__all__ = ["write_bound", "searched_tts", "convergence_table", "bracket_summary",
+           "SEARCHES"]
+
+SEARCHES = (("tpe", "limit"), ("cmaes", "limit-cmaes"), ("tpe 600 s", "limit-600"))
+"""The searches of the limit (method label, folder under ``data/results/``): TPE over the
+1200 s window (the committed one of issue 21), CMA-ES over the same family and window, and
+TPE minimising the 600 s window."""
+
+
+def _states(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    from replication.pipeline.limit_report import read_states
+
+    return read_states(folder)
+
+
+def searched_tts(folders: Sequence[Path], window: float) -> pd.DataFrame:
+    """Every plan measured by the searches in ``folders`` over ``window``: one row per state,
+    search and plan (the trials, then the perturbed replays of the best plans), with
+    ``tts_vehh``; searches that did not measure ``window`` are left out."""
+    rows = []
+    key = f"{window:g}"
+    for folder in folders:
+        if not (Path(folder) / "config.json").is_file():
+            continue
+        conf, states = _states(folder)
+        method = conf["search"].get("method", "tpe")
+        own = float(conf["search"]["window"])
+        for doc in states:
+            plans = [(t["number"], t["measures"]) for t in doc["trials"]]
+            for name in ("best", "best_fuel"):
+                plans += [(-1, r["measures"]) for r in doc[name]["perturbed"]]
+            for number, m in plans:
+                if key in m:
+                    rows.append({"state": int(doc["state"]), "folder": Path(folder).name,
+                                 "method": method, "search_window": own,
+                                 "trial": int(number), "tts_vehh": float(m[key]["tts_vehh"])})
+    return pd.DataFrame(rows)
+
+
+def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.DataFrame:
+    """Write ``bound.csv`` and ``envelope.csv`` into the committed search's ``folder``.
+
+    Args:
+        profile: the named profile the search ran on.
+        folder: the search whose states, window and reference controllers are used.
+        others: further searches (folders) whose plans join the "best found" and the check.
+
+    Returns:
+        The rows of ``bound.csv``: ``state, window, tts_krauss, bound_tts, bound_pct``
+        (the measured envelope's), ``headway_tts, headway_pct, headway_violations`` (Krauss's
+        headway alone; violations: steps at which Krauss's own recording beats it),
+        ``found_tts, found_pct`` (the least of every searched plan) and ``below_bound`` (the
+        searched plans under the measured bound: 0 for a bound that holds).
+    """
+    from replication.config import EvalConfig
+    from replication.pipeline.experiments import evaluation_env_config
+    from replication.pipeline.limit_search import _controllers
+    from replication.studies import bound
+    from replication.studies.evaluation import load_window
+
+    folder = Path(folder)
+    conf, states = _states(folder)
+    cfg = evaluation_env_config(profile)
+    sc = cfg.scenario
+    window = float(conf["search"]["window"])
+    windows = sorted({*map(float, conf["search"]["report_windows"]), window})
+    steps = round(window / sc.dt)
+    ev = EvalConfig(window=window, long_windows=())
+    ctrls = _controllers(profile, bool(conf.get("trained", True)))
+    recs: dict[tuple[int, str], np.ndarray] = {}
+    for doc in states:
+        for c in ctrls:
+            df = load_window(cfg, c, int(doc["state"]), ev)
+            recs[(int(doc["state"]), c.name)] = df[["n_hdv", "n_pending",
+                                                    "arrived_hdv"]].to_numpy(dtype=float)
+    E = bound.envelope([bound.departures(r[:, 2]) for r in recs.values()], steps)
+    Eh = bound.headway_envelope(steps, sc.bottleneck_lanes, sc.hdv_tau, sc.hdv_length,
+                                sc.hdv_min_gap, sc.speed_limit, sc.dt)
+    atomic_to_csv(pd.DataFrame({"lag_s": np.arange(steps + 1) * sc.dt, "measured": E,
+                                "headway": Eh, "curves": len(recs)}),
+                  folder / "envelope.csv")
+    travel = int(np.ceil(sc.road_length / sc.speed_limit / sc.dt))
+    found = {w: searched_tts([folder, *others], w) for w in windows}
+    rows = []
+    for doc in states:
+        s = int(doc["state"])
+        r = recs[(s, "krauss")]
+        ws = [round(w / sc.dt) for w in windows]
+        b = bound.tts_lower_bound(r[:, 0], r[:, 1], r[:, 2], E, travel, sc.dt, ws)
+        bh = bound.tts_lower_bound(r[:, 0], r[:, 1], r[:, 2], Eh, travel, sc.dt, ws)
+        for w, k in zip(windows, ws, strict=True):
+            f = found[w]
+            f = f[f["state"] == s]["tts_vehh"] if len(f) else pd.Series(dtype=float)
+            tts = b[k]["tts_vehh"]
+            best = float(f.min()) if len(f) else np.nan
+            rows.append({"state": s, "window": w, "tts_krauss": tts,
+                         "bound_tts": b[k]["tts_bound_vehh"], "bound_pct": b[k]["gain_bound_pct"],
+                         "headway_tts": bh[k]["tts_bound_vehh"],
+                         "headway_pct": bh[k]["gain_bound_pct"],
+                         "headway_violations": bh[k]["violations"],
+                         "found_tts": best, "found_pct": 100.0 * (1.0 - best / tts),
+                         "plans": len(f),
+                         "below_bound": int((f < b[k]["tts_bound_vehh"] - 1e-9).sum())})
+    table = pd.DataFrame(rows)
+    atomic_to_csv(table, folder / "bound.csv")
+    return table
+
+
+def bracket_summary(bound_csv: pd.DataFrame | Path, confidence: float = 0.95
+                    ) -> pd.DataFrame:
+    """Per window, the bracket over the states: ``found_pct`` (the best found, % less time
+    than Krauss), ``bound_pct`` (at most possible under the measured envelope) and
+    ``headway_pct``, each as the reduction of the means with a paired bootstrap interval,
+    and ``below_bound`` summed."""
+    from replication.studies.evaluation import reduction_intervals
+
+    t = pd.read_csv(bound_csv) if isinstance(bound_csv, (str, Path)) else bound_csv
+    rows = []
+    for w, g in t.groupby("window"):
+        k = g["tts_krauss"].to_numpy(dtype=float)
+        row: dict[str, Any] = {"window": float(w), "n": len(g),
+                               "below_bound": int(g["below_bound"].sum()),
+                               "plans": int(g["plans"].sum())}
+        for col, name in (("found_tts", "found"), ("bound_tts", "bound"),
+                          ("headway_tts", "headway")):
+            iv = reduction_intervals(g[col].to_numpy(dtype=float), k, confidence)
+            row.update({f"{name}_pct": iv["of_means"], f"{name}_ci_low": iv["of_means_ci_low"],
+                        f"{name}_ci_high": iv["of_means_ci_high"]})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def convergence_table(folders: Sequence[Path]) -> pd.DataFrame:
+    """Best-so-far against trials, per search: the reduction of the states' summed total time
+    spent against Krauss (over the search's own window) of the best plan among the first
+    ``n`` trials of every state.
+
+    Returns:
+        One row per (search folder, trial count ``n``): ``folder, method, window, n,
+        found_pct``; searches without finished states are left out.
+    """
+    rows = []
+    for folder in folders:
+        folder = Path(folder)
+        if not (folder / "config.json").is_file():
+            continue
+        conf, states = _states(folder)
+        if not states:
+            continue
+        w = float(conf["search"]["window"])
+        key = f"{w:g}"
+        method = conf["search"].get("method", "tpe")
+        n = min(len(d["trials"]) for d in states)
+        tts = np.array([[t["measures"][key]["tts_vehh"] for t in d["trials"][:n]]
+                        for d in states])
+        krauss = np.array([d["references"]["krauss"][key]["tts_vehh"] for d in states])
+        best = np.minimum.accumulate(tts, axis=1).sum(axis=0)
+        for i in range(n):
+            rows.append({"folder": folder.name, "method": method, "window": w, "n": i + 1,
+                         "found_pct": 100.0 * (1.0 - best[i] / krauss.sum())})
+    return pd.DataFrame(rows)
+
