@@ -29,4 +29,5 @@ dependencies:
       - sumolib==1.28.0
       - stable-baselines3==2.9.2
       - optuna>=5.0
+      - cmaes>=0.11
       - -e .

@@ -68,7 +68,7 @@ def test_the_bound_of_a_committed_state_holds_in_sumo():
     """State 0 of the committed search: Krauss's window through the committed envelope gives
     bound.csv's rows again, and the searched best plan, replayed in SUMO, does not beat it."""
     from replication.config import EvalConfig
-    from replication.pipeline.experiments import evaluation_env_config, evaluation_controllers
+    from replication.pipeline.experiments import evaluation_controllers, evaluation_env_config
     from replication.pipeline.limit_search import limit_dir
     from replication.sim.env import PlatoonEnv
     from replication.sim.rollout import window_rollout

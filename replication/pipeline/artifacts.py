@@ -115,6 +115,9 @@ FIGURES: dict[str, Artifact] = {
                        "every controller's change against Krauss, with intervals"),
     "fuel_decomposition": Artifact("fig_fuel_decomposition.png", "06_report",
                                    "episode fuel difference: length against rate"),
+    "limit_bracket": Artifact("fig_limit_bracket.png", "06_report",
+                              "the road's limit from both sides: the searches' convergence, "
+                              "the best found and the bound (issue 35)"),
     "limit": Artifact("fig_limit.png", "06_report",
                       "the road's limit: searched plans, fixed rules and policies vs Krauss "
                       "(paper profile)"),

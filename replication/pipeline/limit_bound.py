@@ -161,7 +161,7 @@ def convergence_table(folders: Sequence[Path]) -> pd.DataFrame:
 
     Returns:
         One row per (search folder, trial count ``n``): ``folder, method, window, n,
-        found_pct``; searches without finished states are left out.
+        states, found_pct``; searches without finished states are left out.
     """
     rows = []
     for folder in folders:
@@ -181,6 +181,7 @@ def convergence_table(folders: Sequence[Path]) -> pd.DataFrame:
         best = np.minimum.accumulate(tts, axis=1).sum(axis=0)
         for i in range(n):
             rows.append({"folder": folder.name, "method": method, "window": w, "n": i + 1,
+                         "states": len(states),
                          "found_pct": 100.0 * (1.0 - best[i] / krauss.sum())})
     return pd.DataFrame(rows)
 

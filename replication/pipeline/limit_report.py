@@ -257,7 +257,8 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
     verdict += f"; Dyna-Q {pct('dyna')}"
     return {"ours": ours, "verdict": verdict,
             "short": short,
-            "headline": f"the road's time spent, % less than under Krauss: searched best "
+            "headline": (bracket["headline"] + "; " if bracket is not None else "")
+                        + f"the road's time spent, % less than under Krauss: searched best "
                         f"{pct('limit')}, perturbed {pct('limit_perturbed')}, standing at "
                         f"the entry {pct('rule_stand_entry')}, Dyna-Q {pct('dyna')} "
                         f"({w:g} s, n = {n} states)",
@@ -301,8 +302,9 @@ def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
         n = int(g["n"].max())
         half = g[g["n"] == max(1, n // 2)]["found_pct"].iloc[0]
         last = g["found_pct"].iloc[-1]
-        tails.append(f"{g['method'].iloc[0]} over {g['window'].iloc[0]:g} s, {n} trials: "
-                     f"{last:+.2f} %, {last - half:+.2f} points in its last {n - n // 2}")
+        tails.append(f"{g['method'].iloc[0]} over {g['window'].iloc[0]:g} s, {n} trials on "
+                     f"{int(g['states'].iloc[0])} states: {last:+.2f} %, {last - half:+.2f} "
+                     f"points in its last {n - n // 2}")
     others = ", ".join(f"{w:g} s: {x.found_pct:.1f} % to {x.bound_pct:.1f} %"
                        for w, x in zip(b["window"], b.itertuples(), strict=True) if w != window)
     ours = (f"the bracket over {window:g} s, {int(r['n'])} states: at least "
@@ -312,7 +314,10 @@ def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
             f"possible under the exit's measured envelope, at most {r['headway_pct']:.0f} % "
             f"by Krauss's headway alone; {int(r['below_bound'])} searched plans below the "
             f"bound; other windows: {others}; best so far: " + "; ".join(tails))
-    return {"ours": ours, "found": float(r["found_pct"]), "bound": float(r["bound_pct"])}
+    return {"ours": ours, "found": float(r["found_pct"]), "bound": float(r["bound_pct"]),
+            "headline": f"at least {r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, "
+                        f"{r['found_ci_high']:.1f}] achievable, at most {r['bound_pct']:.1f} % "
+                        f"[{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] possible"}
 
 
 def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
@@ -324,7 +329,18 @@ def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path |
     folder = Path(folder) if folder is not None else limit_dir()
     if getattr(profile, "key", None) != "paper" or not (folder / "summary.csv").is_file():
         return None
-    return plot_limit(folder / "summary.csv", path)
+    out = plot_limit(folder / "summary.csv", path)
+    if (folder / "bound.csv").is_file():
+        from replication.pipeline.limit_bound import SEARCHES, bracket_summary, convergence_table
+        from replication.pipeline.plots import plot_limit_bracket
+
+        conv = convergence_table([p for _, name in SEARCHES
+                                  if (p := folder.parent / name).is_dir()])
+        plot_limit_bracket(bracket_summary(folder / "bound.csv"), conv,
+                           Path(path).with_name("fig_limit_bracket.png"),
+                           float(json.loads((folder / "config.json").read_text())
+                                 ["search"]["window"]))
+    return out
 
 
 ROAD_RUNS = (("DQN", "road_dqn"), ("Dyna-Q N = 5", "road_dyna"))

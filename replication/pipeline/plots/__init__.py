@@ -51,6 +51,7 @@ from replication.pipeline.plots.road import (
     plot_capacity_drop,
     plot_density_heatmaps,
     plot_limit,
+    plot_limit_bracket,
     plot_network_sweep,
     plot_road,
     plot_trajectories,
@@ -65,4 +66,4 @@ __all__ = ["plot_speed_error", "plot_multistep", "plot_road", "plot_capacity",
            "plot_fuel_rate_all", "plot_trajectories", "plot_network_sweep",
            "plot_speed_error_predictors", "plot_predictor_horizons", "plot_study",
            "FOREST_MEASURES", "plot_forest", "plot_fuel_decomposition", "copy_study_figures",
-           "LIMIT_PLANS", "plot_limit", "lane_drop_cell", "sweep_positions"]
+           "LIMIT_PLANS", "plot_limit", "plot_limit_bracket", "lane_drop_cell", "sweep_positions"]

@@ -379,3 +379,59 @@ def plot_limit(summary: pd.DataFrame | str | Path, path: str | Path, window: flo
     fig.suptitle(f"The road's limit: every plan against Krauss over {window:g} s "
                  f"({n} held-out states, 95 % paired intervals)", fontsize=10)
     return _save(fig, path)
+
+
+def plot_limit_bracket(bracket: pd.DataFrame, convergence: pd.DataFrame, path: str | Path,
+                       window: float = 1200.0) -> Path:
+    """N-limit from both sides: the searches' best-so-far against trials with the bound, and
+    per window the best found, the bound under the exit's measured envelope and the headway
+    bound, with 95 % paired intervals over the states.
+
+    Args:
+        bracket: :func:`replication.pipeline.limit_bound.bracket_summary` rows.
+        convergence: :func:`replication.pipeline.limit_bound.convergence_table` rows.
+        path: PNG file to write.
+        window: the searches' window, s (the convergence panel's bound).
+    """
+    fig = _new_figure(9.0, 3.6)
+    left, right = fig.subplots(1, 2, gridspec_kw={"width_ratios": (1.3, 1.0)})
+    for (name, g), colour in zip(convergence.groupby("folder", sort=False),
+                                 ("tab:purple", "tab:green", "tab:orange"), strict=False):
+        g = g.sort_values("n")
+        left.plot(g["n"], g["found_pct"], color=colour,
+                  label=f"{g['method'].iloc[0]} ({name}, {g['window'].iloc[0]:g} s, "
+                        f"{int(g['states'].iloc[0])} states)")
+    b = bracket[bracket["window"] == window]
+    if len(b):
+        r = b.iloc[0]
+        left.axhline(r["bound_pct"], color="k", ls="--", lw=1.0,
+                     label=f"bound: at most {r['bound_pct']:.1f} %")
+        left.axhspan(r["bound_ci_low"], r["bound_ci_high"], color="k", alpha=0.08)
+    left.axhline(0.0, color="0.5", lw=0.8)
+    left.set_xlabel("plans tried per state")
+    left.set_ylabel("total time spent, % less than Krauss")
+    left.set_title(f"best found so far ({window:g} s window)", fontsize=9)
+    left.legend(fontsize=7)
+    left.grid(alpha=0.3)
+    y = np.arange(len(bracket))
+    for key, label, colour, dy in (("found", "best found", "tab:purple", 0.15),
+                                   ("bound", "at most possible (measured envelope)", "k",
+                                    -0.15)):
+        mid = bracket[f"{key}_pct"].to_numpy()
+        err = [mid - bracket[f"{key}_ci_low"].to_numpy(),
+               bracket[f"{key}_ci_high"].to_numpy() - mid]
+        right.errorbar(mid, y + dy, xerr=err, fmt="o", color=colour, ms=5, capsize=3,
+                       label=label)
+    for yi, r in zip(y, bracket.itertuples(), strict=True):
+        right.annotate(f"headway alone: at most {r.headway_pct:.0f} %", (0.0, yi - 0.38),
+                       fontsize=7, color="0.4")
+    right.set_yticks(y, [f"{w:g} s" for w in bracket["window"]])
+    right.set_ylim(-0.7, len(bracket) + 0.1)
+    right.axvline(0.0, color="0.5", lw=0.8)
+    right.set_xlabel("total time spent, % less than Krauss")
+    right.set_title(f"the bracket per window ({int(bracket['n'].max())} states)", fontsize=9)
+    right.legend(fontsize=7, loc="upper center", ncol=2)
+    right.grid(alpha=0.3, axis="x")
+    fig.suptitle("The road's limit from both sides: achievable (searched) and possible (bound)",
+                 fontsize=10)
+    return _save(fig, path)

@@ -373,7 +373,10 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
     text = row_text(folder)
     if text is None:
         return None
-    fig = ctx.art.figures / "fig_limit.png"
+    fig = ctx.art.figures / "fig_limit_bracket.png"
+    fig_name = "limit_bracket"
+    if not fig.exists():
+        fig, fig_name = ctx.art.figures / "fig_limit.png", "limit"
     from replication.pipeline.benchmark import controllers_dir
 
     road = road_reward_text(folder, controllers_dir(ctx.profile))
@@ -382,8 +385,9 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
         text["verdict"] += "; learning with a reward of the road: " + road.split(": ", 1)[1]
     return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
                verdict=text["verdict"], short=text["short"], headline=text["headline"],
-               rule=text["rule"], rests_on="docs/assumptions.md, Issue 21: the limit",
-               why=text["why"], figure=ctx.figure("limit") if fig.exists() else "")
+               rule=text["rule"],
+               rests_on="docs/assumptions.md, Issue 21: the limit; Issue 35 (A-35-B1, A-35-B2)",
+               why=text["why"], figure=ctx.figure(fig_name) if fig.exists() else "")
 
 
 CAPACITY_ROW_ID = "N-capacity-drop"
