@@ -23,7 +23,7 @@ import pandas as pd
 from replication.io import atomic_to_csv
 
 __all__ = ["write_bound", "searched_tts", "convergence_table", "bracket_summary",
-           "SEARCHES"]
+           "bracket_text", "limit_figures", "SEARCHES"]
 
 SEARCHES = (("tpe", "limit"), ("cmaes", "limit-cmaes"), ("tpe 600 s", "limit-600"))
 """The searches of the limit (method label, folder under ``data/results/``): TPE over the
@@ -185,3 +185,61 @@ def convergence_table(folders: Sequence[Path]) -> pd.DataFrame:
                          "found_pct": 100.0 * (1.0 - best[i] / krauss.sum())})
     return pd.DataFrame(rows)
 
+
+def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
+    """The bracket of row N-limit over ``window``: the best found by every search and the
+    bound (``bound.csv``, :func:`replication.pipeline.limit_bound.write_bound`), with the
+    searches' convergence; None without ``bound.csv``."""
+    path = Path(folder) / "bound.csv"
+    if not path.is_file():
+        return None
+    b = bracket_summary(path)
+    row = b[b["window"] == window]
+    if row.empty:
+        return None
+    r = row.iloc[0]
+    searches = [Path(folder).parent / name for _, name in SEARCHES]
+    conv = convergence_table([p for p in searches if p.is_dir()])
+    tails = []
+    for _name, g in conv.groupby("folder", sort=False):
+        g = g.sort_values("n")
+        n = int(g["n"].max())
+        half = g[g["n"] == max(1, n // 2)]["found_pct"].iloc[0]
+        last = g["found_pct"].iloc[-1]
+        tails.append(f"{g['method'].iloc[0]} over {g['window'].iloc[0]:g} s, {n} trials on "
+                     f"{int(g['states'].iloc[0])} states: {last:+.2f} %, {last - half:+.2f} "
+                     f"points in its last {n - n // 2}")
+    others = ", ".join(f"{w:g} s: {x.found_pct:.1f} % to {x.bound_pct:.1f} %"
+                       for w, x in zip(b["window"], b.itertuples(), strict=True) if w != window)
+    ours = (f"the bracket over {window:g} s, {int(r['n'])} states: at least "
+            f"{r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, {r['found_ci_high']:.1f}] less "
+            f"time than Krauss achievable (the best of {int(r['plans'])} searched plans), at "
+            f"most {r['bound_pct']:.1f} % [{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] "
+            f"possible under the exit's measured envelope, at most {r['headway_pct']:.0f} % "
+            f"by Krauss's headway alone; {int(r['below_bound'])} searched plans below the "
+            f"bound; other windows: {others}; best so far: " + "; ".join(tails))
+    return {"ours": ours, "found": float(r["found_pct"]), "bound": float(r["bound_pct"]),
+            "headline": f"at least {r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, "
+                        f"{r['found_ci_high']:.1f}] achievable, at most {r['bound_pct']:.1f} % "
+                        f"[{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] possible"}
+
+
+def limit_figures(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
+    """Row N-limit's figures for the ``paper`` profile: ``fig_limit.png`` at ``path``
+    (:func:`replication.pipeline.limit_report.limit_figure`) and, with ``bound.csv``,
+    ``fig_limit_bracket.png`` beside it (:func:`replication.pipeline.plots.plot_limit_bracket`);
+    None elsewhere or without the search."""
+    from replication.pipeline.limit_report import limit_figure
+    from replication.pipeline.limit_search import limit_dir
+    from replication.pipeline.plots import plot_limit_bracket
+
+    folder = Path(folder) if folder is not None else limit_dir()
+    out = limit_figure(profile, path, folder)
+    if out is None or not (folder / "bound.csv").is_file():
+        return out
+    conv = convergence_table([p for _, name in SEARCHES if (p := folder.parent / name).is_dir()])
+    conf, _ = _states(folder)
+    plot_limit_bracket(bracket_summary(folder / "bound.csv"), conv,
+                       Path(path).with_name("fig_limit_bracket.png"),
+                       float(conf["search"]["window"]))
+    return out

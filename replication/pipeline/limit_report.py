@@ -198,10 +198,12 @@ def _stops(folder: Path, n: int) -> str:
             f"somewhere")
 
 
-def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str] | None:
+def row_text(folder: Path, idle_rate_ml_s: float | None = None,
+             bracket: dict[str, Any] | None = None) -> dict[str, str] | None:
     """The row's texts (``ours``, ``headline``, ``verdict``, ``short``, ``rule``, ``why``),
     or None if no state is finished; from ``summary.csv`` (:func:`write_summary`) at the
-    search's idle rate, else from the state files at ``idle_rate_ml_s``."""
+    search's idle rate, else from the state files at ``idle_rate_ml_s``; ``bracket``
+    (:func:`replication.pipeline.limit_bound.bracket_text`) words the row from both sides."""
     conf, states = read_states(folder)
     if not states:
         return None
@@ -236,7 +238,6 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
             f"{pct('dqn')} ({_share(s, w, 'dqn')}); {_stops(folder, n)}")
     real = [r for r in (per_k, rule_k) if r is not None and r["ci_low"] > 0]
     room = lim_k["reduction_pct"] if lim_k is not None else float("nan")
-    bracket = bracket_text(Path(folder), w)
     if bracket is not None:
         ours = bracket["ours"] + "; " + ours
         found, most = bracket["found"], bracket["bound"]
@@ -280,46 +281,6 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
                    f"platoon {pct('rule_stand_entry', 'no_platoon')})"}
 
 
-def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
-    """The bracket of row N-limit over ``window``: the best found by every search and the
-    bound (``bound.csv``, :func:`replication.pipeline.limit_bound.write_bound`), with the
-    searches' convergence; None without ``bound.csv``."""
-    from replication.pipeline.limit_bound import SEARCHES, bracket_summary, convergence_table
-
-    path = Path(folder) / "bound.csv"
-    if not path.is_file():
-        return None
-    b = bracket_summary(path)
-    row = b[b["window"] == window]
-    if row.empty:
-        return None
-    r = row.iloc[0]
-    searches = [Path(folder).parent / name for _, name in SEARCHES]
-    conv = convergence_table([p for p in searches if p.is_dir()])
-    tails = []
-    for _name, g in conv.groupby("folder", sort=False):
-        g = g.sort_values("n")
-        n = int(g["n"].max())
-        half = g[g["n"] == max(1, n // 2)]["found_pct"].iloc[0]
-        last = g["found_pct"].iloc[-1]
-        tails.append(f"{g['method'].iloc[0]} over {g['window'].iloc[0]:g} s, {n} trials on "
-                     f"{int(g['states'].iloc[0])} states: {last:+.2f} %, {last - half:+.2f} "
-                     f"points in its last {n - n // 2}")
-    others = ", ".join(f"{w:g} s: {x.found_pct:.1f} % to {x.bound_pct:.1f} %"
-                       for w, x in zip(b["window"], b.itertuples(), strict=True) if w != window)
-    ours = (f"the bracket over {window:g} s, {int(r['n'])} states: at least "
-            f"{r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, {r['found_ci_high']:.1f}] less "
-            f"time than Krauss achievable (the best of {int(r['plans'])} searched plans), at "
-            f"most {r['bound_pct']:.1f} % [{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] "
-            f"possible under the exit's measured envelope, at most {r['headway_pct']:.0f} % "
-            f"by Krauss's headway alone; {int(r['below_bound'])} searched plans below the "
-            f"bound; other windows: {others}; best so far: " + "; ".join(tails))
-    return {"ours": ours, "found": float(r["found_pct"]), "bound": float(r["bound_pct"]),
-            "headline": f"at least {r['found_pct']:.1f} % [{r['found_ci_low']:.1f}, "
-                        f"{r['found_ci_high']:.1f}] achievable, at most {r['bound_pct']:.1f} % "
-                        f"[{r['bound_ci_low']:.1f}, {r['bound_ci_high']:.1f}] possible"}
-
-
 def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
     """The figure of row N-limit (:func:`replication.pipeline.plots.plot_limit`) at ``path``
     for the ``paper`` profile, from the committed search; None elsewhere or without it."""
@@ -329,18 +290,7 @@ def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path |
     folder = Path(folder) if folder is not None else limit_dir()
     if getattr(profile, "key", None) != "paper" or not (folder / "summary.csv").is_file():
         return None
-    out = plot_limit(folder / "summary.csv", path)
-    if (folder / "bound.csv").is_file():
-        from replication.pipeline.limit_bound import SEARCHES, bracket_summary, convergence_table
-        from replication.pipeline.plots import plot_limit_bracket
-
-        conv = convergence_table([p for _, name in SEARCHES
-                                  if (p := folder.parent / name).is_dir()])
-        plot_limit_bracket(bracket_summary(folder / "bound.csv"), conv,
-                           Path(path).with_name("fig_limit_bracket.png"),
-                           float(json.loads((folder / "config.json").read_text())
-                                 ["search"]["window"]))
-    return out
+    return plot_limit(folder / "summary.csv", path)
 
 
 ROAD_RUNS = (("DQN", "road_dqn"), ("Dyna-Q N = 5", "road_dyna"))

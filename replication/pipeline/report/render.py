@@ -93,12 +93,13 @@ FINDINGS: dict[str, str] = {
 """Findings that are not claims of the paper (rows of the second table), by row id."""
 
 
-DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", "N-limit", "F4",
-            "F4 explained")
+DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", CAPACITY_ROW_ID,
+            "N-limit", "F4", "F4 explained")
 """The rows whose findings decide the summary's verdict, in the summary's order: the
 headline saving, what controllers that need no learning save, what the saving is made of,
-what the controllers do to the road, the best any controller could do for it, and the
-learning claim with its ten-seed test (F4 explained)."""
+what the controllers do to the road, whether the road's lane drop has a capacity drop to
+prevent, the most and the least any controller could do for it, and the learning claim with
+its ten-seed test (F4 explained)."""
 
 
 CELL_MAX = 300

@@ -6,6 +6,7 @@ best any controller of the platoon could do for it (N-limit, from the committed 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -370,7 +371,10 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
     folder = Path(folder) if folder is not None else limit_dir()
     if not (folder / "config.json").is_file():
         return None
-    text = row_text(folder)
+    from replication.pipeline.limit_bound import bracket_text
+
+    window = float(json.loads((folder / "config.json").read_text())["search"]["window"])
+    text = row_text(folder, bracket=bracket_text(folder, window))
     if text is None:
         return None
     fig = ctx.art.figures / "fig_limit_bracket.png"
