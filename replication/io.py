@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # pandas is imported by the caller that has a DataFrame
     import pandas as pd
 
 __all__ = ["sha256_file", "sha256_bytes", "repo_root", "umask", "atomic_path",
-           "atomic_write_text", "atomic_write_json", "atomic_to_csv", "ArtifactError",
+           "atomic_write_text", "atomic_write_json", "shown_path", "atomic_to_csv", "ArtifactError",
            "MANIFEST", "read_manifest", "manifest_files", "write_manifest", "read_verified",
            "verify_manifest", "verified_bytes", "read_paper_numbers", "PAPER_NUMBERS",
            "remove_stale_temporaries", "describe_os_error",
@@ -83,6 +83,16 @@ def repo_root() -> Path:
     """The repository's root folder (the one holding ``replication/``, ``data/``,
     ``notebooks/``)."""
     return Path(__file__).resolve().parent.parent
+
+
+def shown_path(path: Path) -> str:
+    """``path`` as a message shows it: relative to the repository when inside it (the
+    command to restore it is then the same on every machine), else as given."""
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(repo_root()))
+    except (ValueError, OSError):
+        return str(path)
 
 
 def umask() -> int:

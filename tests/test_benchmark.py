@@ -146,7 +146,7 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     folder = Path(out.strip().splitlines()[-1].removeprefix("tables: "))
     assert folder.name == "policy" and folder.parent.name == "controllers"
     assert {f.name for f in folder.iterdir()} == {"episodes.csv", "summary.csv",
-                                                  "controller.json"}
+                                                  "controller.json", "manifest.json"}
     # the leaderboard: the project's summary (written here from the references) and the
     # controller evaluated on the same states
     from replication.pipeline.benchmark import LEADERBOARD_END, LEADERBOARD_START, write_leaderboard

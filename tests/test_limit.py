@@ -180,8 +180,12 @@ def test_road_reward_runs_are_measured_against_the_limit_on_its_states(tmp_path)
                 for r in k.itertuples()]
         rows += [{"controller": name, "episode": int(r.state), "tts_vehh": r.tts_vehh * factor}
                  for r in k.itertuples()]
-        (tmp_path / name).mkdir()
-        pd.DataFrame(rows).to_csv(tmp_path / name / "episodes.csv", index=False)
+        from replication.pipeline.benchmark import BenchmarkResult, write_result
+
+        write_result(BenchmarkResult(name=name, profile="paper", states=16,
+                                     episodes=pd.DataFrame(rows),
+                                     summary=pd.DataFrame({"method": [name]})),
+                     tmp_path / name)  # with its manifest, as the command writes it
     text = road_reward_text(folder, tmp_path)
     assert text is not None and "on the same 16 states over 600 s" in text
     assert ("DQN +0.0 % (seeds -1.0 to +1.0; 2 seeds, 0 % of the searched limit's gain)"

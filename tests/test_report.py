@@ -488,6 +488,10 @@ def test_the_report_of_the_committed_tables_links_from_where_it_is_written(tmp_p
 
     for name in ("paper", "studies"):  # a copy: build_report writes provenance.json beside
         shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
+    from replication.pipeline.limit_search import limit_dir
+
+    # row N-limit reads the committed search from the data folder (verified: issue 33)
+    shutil.copytree(repo_root() / "data" / "results" / "limit", limit_dir(), dirs_exist_ok=True)
     # the figures under REPLICATION_FIGURES, the report elsewhere again
     shutil.copytree(repo_root() / "figures", tmp_path / "figs")
     monkeypatch.setenv("REPLICATION_FIGURES", str(tmp_path / "figs"))
@@ -525,7 +529,7 @@ def test_a_study_refreshes_its_parents_report(tmp_path, monkeypatch) -> None:
     from replication.pipeline import experiments
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
-    for name in ("paper", "studies"):
+    for name in ("paper", "studies", "limit"):  # the paper's report needs its limit's search
         shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
     study = get_profile("paper", {"inflow": 3300.0, "window": 900.0})
     s = _summary(12.0)

@@ -31,13 +31,22 @@ import numpy as np
 import pandas as pd
 
 from replication.config import ALGOS, ConfigError
-from replication.io import atomic_to_csv, atomic_write_json
+from replication.io import (
+    ArtifactError,
+    atomic_to_csv,
+    atomic_write_json,
+    read_verified,
+    shown_path,
+    verify_manifest,
+    write_manifest,
+)
 from replication.profiles import Profile, get_profile
 from replication.studies.evaluation import PolicyError
 
 __all__ = ["evaluate_controller", "BenchmarkResult", "as_controller", "controllers_dir",
            "leaderboard", "leaderboard_markdown", "write_leaderboard",
-           "write_result", "PolicyError"]
+           "write_result", "read_result", "seal_result", "evaluated_folders", "RESULT_FILES",
+           "PolicyError"]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -293,9 +302,15 @@ def controllers_dir(profile: Profile | str) -> Path:
     return results_dir(profile) / "controllers"
 
 
+RESULT_FILES = ("controller.json", "episodes.csv", "summary.csv")
+"""An evaluated controller's files, listed with their hashes in its ``manifest.json``."""
+
+
 def write_result(result: BenchmarkResult, folder: Path) -> Path:
     """Write ``episodes.csv``, ``summary.csv`` and ``controller.json`` of ``result`` to
-    ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default); returns it."""
+    ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default), then its
+    ``manifest.json`` (through which the report reads them: :func:`read_result`); returns
+    it."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_to_csv(result.episodes, folder / "episodes.csv")
@@ -303,7 +318,69 @@ def write_result(result: BenchmarkResult, folder: Path) -> Path:
     atomic_write_json(folder / "controller.json", {"name": result.name, "profile": result.profile,
                                                    "states": result.states,
                                                    "identity": result.identity})
+    seal_result(folder)
     return folder
+
+
+def seal_result(folder: Path) -> dict[str, str]:
+    """Write the ``manifest.json`` of an evaluated controller's folder (the hashes of
+    :data:`RESULT_FILES` as they are, and the command that rebuilds them): the last step of
+    :func:`write_result`, and how the committed folders got theirs."""
+    return write_manifest(folder, RESULT_FILES)
+
+
+def _result_fix(folder: Path) -> str:
+    """What restores or rebuilds an evaluated controller's folder (from its
+    ``controller.json`` when it can be read: the policy and profile it was evaluated with)."""
+    folder = Path(folder)
+    policy, profile, states = "<your policy>", "<profile>", ""
+    try:
+        meta = json.loads((folder / "controller.json").read_text())
+        run = meta.get("identity", {}).get("run_dir") or ""
+        policy = f"data/{run}" if run else policy
+        profile = str(meta.get("profile", profile))
+        states = f" --states {int(meta['states'])}" if "states" in meta else ""
+    except (OSError, ValueError, TypeError, AttributeError, KeyError):
+        pass
+    return (f"restore it (git checkout -- {shown_path(folder)}) or evaluate the controller "
+            f"again: "
+            f"python -m replication evaluate --policy {policy} --profile {profile}{states} "
+            f"--name {folder.name}")
+
+
+def evaluated_folders(folder: Path) -> list[Path]:
+    """The evaluated controllers' folders under ``folder`` (``controllers/``): every
+    subfolder, whatever it holds (a folder that lost its files is an error when read, never
+    a silently absent row)."""
+    folder = Path(folder)
+    return sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+
+
+def read_result(folder: Path) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """An evaluated controller's ``controller.json``, ``episodes.csv`` and ``summary.csv``,
+    each read once and checked against the folder's ``manifest.json``.
+
+    Raises:
+        ArtifactError: the manifest or a file is missing, damaged or edited (naming the file
+            and the command that rebuilds it).
+    """
+    import io
+
+    folder = Path(folder)
+    fix = _result_fix(folder)
+    files = verify_manifest(folder, fix, required=RESULT_FILES)
+    out: list[Any] = []
+    for name in RESULT_FILES:
+        data = read_verified(folder / name, files[name], fix)
+        try:
+            out.append(json.loads(data) if name.endswith(".json")
+                       else pd.read_csv(io.BytesIO(data)))
+        except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+            raise ArtifactError(f"{folder / name} is damaged ({exc}); {fix}") from None
+    meta, episodes, summary = out
+    if not isinstance(meta, dict) or "name" not in meta:
+        raise ArtifactError(f"{folder / 'controller.json'} is damaged (no name); {fix}")
+    return meta, episodes, summary
 
 
 LEADERBOARD_START = "<!-- leaderboard:start (generated by write_leaderboard; do not edit) -->"
@@ -331,12 +408,10 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
 
     p = get_profile(profile)
     frames = [artifacts(p).read("evaluation_summary").copy().assign(source="project")]
-    folder = controllers_dir(p)
-    for spec in sorted(folder.glob("*/controller.json")) if folder.is_dir() else []:
-        meta = json.loads(spec.read_text())
+    for sub in evaluated_folders(controllers_dir(p)):
+        meta, _, s = read_result(sub)  # every file against its manifest, or an error
         if meta.get("states") != p.eval_states or meta.get("profile") != p.key:
             continue
-        s = pd.read_csv(spec.parent / "summary.csv")
         method = meta.get("identity", {}).get("method", meta["name"])  # a run: its algorithm
         frames.append(s[s["method"] == method].copy().assign(method=meta["name"],
                                                               source="evaluated"))

@@ -17,27 +17,106 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replication.io import atomic_to_csv
+from replication.io import (
+    ArtifactError,
+    atomic_to_csv,
+    read_verified,
+    shown_path,
+    verify_manifest,
+)
 from replication.studies.limit import SEED_PLAN_NAMES, Plan, corrected_fuel
 
 __all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_text",
-           "plan_kinds"]
+           "plan_kinds", "verify_limit", "LIMIT_TABLES", "limit_fix"]
 
-def read_states(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The search's ``config.json`` and its finished states (those of its ``search_hash``),
-    in state order.
+LIMIT_TABLES = ("config.json", "summary.csv", "states.csv", "plans.csv")
+"""The files of a finished search its ``manifest.json`` always lists (beside its
+``state-*.json``): written by :func:`write_summary`, checked by every read here."""
+
+
+def limit_fix(folder: Path) -> str:
+    """What restores or rebuilds the limit's folder (the end of every error about it)."""
+    shown = shown_path(folder)
+    return (f"restore it (git checkout -- {shown}) or rebuild it from its states: "
+            f"PYTHONPATH=$PWD .venv/bin/python scripts/run_limit_search.py --out {shown} "
+            f"with the search's settings (docs/benchmarks.md, \"The limit's search\"; finished "
+            f"states are reused, the tables and the manifest rewritten)")
+
+
+def verify_limit(folder: Path) -> dict[str, str]:
+    """Check the limit's folder against its ``manifest.json`` (every file it lists, and that
+    it lists the tables and at least one state); return its ``files``.
 
     Raises:
-        FileNotFoundError: no ``config.json`` in ``folder``.
+        ArtifactError: the folder, its manifest or a file it lists is missing, damaged or
+            edited (naming the file and the command that rebuilds it).
     """
     folder = Path(folder)
-    conf = json.loads((folder / "config.json").read_text())
+    fix = limit_fix(folder)
+    if not folder.is_dir():
+        raise ArtifactError(f"{folder} is missing: the report's row N-limit is built from the "
+                            f"committed search there; {fix}")
+    files = verify_manifest(folder, fix, required=LIMIT_TABLES)
+    if not any(n.startswith("state-") for n in files):
+        raise ArtifactError(f"{folder / 'manifest.json'} lists no state-*.json (a search "
+                            f"without states is never adopted); {fix}")
+    return files
+
+
+def _read_json(path: Path, digest: str | None, fix: str) -> Any:
+    data = path.read_bytes() if digest is None else read_verified(path, digest, fix)
+    try:
+        return json.loads(data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path} is damaged (not valid JSON: {exc}); {fix}") from None
+
+
+def read_states(folder: Path, verified: bool = True
+                ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The search's ``config.json`` and its finished states, in state order.
+
+    Args:
+        folder: the search's folder.
+        verified: read through the folder's manifest (:func:`verify_limit`): exactly the
+            states it lists, each checked against its hash. ``False`` is for the writer of
+            the manifest alone (:func:`write_summary`): every ``state-*.json`` of the
+            config's ``search_hash``.
+
+    Raises:
+        ArtifactError: (verified) see :func:`verify_limit`; a listed state of another search.
+        FileNotFoundError: (not verified) no ``config.json`` in ``folder``.
+    """
+    folder = Path(folder)
+    fix = limit_fix(folder)
+    if not verified:
+        conf = json.loads((folder / "config.json").read_text())
+        states = []
+        for path in sorted(folder.glob("state-*.json")):
+            doc = json.loads(path.read_text())
+            if doc.get("search_hash") == conf["search_hash"]:
+                states.append(doc)
+        return conf, states
+    files = verify_limit(folder)
+    conf = _read_json(folder / "config.json", files["config.json"], fix)
     states = []
-    for path in sorted(folder.glob("state-*.json")):
-        doc = json.loads(path.read_text())
-        if doc.get("search_hash") == conf["search_hash"]:
-            states.append(doc)
+    for name in sorted(n for n in files if n.startswith("state-")):
+        doc = _read_json(folder / name, files[name], fix)
+        if not isinstance(doc, dict) or doc.get("search_hash") != conf.get("search_hash"):
+            raise ArtifactError(f"{folder / name} is not of the search of "
+                                f"{folder / 'config.json'} (search_hash); {fix}")
+        states.append(doc)
     return conf, states
+
+
+def _read_csv(path: Path, digest: str) -> pd.DataFrame:
+    """A table of the limit's folder, read once through its manifest's hash."""
+    import io
+
+    fix = limit_fix(path.parent)
+    try:
+        return pd.read_csv(io.BytesIO(read_verified(path, digest, fix)))
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise ArtifactError(f"{path} is damaged ({exc}); {fix}") from None
 
 
 def _method(name: str) -> str:
@@ -53,7 +132,8 @@ def _values(m: dict[str, float], rate: float) -> dict[str, float]:
             "fuel_corrected_L": _fuel(m, rate), "discharged": m["discharged"]}
 
 
-def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFrame:
+def state_table(folder: Path, idle_rate_ml_s: float | None = None, verified: bool = True
+                ) -> pd.DataFrame:
     """One row per state, window and controller: tts_vehh, fuel_all_L, fuel_corrected_L
     (network fuel plus ``idle_rate_ml_s`` per waiting vehicle-second; default: the rate of
     the search's config) and discharged.
@@ -65,7 +145,7 @@ def state_table(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFra
     ``rule_<name>`` for each fixed rule the search starts with (``SEED_PLAN_NAMES``: the same
     plan on every state, so no hindsight).
     """
-    conf, states = read_states(folder)
+    conf, states = read_states(folder, verified)
     rate = conf["search"]["idle_rate_ml_s"] if idle_rate_ml_s is None else idle_rate_ml_s
     rows = []
     for doc in states:
@@ -95,7 +175,7 @@ COMPARED = ("no_platoon", "dqn", "dyna")
 
 
 def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
-                  confidence: float = 0.95) -> pd.DataFrame:
+                  confidence: float = 0.95, verified: bool = True) -> pd.DataFrame:
     """Paired comparisons of the limit with every other controller, per window and measure.
 
     Returns:
@@ -107,7 +187,7 @@ def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
     """
     from replication.studies.evaluation import reduction_intervals
 
-    t = state_table(folder, idle_rate_ml_s)
+    t = state_table(folder, idle_rate_ml_s, verified)
     rows = []
     for w, tw in t.groupby("window"):
         wide = {c: g.set_index("state") for c, g in tw.groupby("controller")}
@@ -128,11 +208,11 @@ def summary_table(folder: Path, idle_rate_ml_s: float | None = None,
     return pd.DataFrame(rows)
 
 
-def plan_kinds(folder: Path) -> pd.DataFrame:
+def plan_kinds(folder: Path, verified: bool = True) -> pd.DataFrame:
     """What each state's best plans do: one row per state and plan (``best``,
     ``best_fuel``), with the stop (position, duration; NaN if none), the slowest knot
     speed, and the plan in words."""
-    conf, states = read_states(folder)
+    conf, states = read_states(folder, verified)
     limit = int(conf["env"]["time_limit"])
     rows = []
     for doc in states:
@@ -150,12 +230,21 @@ def plan_kinds(folder: Path) -> pd.DataFrame:
 def write_summary(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataFrame:
     """Write ``summary.csv``, ``states.csv`` and ``plans.csv`` beside the state files (the
     corrected fuel at ``idle_rate_ml_s``; default: the search's rate, ``config.json``; the
-    fuel-best plan stays the one the search chose at its rate)."""
+    fuel-best plan stays the one the search chose at its rate), then ``manifest.json``: the
+    hashes of these tables, ``config.json`` and every state file of the search, through
+    which every later read goes (:func:`read_states`)."""
+    from replication.io import write_manifest
+
     folder = Path(folder)
-    summary = summary_table(folder, idle_rate_ml_s)
+    conf, states = read_states(folder, verified=False)
+    summary = summary_table(folder, idle_rate_ml_s, verified=False)
     atomic_to_csv(summary, folder / "summary.csv")
-    atomic_to_csv(state_table(folder, idle_rate_ml_s), folder / "states.csv")
-    atomic_to_csv(plan_kinds(folder), folder / "plans.csv")
+    atomic_to_csv(state_table(folder, idle_rate_ml_s, verified=False), folder / "states.csv")
+    atomic_to_csv(plan_kinds(folder, verified=False), folder / "plans.csv")
+    from replication.pipeline.limit_search import state_path
+
+    names = [*LIMIT_TABLES, *(state_path(folder, int(d["state"])).name for d in states)]
+    write_manifest(folder, names)
     return summary
 
 
@@ -206,7 +295,8 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
     if not states:
         return None
     stored = Path(folder) / "summary.csv"
-    s = (pd.read_csv(stored) if idle_rate_ml_s is None and stored.is_file()
+    files = verify_limit(folder)
+    s = (_read_csv(stored, files["summary.csv"]) if idle_rate_ml_s is None
          else summary_table(folder, idle_rate_ml_s))
     w = float(conf["search"]["window"])
     short_w = min(float(x) for x in conf["search"]["report_windows"])
@@ -268,13 +358,15 @@ def row_text(folder: Path, idle_rate_ml_s: float | None = None) -> dict[str, str
 
 def limit_figure(profile: Any, path: Path, folder: Path | None = None) -> Path | None:
     """The figure of row N-limit (:func:`replication.pipeline.plots.plot_limit`) at ``path``
-    for the ``paper`` profile, from the committed search; None elsewhere or without it."""
+    for the ``paper`` profile, from the committed search (verified: :func:`verify_limit`);
+    None elsewhere."""
     from replication.pipeline.limit_search import limit_dir
     from replication.pipeline.plots import plot_limit
 
     folder = Path(folder) if folder is not None else limit_dir()
-    if getattr(profile, "key", None) != "paper" or not (folder / "summary.csv").is_file():
+    if getattr(profile, "key", None) != "paper":
         return None
+    verify_limit(folder)  # a missing or edited search is an error, never a missing figure
     return plot_limit(folder / "summary.csv", path)
 
 
@@ -290,6 +382,8 @@ def road_reward_text(folder: Path, controllers: Path, window: float = 600.0) -> 
     over seeds (a bootstrap over 3 seeds would be far narrower than the real uncertainty,
     issue 20), and the share of the searched limit's gain on the same states; None without
     evaluated runs."""
+    from replication.pipeline.benchmark import read_result
+
     st = state_table(folder)
     st = st[st["window"] == window]
     states = sorted(st["state"].unique())
@@ -301,10 +395,12 @@ def road_reward_text(folder: Path, controllers: Path, window: float = 600.0) -> 
     parts = []
     for label, prefix in ROAD_RUNS:
         reds = []
-        for path in sorted(Path(controllers).glob(f"{prefix}_s*/episodes.csv")):
-            e = pd.read_csv(path)
+        for sub in sorted(Path(controllers).glob(f"{prefix}_s*")):
+            if not sub.is_dir():
+                continue
+            e = read_result(sub)[1]  # through its manifest: an edited table is an error
             e = e[e["episode"].isin(states)]
-            mine = e[e["controller"] == path.parent.name].set_index("episode")["tts_vehh"]
+            mine = e[e["controller"] == sub.name].set_index("episode")["tts_vehh"]
             krauss = e[e["controller"] == "krauss"].set_index("episode")["tts_vehh"]
             if len(mine) != len(states) or len(krauss) != len(states):
                 continue

@@ -120,15 +120,21 @@ def _controllers_section(p: Profile, results: Path) -> list[str]:
     (:func:`replication.pipeline.benchmark.leaderboard`) when anyone's controller has been
     evaluated on them (``python -m replication evaluate``, ``<results>/controllers/``);
     nothing otherwise."""
-    from replication.pipeline.benchmark import leaderboard, leaderboard_markdown
+    from replication.pipeline.artifacts import MissingArtifact
+    from replication.pipeline.benchmark import (
+        evaluated_folders,
+        leaderboard,
+        leaderboard_markdown,
+        read_result,
+    )
 
-    folder = results / "controllers"
-    specs = sorted(folder.glob("*/controller.json")) if folder.is_dir() else []
-    if not any(json.loads(f.read_text()).get("states") == p.eval_states for f in specs):
+    # every evaluated folder through its manifest: a damaged one is an error, not a gap
+    metas = [read_result(d)[0] for d in evaluated_folders(results / "controllers")]
+    if not any(m.get("states") == p.eval_states for m in metas):
         return []
     try:
         board = leaderboard(p)
-    except (OSError, ValueError):  # a missing table (MissingArtifact) or a damaged one
+    except MissingArtifact:  # the project's own evaluation is not written yet
         return []
     if not (board["source"] == "evaluated").any():
         return []

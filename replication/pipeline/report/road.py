@@ -360,16 +360,19 @@ LIMIT_FINDING = "the best any controller of the platoon could do for the road"
 
 def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
     """The report's row "N-limit" for the ``paper`` profile, from the committed search
-    (:func:`replication.pipeline.limit_report.row_text`); None elsewhere or without
-    results."""
+    (:func:`replication.pipeline.limit_report.row_text`, read through the folder's
+    manifest); None elsewhere.
+
+    Raises:
+        replication.io.ArtifactError: the search's folder, its manifest or a file of it is
+            missing, damaged or edited (the row never silently disappears).
+    """
     from replication.pipeline.limit_report import road_reward_text, row_text
     from replication.pipeline.limit_search import limit_dir
 
     if getattr(ctx.profile, "key", None) != "paper":
         return None
     folder = Path(folder) if folder is not None else limit_dir()
-    if not (folder / "config.json").is_file():
-        return None
     text = row_text(folder)
     if text is None:
         return None
