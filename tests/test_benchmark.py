@@ -213,3 +213,112 @@ def test_the_help_lists_the_subcommand(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["evaluate", "--help"])
     assert "docs/benchmark.md" in capsys.readouterr().out
+
+
+# -- a policy is a guest (issue 33 item 2) ------------------------------------------------
+
+GUESTS = {
+    "exits_on_import": ("import sys\nsys.exit(0)\n", "raised SystemExit"),
+    "raises_on_import": ("raise RuntimeError('no licence server')\n",
+                         "raised RuntimeError: no licence server"),
+    "syntax_error": ("def policy(obs)\n    return 1\n", "has a syntax error"),
+    "getattr_raises": ("def __getattr__(name):\n    raise OSError('lazy load failed')\n",
+                       "raised OSError: lazy load failed"),
+}
+
+
+@pytest.mark.parametrize("module", list(GUESTS))
+def test_a_module_that_misbehaves_on_import_is_one_line_naming_it(module, tmp_path,
+                                                                   monkeypatch, capsys) -> None:
+    source, why = GUESTS[module]
+    (tmp_path / f"{module}.py").write_text(source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop(module, None)
+    assert main(["evaluate", "--policy", f"{module}:policy", "--profile", "quick",
+                 "--states", "2", "--workers", "1"]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and f"module {module!r}" in err[0] and why in err[0], err
+    assert "Traceback" not in captured.err and captured.out == ""
+
+
+def _exits(obs):
+    raise SystemExit(0)
+
+
+def _steps_sumo(obs):
+    import libsumo
+
+    libsumo.simulationStep()
+    return 4
+
+
+def _closes_sumo(obs):
+    import libsumo
+
+    libsumo.close()
+    return 4
+
+
+def _reloads_sumo(obs):
+    import libsumo
+
+    libsumo.simulation.clearPending()
+    libsumo.load(["-c", libsumo.simulation.getOption("configuration-file"), "--no-step-log",
+                  "true", "--no-warnings", "true"])
+    return 4
+
+
+@pytest.mark.parametrize(("policy", "why"), [
+    (_exits, "the policy raised SystemExit: 0"),
+    (_steps_sumo, "the policy changed the evaluator's SUMO"),
+    (_closes_sumo, "the policy changed the evaluator's SUMO"),
+    (_reloads_sumo, "the policy changed the evaluator's SUMO")])
+def test_a_policy_that_exits_or_drives_sumo_itself_is_refused(policy, why) -> None:
+    with pytest.raises(PolicyError, match=f"controller 'guest' on held-out state 0, step 1: "
+                                          f"{why}"):
+        replication.evaluate_controller(policy, profile="quick", states=2, name="guest",
+                                        workers=1)
+    # the evaluator's next call starts its own simulation again and equals the project's
+    res = replication.evaluate_controller(speed_hold_policy(evaluation_env_config("quick"),
+                                                            get_profile("quick").evaluation
+                                                            .hold_speed),
+                                          profile="quick", states=2, name="hold", workers=1)
+    ours = res.episodes[res.episodes["controller"] == "hold"].drop(columns=IDENTITY)
+    ref = res.episodes[res.episodes["controller"] == "speed_hold"].drop(columns=IDENTITY)
+    assert _csv(ours) == _csv(ref)
+
+
+def test_files_that_do_not_load_and_edited_runs_are_one_line(tmp_path, capsys) -> None:
+    import shutil
+
+    (tmp_path / "random.pt").write_bytes(np.random.default_rng(0).bytes(4096))
+    (tmp_path / "random.zip").write_bytes(np.random.default_rng(1).bytes(4096))
+    for path, what in ((tmp_path / "random.pt", "a policy of this project"),
+                       (tmp_path / "random.zip", "a Stable-Baselines3 model")):
+        assert main(["evaluate", "--policy", str(path), "--profile", "quick",
+                     "--states", "2"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"policy {path} cannot be loaded as {what}" in err[0], err
+    run = tmp_path / RUN.name  # a run whose policy.pt no longer matches its manifest
+    shutil.copytree(RUN, run)
+    data = bytearray((run / "policy.pt").read_bytes())
+    data[-100] ^= 0x01
+    (run / "policy.pt").write_bytes(bytes(data))
+    assert main(["evaluate", "--policy", str(run), "--profile", "quick", "--states", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "policy.pt does not match the hash" in err[0], err
+
+
+def test_names_and_workers_are_checked_before_anything_runs(capsys) -> None:
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="name must be 1-64 characters"):
+        replication.evaluate_controller(_nan, profile="quick", states=2, name="")
+    for workers in (0, -1, 1.5, True):
+        with pytest.raises(ConfigError, match="workers must be an integer >= 1"):
+            replication.evaluate_controller(_nan, profile="quick", states=2, workers=workers)
+    assert main(["evaluate", "--policy", "x:y", "--profile", "quick", "--name", ""]) == 2
+    assert "name must be 1-64 characters" in capsys.readouterr().err
+    assert time.perf_counter() - t0 < 5.0  # nothing simulated

@@ -126,18 +126,55 @@ def _digest(path: Path) -> str:
 
 
 def _import(spec: str) -> Any:
-    """``package.module:attribute`` -> the attribute."""
+    """``package.module:attribute`` -> the attribute.
+
+    The module is a guest: whatever its import does wrong (a syntax error, any exception,
+    ``sys.exit``) is a one-line :class:`ConfigError` naming it; only Ctrl-C passes.
+    """
     module, _, attr = spec.partition(":")
+    if not module or not attr:
+        raise ConfigError(f"--policy {spec}: give package.module:name (both parts)")
     try:
         obj: Any = importlib.import_module(module)
     except ImportError as exc:
         raise ConfigError(f"--policy {spec}: cannot import module {module!r} ({exc}); give "
                           f"package.module:name importable from here (PYTHONPATH)") from exc
+    except KeyboardInterrupt:
+        raise
+    except SyntaxError as exc:
+        raise ConfigError(f"--policy {spec}: module {module!r} has a syntax error "
+                          f"({exc.filename}, line {exc.lineno}: {exc.msg})") from exc
+    except BaseException as exc:  # noqa: BLE001 - SystemExit too: a guest ends nothing
+        raise ConfigError(f"--policy {spec}: importing module {module!r} raised "
+                          f"{type(exc).__name__}: {_line(exc)}") from exc
     for part in attr.split("."):
-        if not hasattr(obj, part):
+        try:
+            found = hasattr(obj, part)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - a module's __getattr__ is a guest too
+            raise ConfigError(f"--policy {spec}: reading {attr!r} of module {module!r} "
+                              f"raised {type(exc).__name__}: {_line(exc)}") from exc
+        if not found:
             raise ConfigError(f"--policy {spec}: module {module!r} has no attribute {attr!r}")
         obj = getattr(obj, part)
     return obj
+
+
+def _line(exc: BaseException) -> str:
+    """An exception's text on one line (its type when it has none)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _load(what: str, path: Path, loader: Callable[[Path], Any]) -> Any:
+    """``loader(path)``, any failure a one-line :class:`ConfigError` naming the file."""
+    try:
+        return loader(path)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - random bytes, a truncated archive, ...
+        raise ConfigError(f"policy {path} cannot be loaded as {what} ({type(exc).__name__}: "
+                          f"{_line(exc)})") from None
 
 
 def _sb3_policy(model: Any) -> Callable[[np.ndarray], Any]:
@@ -166,7 +203,7 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     if isinstance(policy, str) and ":" in policy and not Path(policy).exists():
         spec = policy
         policy = _import(spec)
-        name = name or spec.rpartition(":")[2].replace(".", "_")
+        name = name if name is not None else spec.rpartition(":")[2].replace(".", "_")
     if isinstance(policy, (str, Path)):
         return _path_controller(Path(policy), name, reserved)
     if hasattr(policy, "predict"):
@@ -176,7 +213,8 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     else:
         raise ConfigError(f"policy must be a callable obs -> action, an SB3 model, a path or "
                           f"package.module:name, got {type(policy).__name__}")
-    name = _check_name(name or ("policy" if default == "<lambda>" else default), reserved)
+    name = _check_name(name if name is not None else
+                       ("policy" if default == "<lambda>" else default), reserved)
     return Controller(name=name, method=name, kind="policy", stem=f"ctrl-{name}", policy=fn)
 
 
@@ -191,8 +229,15 @@ def _path_controller(path: Path, name: str | None, reserved: set[str]):
         if not (path / "config.json").is_file() or not (path / "policy.pt").is_file():
             raise ConfigError(f"policy {path} is not a finished run folder (config.json and "
                               f"policy.pt)")
+        from replication.training.runfolder import check_finished
+
+        # every file against the run's manifest before its recorded windows are reused
+        check_finished(path)
         spec = json.loads((path / "config.json").read_text())
         own = f"{spec['algo']}-seed{int(spec['seed'])}"
+        from replication.agents.dqn import load_greedy_policy
+
+        _load("a policy of this project (policy.pt)", path / "policy.pt", load_greedy_policy)
         ctrl = trained_controllers({own: path})[0]
         if name is None or name == own:  # the project's own controller: its own recordings
             _check_name(own, reserved)
@@ -203,19 +248,15 @@ def _path_controller(path: Path, name: str | None, reserved: set[str]):
     if path.suffix == ".zip":
         from replication.agents.peer import load_sb3_model
 
-        try:
-            model = load_sb3_model(path)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from exc
-        fn = _sb3_policy(model)
+        fn = _sb3_policy(_load("a Stable-Baselines3 model (.zip)", path, load_sb3_model))
     elif path.suffix == ".pt":
         from replication.agents.dqn import load_greedy_policy
 
-        fn = load_greedy_policy(path)
+        fn = _load("a policy of this project (policy.pt)", path, load_greedy_policy)
     else:
         raise ConfigError(f"policy {path}: a file must be an SB3 model (.zip) or a policy "
                           f"(.pt)")
-    name = _check_name(name or path.stem, reserved)
+    name = _check_name(name if name is not None else path.stem, reserved)
     root = data_dir().resolve()
     full = path.resolve()
     rel = str(full.relative_to(root) if full.is_relative_to(root) else full)
@@ -267,6 +308,12 @@ def evaluate_controller(policy: Any, profile: Profile | str = "paper",
         summarise,
     )
 
+    if name is not None:  # '' too: never silently the default name's table
+        _check_name(name, set())
+    if workers is not None and (isinstance(workers, bool) or not isinstance(
+            workers, (int, np.integer)) or workers < 1):
+        raise ConfigError(f"workers must be an integer >= 1 (or None: every core), got "
+                          f"{workers!r}")
     p = get_profile(profile, sets or None)
     ev = p.evaluation
     n = p.eval_states if states is None else states

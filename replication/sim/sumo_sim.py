@@ -116,6 +116,20 @@ def _libsumo():  # imported lazily so that nothing loads SUMO at import time
     return libsumo
 
 
+def simulation_mark() -> tuple[float, int, int] | None:
+    """This process's simulation as a guest's call must leave it: (time, vehicles on the
+    road, vehicles still expected); None when no simulation runs (closed, or never
+    started). A call that steps, closes, loads or restores the simulation changes it
+    (:func:`replication.studies.evaluation.checked_policy` compares it around every call
+    of a user's policy)."""
+    ls = _libsumo()
+    try:
+        return (float(_raw(ls, "simulation_getTime", "simulation", "getTime")()),
+                int(ls.vehicle.getIDCount()), int(ls.simulation.getMinExpectedNumber()))
+    except Exception:  # noqa: BLE001 - libsumo's "not connected" / "no network" errors
+        return None
+
+
 def _raw(ls, raw: str, domain: str, name: str):
     """libsumo's compiled function ``raw`` (no Python wrapper), else ``ls.<domain>.<name>``."""
     return getattr(getattr(ls, "_libsumo", None), raw, None) or getattr(getattr(ls, domain), name)

@@ -231,11 +231,19 @@ def checked_policy(policy: Policy, name: str, episode: int, n_actions: int) -> P
     """``policy`` with every action checked: an integer in ``[0, n_actions)`` (a Python or
     numpy integer, or an array or float holding exactly one such value).
 
+    The policy is a guest: anything it raises (``SystemExit`` too; only Ctrl-C passes) is a
+    :class:`PolicyError`, and a call that steps, closes or reloads the evaluator's SUMO (the
+    simulation's time or vehicle counts differ after the call:
+    :func:`replication.sim.sumo_sim.simulation_mark`) is refused, so every recorded window
+    is the evaluator's simulation.
+
     Raises:
         PolicyError: naming the controller, the held-out state and the step, if the policy
-            raises or returns NaN, a non-integer, several values or an action out of range
-            (docs/benchmark.md, "Actions").
+            raises, exits, moves the simulation or returns NaN, a non-integer, several values
+            or an action out of range (docs/benchmark.md, "Actions").
     """
+    from replication.sim.sumo_sim import simulation_mark
+
     step = [0]
 
     def where() -> str:
@@ -243,11 +251,22 @@ def checked_policy(policy: Policy, name: str, episode: int, n_actions: int) -> P
 
     def run(obs: np.ndarray) -> int:
         step[0] += 1
+        before = simulation_mark()
         try:
             out = policy(obs)
-        except Exception as exc:
-            raise PolicyError(f"{where()}: the policy raised {type(exc).__name__}: {exc}"
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - SystemExit too: a guest ends nothing
+            text = " ".join(str(exc).split())
+            raise PolicyError(f"{where()}: the policy raised {type(exc).__name__}: {text}"
                               ) from exc
+        after = simulation_mark()
+        if after != before:
+            raise PolicyError(
+                f"{where()}: the policy changed the evaluator's SUMO during its call "
+                f"(simulation time, vehicles on the road, expected: {before} before, {after} "
+                f"after; None: closed); a policy must not step, close or reload the "
+                f"simulation, only map the observation to an action (docs/benchmark.md)")
         return _as_action(out, n_actions, where)
 
     return run
