@@ -162,7 +162,9 @@ def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         data = str(data_dir().resolve())
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+        from replication.procs import guard_worker
+
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=guard_worker,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(_one_state, profile, i, *args, data) for i in todo]
             for f in as_completed(futures):

@@ -187,8 +187,11 @@ def inflow_sweep(cfg: ScenarioConfig, inflows: Sequence[float], seeds: Sequence[
 
         rows_of = functools.partial(_demand_rows, cfg, seeds=list(seeds), duration=duration,
                                     measure_window=measure_window)
+        from replication.procs import guard_worker
+
         with ProcessPoolExecutor(max_workers=min(workers, len(inflows)), max_tasks_per_child=1,
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+                                 mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=guard_worker) as pool:
             parts = list(pool.map(rows_of, inflows))
     else:
         parts = [_demand_rows(cfg, q, seeds, duration, measure_window) for q in inflows]

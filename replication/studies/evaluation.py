@@ -501,11 +501,12 @@ def _window_task(cfg: EnvConfig, ctrl: Controller, i: int, ev: EvalConfig,
 
 def _worker_init() -> None:
     """A worker leaves Ctrl-C to its parent (which stops the pool; a window being recorded
-    is finished or not written at all). Torch runs on one thread: the policy loader sets it
-    (:func:`replication.agents.dqn.load_greedy_policy`)."""
-    import signal
+    is finished or not written at all) and ends when its parent dies, whatever the signal
+    (:func:`replication.procs.guard_worker`). Torch runs on one thread: the policy loader
+    sets it (:func:`replication.agents.dqn.load_greedy_policy`)."""
+    from replication.procs import guard_worker
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    guard_worker()
 
 
 _MIN_PARALLEL = 4

@@ -42,7 +42,6 @@ import hashlib
 import json
 import math
 import multiprocessing
-import signal
 import time
 import traceback
 import types
@@ -221,7 +220,9 @@ def _default_env(env_cfg: Any) -> Any:
 
 def _worker_main(conn: Any, env_fn: Callable | None, env_cfg: Any) -> None:
     """The worker process: build the env, then answer ``reset``/``step``/``close``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    from replication.procs import guard_worker
+
+    guard_worker()  # Ctrl-C is the parent's to handle; it ends with the parent, any signal
     env = None
     try:
         env = (env_fn or _default_env)(env_cfg)

@@ -204,8 +204,10 @@ def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
 
     from tqdm.auto import tqdm
 
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
+    from replication.procs import guard_worker
+
+    ctx = multiprocessing.get_context("spawn")  # workers end with this process (any signal)
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=guard_worker) as pool:
         futures = [pool.submit(*job) for job in jobs]
         with tqdm(total=len(futures), desc="training runs", unit="run", file=sys.stderr,
                   mininterval=5.0, disable=len(futures) < 2) as bar:

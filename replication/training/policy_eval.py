@@ -116,7 +116,12 @@ def evaluate_policy_file(env: Any, policy_path: Path, episodes: tuple[int, ...]
 
 
 def _worker_main(env_cfg: EnvConfig, episodes: tuple[int, ...], inbox: Any, outbox: Any) -> None:
-    """The worker process: one held-out environment, evaluations until ``None`` arrives."""
+    """The worker process: one held-out environment, evaluations until ``None`` arrives
+    (Ctrl-C is the trainer's; the worker ends with it whatever the signal:
+    :func:`replication.procs.guard_worker`)."""
+    from replication.procs import guard_worker
+
+    guard_worker()
     from replication.agents.dqn import seed_torch
     from replication.sim.env import PlatoonEnv
 
