@@ -49,10 +49,13 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from replication.config import TrainConfig
+    from replication.config import TrainConfig, check_seed_count
     from replication.params import agent_config
     from replication.training.train import run_training
 
+    check_seed_count("--batch-seeds", args.batch_seeds)  # before any list of seeds is built
+    if args.seeds is not None:
+        check_seed_count("the number of --seeds", len(args.seeds))
     env = _env(args)
     agent = agent_config(_parse_sets(args.agent, "--agent"))
     seeds = args.seeds or [args.seed + i for i in range(args.batch_seeds)]
@@ -125,8 +128,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
+    from replication.config import check_seed_count
     from replication.pipeline import ablations
 
+    check_seed_count("--batch-seeds", args.batch_seeds)
     study = ablations.get_study(args.name, args.seeds, args.steps)
     _check_study_runs(ablations, study, args.only or None)
     only = args.only or None

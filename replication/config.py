@@ -29,6 +29,8 @@ from typing import Any, TypeVar
 
 __all__ = [
     "ALGOS",
+    "MAX_SEEDS",
+    "check_seed_count",
     "ConfigError",
     "ScenarioConfig",
     "RewardConfig",
@@ -232,6 +234,24 @@ def _check_int(name: str, value: int, lo: int, hi: int | None = None) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(f"{name} must be an integer, got {value!r}")
     _check(name, value, lo, hi)
+
+
+MAX_SEEDS = 1000
+"""The most seeds one command trains (``--seeds``, ``--batch-seeds``, a study's seeds): each is
+a full training run of its own (a batch of K needs K SUMO processes and K replay memories), so
+a larger count is a typo, refused before any list of seeds is built (issue 33)."""
+
+
+def check_seed_count(name: str, value: object) -> int:
+    """``value`` as a seed count in ``[1, MAX_SEEDS]``.
+
+    Raises:
+        ConfigError: naming ``name`` and the range, before anything is built from it.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_SEEDS:
+        raise ConfigError(f"{name} must be an integer in [1, {MAX_SEEDS}] (seeds of one "
+                          f"command), got {value!r}")
+    return value
 
 
 # --------------------------------------------------------------------------------------

@@ -12,7 +12,10 @@ no worker behind (``tests/test_procs.py``).
 
 Ctrl-C is the parent's to handle: a guarded worker ignores SIGINT (the terminal sends it to
 the whole process group), so the parent prints its one-line resume message and stops its
-workers; a worker never prints a ``KeyboardInterrupt`` traceback of its own.
+workers; a worker never prints a ``KeyboardInterrupt`` traceback of its own. A worker of long
+tasks (a training run) is guarded with :func:`guard_interruptible_worker` instead: Ctrl-C
+interrupts the task under way (its ``KeyboardInterrupt`` goes back to the parent as the
+task's result, through :func:`run_task`) and ends an idle worker without a word.
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
-__all__ = ["guard_worker", "POLL_S"]
+__all__ = ["guard_worker", "guard_interruptible_worker", "run_task", "POLL_S"]
 
 POLL_S = 0.5
 """Seconds between two looks of the watchdog at the worker's parent."""
@@ -69,3 +74,30 @@ def guard_worker(parent: int | None = None, poll_s: float = POLL_S,
         os._exit(1)
     threading.Thread(target=_watch, args=(parent, poll_s), daemon=True,
                      name="replication-parent-watchdog").start()
+
+
+_IN_TASK = [False]
+
+
+def _sigint(signum: int, frame: object) -> None:
+    del signum, frame
+    if _IN_TASK[0]:
+        raise KeyboardInterrupt
+    os._exit(130)  # idle (waiting for a task): nothing to stop, nothing to say
+
+
+def guard_interruptible_worker() -> None:
+    """:func:`guard_worker` for a pool of long tasks: Ctrl-C interrupts the task under way
+    (run it through :func:`run_task`) and ends an idle worker silently."""
+    guard_worker(ignore_sigint=False)
+    signal.signal(signal.SIGINT, _sigint)
+
+
+def run_task(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)`` in a worker of :func:`guard_interruptible_worker`, marked as
+    under way (Ctrl-C raises ``KeyboardInterrupt`` in it rather than ending the worker)."""
+    _IN_TASK[0] = True
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        _IN_TASK[0] = False

@@ -116,6 +116,25 @@ def test_training_is_bit_identical_with_the_policy_curve(tmp_path) -> None:
     assert load_policy_eval(other) is None
 
 
+def test_the_backfill_refuses_a_scratch_folder_that_is_not_empty(tmp_path) -> None:
+    """The documented precondition, enforced before anything trains (issue 33 item 7): a
+    scratch folder holding anything (a leftover checkpoint would be resumed) or a file."""
+    from replication.io import repo_root
+
+    run = repo_root() / "data" / "runs" / "dqn-seed0-4037fbafe858"  # a committed run
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "checkpoint.pt").write_bytes(b"left over")
+    (tmp_path / "afile").write_text("x")
+    for scratch, what in (("busy", "not empty"), ("afile", "a file")):
+        with pytest.raises(ConfigError, match=f"scratch must be an empty or missing folder.*"
+                                              f"{what}"):
+            backfill_policy_eval(run, PolicyEval(every=500), tmp_path / scratch)
+    assert (tmp_path / "busy" / "checkpoint.pt").read_bytes() == b"left over"
+    assert sorted(p.name for p in run.iterdir()) == ["config.json", "done.json",
+                                                     "manifest.json", "metrics.csv",
+                                                     "policy.pt"]
+
+
 def test_policy_curves_over_seeds_and_their_figure(monkeypatch, tmp_path) -> None:
     from replication.io import write_manifest
     from replication.pipeline import ablations

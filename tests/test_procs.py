@@ -156,3 +156,35 @@ def test_a_killed_reproduce_leaves_no_process_of_it(tmp_path) -> None:
     finally:
         for pid in _marked(mark):
             os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_ctrl_c_during_a_study_is_the_resume_message_alone(tmp_path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while a study
+    trains with its policy-curve worker: the one-line resume message, no worker's
+    ``KeyboardInterrupt`` traceback, and no process left (issue 33 item 7)."""
+    mark = uuid.uuid4().hex
+    argv = [sys.executable, "-m", "replication", "study", "planning_steps", "--only", "N=0",
+            "--seeds", "0", "--steps", "3000", "--policy-eval", "500"]
+    proc = subprocess.Popen(argv, env=_env(tmp_path, mark), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        runs = tmp_path / "data" / "runs"
+        while time.monotonic() < deadline and proc.poll() is None:
+            if list(runs.glob("*/.policy_eval")):  # the trainer started its worker
+                break
+            time.sleep(0.2)
+        time.sleep(5.0)  # the worker waits for or evaluates a policy, the trainer trains
+        assert proc.poll() is None, proc.stderr.read()
+        os.killpg(proc.pid, signal.SIGINT)
+        err = proc.communicate(timeout=120)[1]
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+        assert "interrupted; finished work is kept, resume with: python -m replication study" \
+            in err
+        assert _wait_gone(mark, 8.0) == []
+    finally:
+        for pid in _marked(mark):
+            os.kill(pid, signal.SIGKILL)

@@ -379,6 +379,29 @@ def test_replay_memory_the_machine_cannot_hold_is_one_line(capsys) -> None:
         assert "buffer_size" in _one_line_error(capsys)
 
 
+def test_seed_counts_are_bounded_before_any_list_is_built(capsys) -> None:
+    """Issue 33 item 7: a seed count beyond MAX_SEEDS is one line naming it, at once (the
+    seed list of --batch-seeds 10^20 was built first and ended in a MemoryError)."""
+    import time
+
+    from replication.config import MAX_SEEDS
+    from replication.pipeline.ablations import get_study
+
+    huge = str(10**20)
+    for argv in (["train", "--algo", "dqn", "--steps", "5", "--no-progress",
+                  "--batch-seeds", huge],
+                 ["study", "planning_steps", "--dry-run", "--batch-seeds", huge],
+                 ["train", "--algo", "dqn", "--steps", "5", "--no-progress", "--seeds",
+                  *map(str, range(MAX_SEEDS + 1))]):
+        t0 = time.perf_counter()
+        assert main(argv) == 2
+        err = _one_line_error(capsys)
+        assert f"[1, {MAX_SEEDS}]" in err and ("--batch-seeds" in err or "--seeds" in err), err
+        assert time.perf_counter() - t0 < 5.0
+    with pytest.raises(ConfigError, match=rf"the number of seeds must be .*\[1, {MAX_SEEDS}\]"):
+        get_study("planning_steps", seeds=range(MAX_SEEDS + 1))
+
+
 def _tmpfs(path: Path, options: str) -> bool:
     path.mkdir(parents=True, exist_ok=True)
     proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)],
@@ -415,6 +438,25 @@ def test_full_disk_is_named_and_leaves_no_temporary_file(tmp_path, monkeypatch,
         monkeypatch.setenv("REPLICATION_DATA", str(disk / "data"))
         assert main(["scenario"]) == 1
         assert "disk is full" in _one_line_error(capsys)
+    finally:
+        _umount(disk)
+
+
+def test_a_checkpoint_on_a_full_disk_names_the_file(tmp_path) -> None:
+    """torch's "enforce fail" on a full disk is one line naming the checkpoint and the cause
+    (issue 33 item 7), and no temporary file is left."""
+    import numpy as np
+
+    from replication.training.runfolder import save_checkpoint
+
+    disk = tmp_path / "full"
+    if not _tmpfs(disk, "size=64k"):
+        pytest.skip("cannot mount a tmpfs here (not root)")
+    try:
+        path = disk / "checkpoint.pt"
+        with pytest.raises(StorageError, match=rf"cannot write {path}: the disk is full"):
+            save_checkpoint({"memory": np.zeros(100_000)}, path)
+        assert [p.name for p in disk.iterdir()] == []
     finally:
         _umount(disk)
 

@@ -263,6 +263,10 @@ def get_study(name: str | Study, seeds: Sequence[int] | None = None,
     else:
         raise ConfigError(f"study must be one of {', '.join(map(repr, STUDIES))}; got {name!r}")
     if seeds is not None:
+        from replication.config import check_seed_count
+
+        seeds = list(seeds)  # a list given: its length, not a range, is bounded
+        check_seed_count("the number of seeds", len(seeds))
         study = dataclasses.replace(study, seeds=tuple(seeds), seeds_given=True)
     if steps is not None:
         study = dataclasses.replace(study, budget=int(steps))

@@ -40,8 +40,10 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
         The adopted ``policy_eval.csv``.
 
     Raises:
-        ConfigError: the run is not finished, or its retraining differs from it (the
-            message names the file).
+        ConfigError: ``scratch`` is a file or a folder that is not empty (a leftover
+            checkpoint there would be resumed instead of retraining from the first step), the
+            run is not finished, or its retraining differs from it (the message names the
+            file); all but the last before anything is trained.
     """
     import json
 
@@ -57,6 +59,11 @@ def backfill_policy_eval(run_dir: str | Path, spec: PolicyEval, scratch: str | P
     from replication.training.train import run_training
 
     run_dir, scratch = Path(run_dir), Path(scratch)
+    if scratch.exists() and (not scratch.is_dir() or any(scratch.iterdir())):
+        what = "a file" if not scratch.is_dir() else "a folder that is not empty"
+        raise ConfigError(f"scratch must be an empty or missing folder (the run is trained "
+                          f"again there from its first step), got {scratch}: {what}; give "
+                          f"a new folder")
     if not (run_dir / "done.json").exists():
         raise ConfigError(f"run_dir must be a finished run (with done.json): {run_dir}")
     check_finished(run_dir)

@@ -164,8 +164,10 @@ def check_memory(cfg: TrainConfig, k: int, available: int | None = None) -> None
         k: seeds in the batch (``batch_seeds``).
         available: bytes available (default: the system's MemAvailable; unknown: no check).
     """
-    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-        raise ValueError(f"batch_seeds must be an integer >= 1, got {k!r}")
+    from replication.config import MAX_SEEDS
+
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_SEEDS:
+        raise ValueError(f"batch_seeds must be an integer in [1, {MAX_SEEDS}], got {k!r}")
     available = _available_bytes() if available is None else available
     if available is None:
         return

@@ -204,11 +204,13 @@ def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
 
     from tqdm.auto import tqdm
 
-    from replication.procs import guard_worker
+    from replication.procs import guard_interruptible_worker, run_task
 
-    ctx = multiprocessing.get_context("spawn")  # workers end with this process (any signal)
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=guard_worker) as pool:
-        futures = [pool.submit(*job) for job in jobs]
+    ctx = multiprocessing.get_context("spawn")  # workers end with this process (any signal);
+    # Ctrl-C stops the runs under way (resumed from their checkpoints) without a traceback
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx,
+                             initializer=guard_interruptible_worker) as pool:
+        futures = [pool.submit(run_task, *job) for job in jobs]
         with tqdm(total=len(futures), desc="training runs", unit="run", file=sys.stderr,
                   mininterval=5.0, disable=len(futures) < 2) as bar:
             for _ in as_completed(futures):

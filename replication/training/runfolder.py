@@ -285,15 +285,29 @@ def _accepted(manifest: dict[str, Any]) -> list[str]:
 
 
 def save_checkpoint(obj: Any, path: Path) -> None:
-    """Write ``obj`` to ``path`` atomically, its hash recorded in the folder's manifest first."""
+    """Write ``obj`` to ``path`` atomically, its hash recorded in the folder's manifest first.
+
+    Raises:
+        replication.io.StorageError: the disk is full or the folder not writable (one line
+            naming ``path``; torch's own "enforce fail" text hides the cause), no temporary
+            file left behind.
+    """
     from replication.agents.checkpoint import dump
+    from replication.io import StorageError, describe_os_error
 
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        dump(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            dump(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+    except Exception as exc:
+        tmp.unlink(missing_ok=True)
+        msg = describe_os_error(exc, path)
+        if msg is not None:
+            raise StorageError(msg, getattr(exc, "errno", None)) from exc
+        raise
     digest = sha256_file(tmp)
     manifest = read_manifest(path.parent) or {}
     current = [h for h in _accepted(manifest)[:1] if path.exists()]
