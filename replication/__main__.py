@@ -10,7 +10,7 @@ from typing import Any
 
 from replication.config import ALGOS, ConfigError
 
-__all__ = ["main"]
+__all__ = ["main", "run_script", "run_guarded", "script_parser", "at_least"]
 
 
 def _parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
@@ -256,6 +256,8 @@ def _at_least(minimum: int) -> Any:
 
 _count = _at_least(1)
 """argparse type: an integer >= 1."""
+at_least = _at_least
+"""argparse type factory for the scripts under ``scripts/``: ``at_least(1)`` is a count."""
 _seed = _at_least(0)
 """argparse type: an integer >= 0."""
 
@@ -400,16 +402,55 @@ def main(argv: list[str] | None = None) -> int:
     import shlex
 
     from replication.pipeline.reproduce import resolve_data_paths
-    from replication.sim.sumo_sim import SumoError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _build_parser()
     args = parser.parse_args(argv)
     resolve_data_paths()  # a relative REPLICATION_DATA means the same folder everywhere
-    user = _user_errors()
-    try:
+
+    def run() -> int:
         _check_data_folders()
         return int(args.fn(args))
+
+    return run_guarded(run, f"python -m replication {shlex.join(argv)}")
+
+
+def script_parser(**kwargs: Any) -> argparse.ArgumentParser:
+    """The argument parser of a script under ``scripts/``: one-line errors (``error: ...``,
+    exit status 2) and the defaults in ``--help``, as ``python -m replication``."""
+    return _Parser(**kwargs)
+
+
+def run_script(fn: Any, argv: list[str] | None = None) -> int:
+    """Run a script's ``fn(argv)`` (under ``scripts/``) as ``python -m replication`` runs a
+    subcommand (:func:`run_guarded`): the user's errors are one line and exit status 2, the
+    machine's one line and status 1, Ctrl-C the resume line and 130; returns the status."""
+    import shlex
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    name = f"python {sys.argv[0]}" if sys.argv and sys.argv[0] else "the script"
+    from replication.pipeline.reproduce import resolve_data_paths
+
+    resolve_data_paths()
+
+    def run() -> int:
+        _check_data_folders()
+        status = fn(argv)
+        return 0 if status is None else int(status)
+
+    return run_guarded(run, shlex.join([name, *argv]))
+
+
+def run_guarded(run: Any, command: str) -> int:
+    """``run()``'s exit status, with every expected error in one line on stderr: the user's
+    (:func:`_user_errors`) and the policies' status 2; SUMO's, a lack of memory and the
+    machine's (full disk, read-only folder) 1; Ctrl-C 130 with the line that resumes
+    ``command``. Anything else is a bug and keeps its traceback."""
+    from replication.sim.sumo_sim import SumoError
+
+    user = _user_errors()
+    try:
+        return int(run())
     except user as exc:
         return _one_line(exc, 2)
     except SumoError as exc:  # SUMO's own message, in one line
@@ -434,8 +475,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         return _one_line(msg, 1)
     except KeyboardInterrupt:
-        print(f"\ninterrupted; finished work is kept, resume with: python -m replication "
-              f"{shlex.join(argv)}", file=sys.stderr)
+        print(f"\ninterrupted; finished work is kept, resume with: {command}", file=sys.stderr)
         return 130
 
 

@@ -23,11 +23,11 @@ real observation bounds, 9 actions).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import importlib.metadata
 import math
 import platform
+import sys
 import time
 
 import gymnasium as gym
@@ -271,15 +271,18 @@ def bench_greedy(n: int = 5000) -> tuple[float, float]:
     return t_np, t_torch
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=2000, help="timed training steps (DQN, SB3)")
-    p.add_argument("--dyna-steps", type=int, default=500, help="timed real steps (Dyna-Q)")
-    p.add_argument("--warmup", type=int, default=1000, help="steps before learning starts")
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    p = script_parser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=at_least(1), default=2000,
+                   help="timed training steps (DQN, SB3)")
+    p.add_argument("--dyna-steps", type=at_least(1), default=500, help="timed real steps (Dyna-Q)")
+    p.add_argument("--warmup", type=at_least(0), default=1000, help="steps before learning starts")
     p.add_argument("--no-sumo", action="store_true", help="skip the runs on the SUMO road")
-    p.add_argument("--rounds", type=int, default=3, help="rounds of every measurement")
+    p.add_argument("--rounds", type=at_least(1), default=3, help="rounds of every measurement")
     p.add_argument("--out", help="also write the tables to this markdown file")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     torch.set_num_threads(1)
     from replication.core.model import MacroModel
 
@@ -389,4 +392,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -27,7 +27,6 @@ machine with
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import platform
@@ -184,13 +183,15 @@ def bench_throughput(algo: str, ks: list[int], steps: int, warmup: int, root: Pa
     return out
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=600, help="timed real steps per run")
-    p.add_argument("--warmup", type=int, default=300, help="real steps before learning")
-    p.add_argument("--ks", type=int, nargs="+", default=[1, 3, 10], help="batch sizes K")
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    p = script_parser(description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=at_least(1), default=600, help="timed real steps per run")
+    p.add_argument("--warmup", type=at_least(0), default=300, help="real steps before learning")
+    p.add_argument("--ks", type=at_least(0), nargs="+", default=[1, 3, 10], help="batch sizes K")
     p.add_argument("--no-sumo", action="store_true", help="only the TD update")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     torch.set_num_threads(1)
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; uptime: {load}")
@@ -240,4 +241,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -10,9 +10,9 @@ ratio of the rounds in brackets), so that the numbers of a row share one load.
 
 from __future__ import annotations
 
-import argparse
 import platform
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -154,12 +154,14 @@ def bench_env(cfg: EnvConfig, steps: int, cls=PlatoonEnv) -> tuple[float, float]
     return steps / t_step, 1000.0 * t_reset / n_resets
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    parser = script_parser(description=__doc__)
     parser.add_argument("--variant", action="append", default=[])
-    parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--rounds", type=int, default=3)
-    args = parser.parse_args()
+    parser.add_argument("--steps", type=at_least(1), default=3000)
+    parser.add_argument("--rounds", type=at_least(1), default=3)
+    args = parser.parse_args(argv)
     variants = args.variant or ["paper", "calibrated"]
     print(f"machine: {platform.processor() or platform.machine()}, python "
           f"{platform.python_version()}, steps per measurement: {args.steps}, median of "
@@ -187,4 +189,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -25,11 +25,11 @@ window, and the share of the window. The coordinator's full-command floor is
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import io
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -110,13 +110,15 @@ def reproduce_windows(profile: str) -> tuple[int, int, int, int]:
     return len(windows), len(warm), len(trips), steps
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.split("\n")[0])
     ap.add_argument("--profile", default="paper")
     ap.add_argument("--controller", default="max_accel",
                     help="a reference controller (krauss, max_accel, random, ...)")
-    ap.add_argument("--states", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--states", type=at_least(0), nargs="+", default=[0, 1, 2])
+    ap.add_argument("--rounds", type=at_least(1), default=3)
     ap.add_argument("--profile-window", action="store_true",
                     help="also print the cProfile top functions of one window")
     ap.add_argument("--cpu", action="store_true",
@@ -124,7 +126,7 @@ def main() -> None:
     ap.add_argument("--count", action="store_true",
                     help="also count the windows of `reproduce --profile <profile>` and print "
                          "the floor: windows x bare libsumo / cores")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     _CLOCK["cpu"] = args.cpu
 
     from replication.pipeline import experiments
@@ -227,4 +229,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -11,9 +11,9 @@ quiet machine and record ``uptime`` beside the numbers (docs/benchmarks.md).
 
 from __future__ import annotations
 
-import argparse
 import os
 import subprocess
+import sys
 import time
 import uuid
 
@@ -40,14 +40,16 @@ def _remove_recordings(name: str, profile: str, states: int) -> None:
         recording_path(cfg, ctrl, i, p.evaluation).unlink(missing_ok=True)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     import replication
+    from replication.__main__ import at_least, script_parser
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper")
-    ap.add_argument("--states", type=int, default=8)
-    ap.add_argument("--workers", type=int, default=1)
-    args = ap.parse_args()
+    ap.add_argument("--states", type=at_least(1), default=8)
+    ap.add_argument("--workers", type=at_least(1), default=1)
+    args = ap.parse_args(argv)
     t0 = time.perf_counter()
     replication.evaluate_controller(proportional, profile=args.profile, states=args.states,
                                     name="bench-warm", workers=args.workers)
@@ -73,4 +75,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -12,8 +12,8 @@ platoon is driven by the portable action. Prints one line per measure and the pr
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -26,11 +26,13 @@ from replication.sim.env import PlatoonEnv
 from replication.training.policy_eval import held_out_env
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, default=Path("data/runs/dyna-seed0-5a75516691fe"))
-    ap.add_argument("--states", type=int, nargs="+", default=[0, 1, 2, 3])
-    args = ap.parse_args()
+    ap.add_argument("--states", type=at_least(0), nargs="+", default=[0, 1, 2, 3])
+    args = ap.parse_args(argv)
     cfg = from_dict(TrainConfig, json.loads((args.run / "config.json").read_text()))
     policy = dqn.GreedyPolicy(args.run / "policy.pt")
     calls = {"fallback": 0}
@@ -77,4 +79,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

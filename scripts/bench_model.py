@@ -9,8 +9,8 @@ Kalman update of all segments against a loop over segments, and prints a markdow
 
 from __future__ import annotations
 
-import argparse
 import platform
+import sys
 import time
 from collections.abc import Callable
 
@@ -50,11 +50,13 @@ def _states(rng: np.random.Generator, B: int, n: int) -> np.ndarray:
     return np.concatenate([x[:, None], v[:, None], rho, vbar], axis=1)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--planning-steps", type=int, default=10, help="N (default 10)")
-    parser.add_argument("--repeats", type=int, default=20, help="timing repeats (best of)")
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    parser = script_parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--planning-steps", type=at_least(1), default=10, help="N (default 10)")
+    parser.add_argument("--repeats", type=at_least(1), default=20, help="timing repeats (best of)")
+    args = parser.parse_args(argv)
 
     env = EnvConfig()
     model = MacroModel(env)
@@ -144,4 +146,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

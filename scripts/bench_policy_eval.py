@@ -12,9 +12,9 @@ studies' evaluation uses the same ones); that one-time cost is reported apart. R
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
+import sys
 import time
 
 from replication.config import TrainConfig, from_dict
@@ -23,12 +23,14 @@ from replication.sim.scenario import data_dir
 from replication.training.policy_eval import evaluate_policy_file, held_out_env
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", nargs="+", required=True, help="run folder names in data/runs")
-    ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--every", type=int, default=2500)
-    args = ap.parse_args()
+    ap.add_argument("--episodes", type=at_least(1), default=4)
+    ap.add_argument("--every", type=at_least(1), default=2500)
+    args = ap.parse_args(argv)
     print(f"load: {os.getloadavg()}")
     for name in args.runs:
         run = data_dir() / "runs" / name
@@ -51,4 +53,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

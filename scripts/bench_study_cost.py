@@ -10,8 +10,8 @@ times) and over the whole run. Run it niced; the core is shared.
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,12 +23,14 @@ from replication.pipeline import experiments
 from replication.training.train import load_metrics, run_training
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--planning", type=int, nargs="+", default=[0, 5, 20])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=at_least(1), default=2000)
+    ap.add_argument("--planning", type=at_least(0), nargs="+", default=[0, 5, 20])
     ap.add_argument("--profile", default="short")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     env = experiments.env_config(args.profile)
     variants = [("dqn", 0)] + [("dyna", n) for n in args.planning]
     rows = []
@@ -59,4 +61,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -13,8 +13,8 @@ microseconds per step, best of ``--rounds`` blocks, IEEE 754 (gradual underflow)
 
 from __future__ import annotations
 
-import argparse
 import os
+import sys
 import time
 
 import torch
@@ -71,13 +71,15 @@ def step_us(m1: list, m2: list, g: list, flush: bool, n: int, rounds: int) -> fl
     return best
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", help="a training checkpoint.pt (default: synthetic)")
     ap.add_argument("--share", type=float, default=0.2, help="synthetic subnormal share")
-    ap.add_argument("--steps", type=int, default=200, help="Adam steps per block")
-    ap.add_argument("--rounds", type=int, default=5)
-    args = ap.parse_args()
+    ap.add_argument("--steps", type=at_least(1), default=200, help="Adam steps per block")
+    ap.add_argument("--rounds", type=at_least(1), default=5)
+    args = ap.parse_args(argv)
     if not 0.0 <= args.share <= 1.0:
         ap.error(f"--share must be in [0, 1], got {args.share}")
     torch.set_num_threads(1)
@@ -95,4 +97,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

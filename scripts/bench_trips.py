@@ -12,10 +12,10 @@ the machine's load; docs/benchmarks.md holds the numbers of a run).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import statistics
+import sys
 import time
 
 from replication.config import EvalConfig
@@ -31,12 +31,14 @@ def _time(env: PlatoonEnv, policy, steps: int, state: int, trips) -> tuple[float
     return time.perf_counter() - t, len(df) - 1
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="quick")
-    ap.add_argument("--states", type=int, default=3)
-    ap.add_argument("--rounds", type=int, default=3)
-    args = ap.parse_args()
+    ap.add_argument("--states", type=at_least(1), default=3)
+    ap.add_argument("--rounds", type=at_least(1), default=3)
+    args = ap.parse_args(argv)
     cfg = evaluation_env_config(args.profile)
     ev = EvalConfig()
     dt = cfg.scenario.dt
@@ -79,4 +81,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

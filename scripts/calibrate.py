@@ -22,7 +22,6 @@ libsumo runs one simulation per process, so every run is sequential in this proc
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
@@ -269,9 +268,11 @@ SECTIONS = {"capacity": section_capacity, "exploration": section_exploration,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    p.add_argument("--sweep-seeds", type=int, nargs="+", default=[0, 1, 2],
+    from replication.__main__ import at_least, script_parser
+
+    p = script_parser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=at_least(0), nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--sweep-seeds", type=at_least(0), nargs="+", default=[0, 1, 2],
                    help="seeds of the capacity diagram and the stationarity runs")
     p.add_argument("--sections", nargs="+", choices=list(SECTIONS), default=list(SECTIONS))
     p.add_argument("--out", help="also write the markdown to this file")
@@ -292,4 +293,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

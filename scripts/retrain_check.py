@@ -14,7 +14,6 @@ Prints one line per run with both wall times; exits 1 if any run differs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -29,12 +28,14 @@ def _wall(run: Path) -> float:
     return float(json.loads((run / "done.json").read_text())["wall_time"])
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    from replication.__main__ import script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path, help="finished run folders")
     ap.add_argument("--batched", action="store_true",
                     help="train the runs together (they must differ only in their seed)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     runs = [r.resolve() for r in args.runs]
     for r in runs:
         if not (r / "done.json").exists():
@@ -65,4 +66,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -10,6 +10,7 @@ only the outputs of cells marked ``# NBVAL_CHECK_OUTPUT``: those are what
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -21,7 +22,11 @@ from replication.pipeline.reproduce import list_notebooks
 MARK = "# NBVAL_CHECK_OUTPUT"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    if argv:
+        from replication.config import ConfigError
+
+        raise ConfigError(f"store_notebook_outputs.py takes no arguments, got {argv}")
     tmp = Path(tempfile.mkdtemp(prefix="nbval-refresh-"))
     os.environ["REPLICATION_DATA"] = str(tmp / "data")
     os.environ["REPLICATION_FIGURES"] = str(tmp / "figures")
@@ -44,4 +49,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

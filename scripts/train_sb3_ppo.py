@@ -16,22 +16,24 @@ over. Then evaluate it like any controller:
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="paper")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=None,
+    ap.add_argument("--seed", type=at_least(0), default=0)
+    ap.add_argument("--steps", type=at_least(1), default=None,
                     help="real steps (default: the profile's train_steps)")
     ap.add_argument("--out", type=Path, default=None,
                     help="folder (default: data/results/<profile>/sb3_ppo)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     import stable_baselines3
     import torch
@@ -70,4 +72,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

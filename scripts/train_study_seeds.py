@@ -17,6 +17,7 @@ folder, adopted only if the retraining equals the committed run).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from replication.pipeline import ablations
@@ -24,18 +25,20 @@ from replication.training.parallel import run_many
 from replication.training.policy_eval import PolicyEval
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("arms", nargs="+", metavar="STUDY:VARIANT")
-    ap.add_argument("--seeds", type=int, nargs="+", required=True)
-    ap.add_argument("--policy-eval", type=int, default=2_500, metavar="STEPS",
+    ap.add_argument("--seeds", type=at_least(0), nargs="+", required=True)
+    ap.add_argument("--policy-eval", type=at_least(0), default=2_500, metavar="STEPS",
                     help="real steps between greedy-policy evaluations (0: off)")
     ap.add_argument("--batch-seeds", type=int, default=1, metavar="K",
                     help="seeds of a variant trained together in one learner (issue 23; "
                          "the same runs as one at a time)")
     ap.add_argument("--backfill", action="store_true",
                     help="give finished runs without a curve theirs (retrained, checked)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.backfill:
         _backfill(args)
         return
@@ -71,4 +74,6 @@ def _backfill(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))
