@@ -33,6 +33,9 @@ class Artifact:
     what: str
 
 
+_PREDICTORS_NB = "02_model_validation (src krauss) or 04_evaluation (src policy)"
+"""Who writes the predictor tables of each source."""
+
 TABLES: dict[str, Artifact] = {
     "table1_krauss": Artifact("table1_krauss.csv", "02_model_validation",
                               "Table 1 on the Krauss-driven platoon"),
@@ -67,17 +70,18 @@ TABLES: dict[str, Artifact] = {
                               "Table 1 on the Dyna-Q policies' episodes"),
     "errors_policy": Artifact("errors_policy.csv", "04_evaluation",
                               "one-step prediction errors on the Dyna-Q policies' episodes"),
-    # the model against persistence, on the Krauss episodes (src=krauss) or the Dyna-Q
-    # policies' evaluation episodes (src=policy)
-    "table1_persistence": Artifact("table1_persistence_{src}.csv", "02_model_validation",
+    # the model against persistence, on the Krauss episodes (src=krauss, notebook 02) or the
+    # Dyna-Q policies' evaluation episodes (src=policy, notebook 04: after the training, so the
+    # first run writes what every later run writes, issue 33)
+    "table1_persistence": Artifact("table1_persistence_{src}.csv", _PREDICTORS_NB,
                                    "Table 1 with the persistence predictor"),
-    "errors_persistence": Artifact("errors_persistence_{src}.csv", "02_model_validation",
+    "errors_persistence": Artifact("errors_persistence_{src}.csv", _PREDICTORS_NB,
                                    "one-step errors of the persistence predictor"),
-    "fig3_summary": Artifact("fig3_summary_{src}.csv", "02_model_validation",
+    "fig3_summary": Artifact("fig3_summary_{src}.csv", _PREDICTORS_NB,
                              "Fig. 3's curves summarised, with and without the first step"),
-    "predictors": Artifact("predictors_{src}.csv", "02_model_validation",
+    "predictors": Artifact("predictors_{src}.csv", _PREDICTORS_NB,
                            "model and persistence errors by horizon, pooled"),
-    "predictors_multistep": Artifact("predictors_multistep_{src}.csv", "02_model_validation",
+    "predictors_multistep": Artifact("predictors_multistep_{src}.csv", _PREDICTORS_NB,
                                      "model and persistence errors by horizon and episode"),
 }
 """The result tables of ``data/results/<profile>/``."""

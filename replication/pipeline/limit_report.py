@@ -37,7 +37,9 @@ LIMIT_TABLES = ("config.json", "summary.csv", "states.csv", "plans.csv")
 def limit_fix(folder: Path) -> str:
     """What restores or rebuilds the limit's folder (the end of every error about it)."""
     shown = shown_path(folder)
-    return (f"restore it (git checkout -- {shown}) or rebuild it from its states: "
+    restore = (f"git checkout -- {shown}" if not Path(shown).is_absolute() else
+               f"copy the repository's data/results/limit to {shown}")
+    return (f"restore it ({restore}) or rebuild it from its states: "
             f"PYTHONPATH=$PWD .venv/bin/python scripts/run_limit_search.py --out {shown} "
             f"with the search's settings (docs/benchmarks.md, \"The limit's search\"; finished "
             f"states are reused, the tables and the manifest rewritten)")
