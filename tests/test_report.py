@@ -184,7 +184,7 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
     study = get_profile("short", {"variant": "paper"})
     folder = experiments.results_dir(study)  # writes profile.json
     assert json.loads((folder / "profile.json").read_text())["custom"] is True
-    _summary(12.0).to_csv(folder / "evaluation_summary.csv", index=False)
+    experiments.artifacts(study).write("evaluation_summary", _summary(12.0))  # + manifest
     for other in ("quick", "short"):  # no overrides: not a study
         _summary(50.0).to_csv(experiments.results_dir(other) / "evaluation_summary.csv",
                               index=False)
@@ -535,7 +535,8 @@ def test_a_study_refreshes_its_parents_report(tmp_path, monkeypatch) -> None:
     s = _summary(12.0)
     s["tts_vehh_reduction_pct"], s["tts_vehh_reduction_pct_ci_low"] = [0.0, -2.0], [0.0, -3.0]
     s["tts_vehh_reduction_pct_ci_high"] = [0.0, -1.0]
-    s.to_csv(experiments.results_dir(study) / "evaluation_summary.csv", index=False)
+    experiments.results_dir(study)  # profile.json
+    experiments.artifacts(study).write("evaluation_summary", s)  # with its manifest
     before = (repo_root() / "REPORT.md").read_bytes()
     outs = report.refresh_parent(study)
     assert outs == [tmp_path / "results" / "paper" / "report.md"]  # not the committed REPORT.md

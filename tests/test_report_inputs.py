@@ -148,3 +148,51 @@ def test_the_readers_take_only_what_their_writers_wrote(tmp_path) -> None:
                                                      / "manifest.json").read_bytes()
     meta, episodes, summary = read_result(ctrl)
     assert meta["name"] == "sb3_ppo" and len(episodes) and "sb3_ppo" in set(summary["method"])
+
+
+def _own(path: Path) -> Path:
+    """``path`` (a link of the fixture's folder) replaced by a copy of what it links to."""
+    target = path.resolve()
+    path.unlink()
+    shutil.copyfile(target, path)
+    return path
+
+
+TABLE_CASES: dict[str, tuple[Callable[[Path], None], str]] = {
+    "summary edited": (lambda f: _edit_csv(_own(f / "evaluation_summary.csv")),
+                       "evaluation_summary.csv does not match"),
+    "summary truncated": (lambda f: _truncate(_own(f / "evaluation_summary.csv")),
+                          "evaluation_summary.csv does not match"),
+    "table1 edited": (lambda f: _edit_csv(_own(f / "table1_policy.csv")),
+                      "table1_policy.csv does not match"),
+    "manifest deleted": (lambda f: (f / "manifest.json").unlink(), "manifest.json is missing"),
+    "manifest truncated": (lambda f: _truncate(_own(f / "manifest.json")),
+                           "manifest.json is damaged"),
+}
+
+
+@pytest.mark.parametrize("case", list(TABLE_CASES))
+def test_a_damaged_profile_table_stops_the_report(data, case) -> None:
+    """The paper profile's own tables (``data/results/paper/*.csv``, what ``reproduce --only
+    06`` reads without computing them again) are read through their manifest too."""
+    damage, what = TABLE_CASES[case]
+    damage(data / "results" / "paper")
+    with pytest.raises(ArtifactError, match=what) as err:
+        _report()
+    assert "python -m replication reproduce --profile" in str(err.value)
+
+
+def test_a_written_table_is_recorded_and_read_through_the_manifest(tmp_path) -> None:
+    import pandas as pd
+
+    from replication.pipeline.artifacts import Artifacts
+
+    art = Artifacts(results=tmp_path, figures=tmp_path / "figs")
+    art.write("evaluation_summary", pd.DataFrame({"method": ["krauss"], "n": [2]}))
+    art.write("curves", pd.DataFrame({"step": [1]}), algo="dqn")
+    assert sorted(json.loads((tmp_path / "manifest.json").read_text())["files"]) == [
+        "curves_dqn.csv", "evaluation_summary.csv"]
+    assert art.read("evaluation_summary")["n"].tolist() == [2]
+    (tmp_path / "curves_dqn.csv").write_text("step\n2\n")
+    with pytest.raises(ArtifactError, match="curves_dqn.csv does not match.*--only 03"):
+        art.read("curves", algo="dqn")

@@ -3,7 +3,10 @@
 The notebooks, the experiments that write the tables, the report that reads them and the
 tests all go through :class:`Artifacts`, so a file name is written in one place only; a table
 that is missing is an error that names it and the notebook that writes it, never a silently
-empty report row.
+empty report row. Every table written (:meth:`Artifacts.write`) is recorded with its SHA-256
+in the results folder's ``manifest.json`` and read only through it (:meth:`Artifacts.read`):
+an edited, truncated or damaged table is an :class:`replication.io.ArtifactError` naming it
+and the notebook that writes it again (issue 33).
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ from typing import Any
 
 import pandas as pd
 
-__all__ = ["Artifact", "TABLES", "FIGURES", "Artifacts", "MissingArtifact"]
+__all__ = ["Artifact", "TABLES", "FIGURES", "Artifacts", "MissingArtifact", "seal_tables",
+           "table_notebook"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,59 @@ class MissingArtifact(FileNotFoundError):
     """A result table that should exist does not; the message names it and its notebook."""
 
 
+def table_notebook(file: str) -> str:
+    """The notebook that writes the table file ``file`` (``predictors_policy.csv``: 04)."""
+    for art in TABLES.values():
+        pattern = art.file.replace("{algo}", "*").replace("{src}", "*")
+        if Path(file).match(pattern):
+            if "{src}" in art.file:
+                return "04_evaluation" if file.endswith("_policy.csv") else "02_model_validation"
+            return art.notebook
+    return "06_report"
+
+
+def _tables_fix(results: Path, file: str | None = None) -> str:
+    from replication.io import shown_path
+
+    shown = shown_path(results)
+    nb = table_notebook(file) if file else "the notebook that writes it"
+    restore = (f"restore it (git checkout -- {shown}) or " if not Path(shown).is_absolute()
+               else "")
+    return (f"{restore}write it again: python -m replication reproduce --profile <its "
+            f"profile> --only {nb[:2]} (notebook {nb}; finished runs and recordings are "
+            f"reused)")
+
+
+def _record(results: Path, names: list[str]) -> None:
+    """Record ``names`` (files of ``results``) with their hashes in its ``manifest.json``,
+    keeping the other entries when the manifest is readable (a damaged one is replaced: the
+    tables it vouched for are then refused until written again)."""
+    from replication.io import ArtifactError, atomic_write_json, read_manifest, sha256_file
+
+    path = results / "manifest.json"
+    try:
+        old = read_manifest(path, "")
+    except ArtifactError:
+        old = None
+    files = dict(old.get("files", {})) if isinstance(old, dict) and isinstance(
+        old.get("files"), dict) else {}
+    files.update({n: sha256_file(results / n) for n in names})
+    atomic_write_json(path, {"version": 1, "files": dict(sorted(files.items()))})
+
+
+def seal_tables(results: Path) -> list[str]:
+    """Record every table of :data:`TABLES` present in ``results`` in its ``manifest.json``
+    as it is (how the committed results folders got theirs; :meth:`Artifacts.write` records
+    each table it writes); returns the names recorded."""
+    results = Path(results)
+    names = sorted({p.name for art in TABLES.values()
+                    for p in results.glob(art.file.replace("{algo}", "*").replace("{src}", "*"))
+                    if p.is_file()})
+    if names:
+        _record(results, names)
+    return names
+
+
 @dataclass(frozen=True)
 class Artifacts:
     """The result tables and figures of one profile.
@@ -160,22 +217,39 @@ class Artifacts:
         return self.table(name, **fmt).exists()
 
     def read(self, name: str, **fmt: str) -> pd.DataFrame:
-        """Table ``name`` as a DataFrame.
+        """Table ``name`` as a DataFrame, read once through the folder's ``manifest.json``.
 
         Raises:
             MissingArtifact: the file does not exist (the message names the notebook).
+            replication.io.ArtifactError: the manifest is missing or damaged, does not list
+                the table, or the table differs from its hash (naming it and the notebook
+                that writes it again).
         """
+        import io
+
+        from replication.io import ArtifactError, manifest_files, read_verified
+
         path = self.table(name, **fmt)
         if not path.exists():
             raise MissingArtifact(f"result table {path} ({TABLES[name].what}) is missing: run "
-                                  f"notebook {TABLES[name].notebook} of this profile first")
-        return pd.read_csv(path)
+                                  f"notebook {table_notebook(path.name)} of this profile "
+                                  f"first")
+        fix = _tables_fix(self.results, path.name)
+        digest = manifest_files(self.results / "manifest.json", fix,
+                                required=(path.name,))[path.name]
+        try:
+            return pd.read_csv(io.BytesIO(read_verified(path, digest, fix)))
+        except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+            raise ArtifactError(f"{path} is damaged ({exc}); {fix}") from None
 
     def write(self, name: str, df: pd.DataFrame, **fmt: str) -> Path:
-        """Write table ``name`` atomically."""
+        """Write table ``name`` atomically and record its hash in the folder's
+        ``manifest.json`` (through which :meth:`read` reads it)."""
         from replication.io import atomic_to_csv
 
-        return atomic_to_csv(df, self.table(name, **fmt))
+        path = atomic_to_csv(df, self.table(name, **fmt))
+        _record(self.results, [path.name])
+        return path
 
     def json(self, file: str, default: Any = None) -> Any:
         """A JSON file of the results folder (``profile.json``, ``provenance.json``, ...), or

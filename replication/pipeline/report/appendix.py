@@ -28,8 +28,11 @@ def _studies(results: Path) -> list[tuple[Path, dict[str, Any], pd.DataFrame]]:
         if folder == results or not prof.exists() or not summ.exists():
             continue
         desc = json.loads(prof.read_text())
-        if desc.get("custom"):
-            found.append((folder, desc, pd.read_csv(summ)))
+        if desc.get("custom"):  # through the folder's manifest (an edit is an error)
+            from replication.pipeline.artifacts import Artifacts
+
+            found.append((folder, desc,
+                          Artifacts.of(folder.name, folder).read("evaluation_summary")))
     return found
 
 
