@@ -330,8 +330,12 @@ def _warmup_main(arg: str) -> None:
     """Entry point of the warm-up worker process (see :meth:`PlatoonEnv.warmup_state`).
 
     Simulates until the platoon's front enters the controlled road and saves the state there,
-    atomically.
+    atomically; it ends with its parent, whatever the signal
+    (:func:`replication.procs.guard_worker`).
     """
+    from replication.procs import guard_worker
+
+    guard_worker()
     spec = json.loads(arg)
     sc = from_dict(ScenarioConfig, spec["scenario"])
     files = build_scenario(sc, spec["time_limit"], root=Path(spec["folder"]))

@@ -484,7 +484,11 @@ def _idle_rate(sumocfg: str, emission_class: str, version: str) -> float:
 
 
 def _idle_main(sumocfg: str) -> None:
-    """Child process of :func:`idle_fuel_rate_ml_s`: prints ``{"idle_fuel_ml_s": rate}``."""
+    """Child process of :func:`idle_fuel_rate_ml_s`: prints ``{"idle_fuel_ml_s": rate}``
+    (it ends with its parent, whatever the signal: :func:`replication.procs.guard_worker`)."""
+    from replication.procs import guard_worker
+
+    guard_worker()
     ls = _libsumo()
     ls.start([sumo_binary("sumo"), "-c", sumocfg, "--no-step-log", "true", "--no-warnings",
               "true", "--emissions.volumetric-fuel", "true"])
