@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--run", type=Path, default=Path("data/runs/dyna-seed0-5a75516691fe"))
     ap.add_argument("--states", type=at_least(0), nargs="+", default=[0, 1, 2, 3])
     args = ap.parse_args(argv)
+    if not (args.run / "config.json").is_file() or not (args.run / "policy.pt").is_file():
+        ap.error(f"--run: {args.run} is not a run folder (config.json and policy.pt)")
     cfg = from_dict(TrainConfig, json.loads((args.run / "config.json").read_text()))
     policy = dqn.GreedyPolicy(args.run / "policy.pt")
     calls = {"fallback": 0}

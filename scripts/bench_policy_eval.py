@@ -31,6 +31,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", type=at_least(1), default=4)
     ap.add_argument("--every", type=at_least(1), default=2500)
     args = ap.parse_args(argv)
+    for name in args.runs:  # every run before the first is measured
+        if not (data_dir() / "runs" / name / "done.json").is_file():
+            ap.error(f"--runs: {data_dir() / 'runs' / name} is not a finished run folder (no "
+                     f"done.json)")
     print(f"load: {os.getloadavg()}")
     for name in args.runs:
         run = data_dir() / "runs" / name

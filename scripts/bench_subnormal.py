@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -82,6 +83,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if not 0.0 <= args.share <= 1.0:
         ap.error(f"--share must be in [0, 1], got {args.share}")
+    if args.checkpoint and not Path(args.checkpoint).is_file():
+        ap.error(f"--checkpoint: {args.checkpoint} is not a file")
     torch.set_num_threads(1)
     m1, m2, g = from_checkpoint(args.checkpoint) if args.checkpoint else synthetic(args.share)
     n = sum(t.numel() for t in m1)

@@ -99,3 +99,19 @@ def test_a_script_run_as_documented_exits_2_without_a_traceback(tmp_path) -> Non
                                "REPLICATION_DATA": str(tmp_path / "data")})
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr and done.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(("name", "argv", "what"), [
+    ("bench_policy_eval.py", ["--runs", "nosuchrun"], "is not a finished run folder"),
+    ("bench_greedy.py", ["--run", "/nonexistent"], "is not a run folder"),
+    ("bench_subnormal.py", ["--checkpoint", "/nonexistent"], "is not a file"),
+    ("retrain_check.py", ["/nonexistent"], "is not a finished run folder")])
+def test_a_missing_input_is_named_before_anything_runs(name, argv, what, tmp_path,
+                                                       monkeypatch, capsys) -> None:
+    from replication.__main__ import run_script
+
+    monkeypatch.setenv("REPLICATION_DATA", str(tmp_path / "data"))
+    with pytest.raises(SystemExit) as exit_:
+        run_script(_load(name).main, argv)
+    assert exit_.value.code == 2 and what in _one_line(capsys)
+    assert not (tmp_path / "data").exists()
