@@ -144,9 +144,10 @@ def _tables_fix(results: Path, file: str | None = None) -> str:
     nb = table_notebook(file) if file else "the notebook that writes it"
     restore = (f"restore it (git checkout -- {shown}) or " if not Path(shown).is_absolute()
                else "")
-    return (f"{restore}write it again: python -m replication reproduce --profile <its "
-            f"profile> --only {nb[:2]} (notebook {nb}; finished runs and recordings are "
-            f"reused)")
+    named = Path(results).name in ("quick", "short", "paper")
+    profile = Path(results).name if named else "<its profile> --set ... (profile.json there)"
+    return (f"{restore}write it again: python -m replication reproduce --profile {profile} "
+            f"--only {nb[:2]} (notebook {nb}; finished runs and recordings are reused)")
 
 
 def _record(results: Path, names: list[str]) -> None:
