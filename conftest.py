@@ -24,6 +24,10 @@ _BEFORE_NOTEBOOKS = (
 (through notebook 03) in the session's data folder, which the notebooks then reuse."""
 
 
+_LONG_GROUP = "tests/test_idempotent.py"
+"""The longest module after the notebooks: started first on another worker."""
+
+
 def _group(item) -> str:  # noqa: ANN001 - a pytest Item
     nodeid = item.nodeid.split("@")[0]
     if nodeid.endswith(".ipynb") or ".ipynb::" in nodeid or nodeid in _BEFORE_NOTEBOOKS:
@@ -42,4 +46,7 @@ def pytest_collection_modifyitems(config, items) -> None:  # noqa: ANN001 - pyte
     for item in items:
         item.add_marker(pytest.mark.xdist_group(_group(item)))
     if getattr(config.option, "numprocesses", None):
-        items.sort(key=lambda item: _group(item) != _NOTEBOOK_GROUP)  # stable: order kept
+        # the two longest groups first (stable: order kept): the notebooks, then the main
+        # command run twice (tests/test_idempotent.py, about 5 min), so neither ends the run
+        items.sort(key=lambda item: (_group(item) != _NOTEBOOK_GROUP,
+                                     _group(item) != _LONG_GROUP))
