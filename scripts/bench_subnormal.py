@@ -13,9 +13,10 @@ microseconds per step, best of ``--rounds`` blocks, IEEE 754 (gradual underflow)
 
 from __future__ import annotations
 
-import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -71,15 +72,19 @@ def step_us(m1: list, m2: list, g: list, flush: bool, n: int, rounds: int) -> fl
     return best
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", help="a training checkpoint.pt (default: synthetic)")
     ap.add_argument("--share", type=float, default=0.2, help="synthetic subnormal share")
-    ap.add_argument("--steps", type=int, default=200, help="Adam steps per block")
-    ap.add_argument("--rounds", type=int, default=5)
-    args = ap.parse_args()
+    ap.add_argument("--steps", type=at_least(1), default=200, help="Adam steps per block")
+    ap.add_argument("--rounds", type=at_least(1), default=5)
+    args = ap.parse_args(argv)
     if not 0.0 <= args.share <= 1.0:
         ap.error(f"--share must be in [0, 1], got {args.share}")
+    if args.checkpoint and not Path(args.checkpoint).is_file():
+        ap.error(f"--checkpoint: {args.checkpoint} is not a file")
     torch.set_num_threads(1)
     m1, m2, g = from_checkpoint(args.checkpoint) if args.checkpoint else synthetic(args.share)
     n = sum(t.numel() for t in m1)
@@ -95,4 +100,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

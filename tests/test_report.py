@@ -184,7 +184,7 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
     study = get_profile("short", {"variant": "paper"})
     folder = experiments.results_dir(study)  # writes profile.json
     assert json.loads((folder / "profile.json").read_text())["custom"] is True
-    _summary(12.0).to_csv(folder / "evaluation_summary.csv", index=False)
+    experiments.artifacts(study).write("evaluation_summary", _summary(12.0))  # + manifest
     for other in ("quick", "short"):  # no overrides: not a study
         _summary(50.0).to_csv(experiments.results_dir(other) / "evaluation_summary.csv",
                               index=False)
@@ -488,6 +488,10 @@ def test_the_report_of_the_committed_tables_links_from_where_it_is_written(tmp_p
 
     for name in ("paper", "studies"):  # a copy: build_report writes provenance.json beside
         shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
+    from replication.pipeline.limit_search import limit_dir
+
+    # row N-limit reads the committed search from the data folder (verified: issue 33)
+    shutil.copytree(repo_root() / "data" / "results" / "limit", limit_dir(), dirs_exist_ok=True)
     # the figures under REPLICATION_FIGURES, the report elsewhere again
     shutil.copytree(repo_root() / "figures", tmp_path / "figs")
     monkeypatch.setenv("REPLICATION_FIGURES", str(tmp_path / "figs"))
@@ -525,13 +529,14 @@ def test_a_study_refreshes_its_parents_report(tmp_path, monkeypatch) -> None:
     from replication.pipeline import experiments
 
     monkeypatch.setenv("REPLICATION_DATA", str(tmp_path))
-    for name in ("paper", "studies"):
+    for name in ("paper", "studies", "limit"):  # the paper's report needs its limit's search
         shutil.copytree(repo_root() / "data" / "results" / name, tmp_path / "results" / name)
     study = get_profile("paper", {"inflow": 3300.0, "window": 900.0})
     s = _summary(12.0)
     s["tts_vehh_reduction_pct"], s["tts_vehh_reduction_pct_ci_low"] = [0.0, -2.0], [0.0, -3.0]
     s["tts_vehh_reduction_pct_ci_high"] = [0.0, -1.0]
-    s.to_csv(experiments.results_dir(study) / "evaluation_summary.csv", index=False)
+    experiments.results_dir(study)  # profile.json
+    experiments.artifacts(study).write("evaluation_summary", s)  # with its manifest
     before = (repo_root() / "REPORT.md").read_bytes()
     outs = report.refresh_parent(study)
     assert outs == [tmp_path / "results" / "paper" / "report.md"]  # not the committed REPORT.md

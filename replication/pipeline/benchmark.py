@@ -31,13 +31,22 @@ import numpy as np
 import pandas as pd
 
 from replication.config import ALGOS, ConfigError
-from replication.io import atomic_to_csv, atomic_write_json
+from replication.io import (
+    ArtifactError,
+    atomic_to_csv,
+    atomic_write_json,
+    read_verified,
+    shown_path,
+    verify_manifest,
+    write_manifest,
+)
 from replication.profiles import Profile, get_profile
 from replication.studies.evaluation import PolicyError
 
 __all__ = ["evaluate_controller", "BenchmarkResult", "as_controller", "controllers_dir",
            "leaderboard", "leaderboard_markdown", "write_leaderboard",
-           "write_result", "PolicyError"]
+           "write_result", "read_result", "seal_result", "evaluated_folders", "RESULT_FILES",
+           "PolicyError"]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -117,18 +126,55 @@ def _digest(path: Path) -> str:
 
 
 def _import(spec: str) -> Any:
-    """``package.module:attribute`` -> the attribute."""
+    """``package.module:attribute`` -> the attribute.
+
+    The module is a guest: whatever its import does wrong (a syntax error, any exception,
+    ``sys.exit``) is a one-line :class:`ConfigError` naming it; only Ctrl-C passes.
+    """
     module, _, attr = spec.partition(":")
+    if not module or not attr:
+        raise ConfigError(f"--policy {spec}: give package.module:name (both parts)")
     try:
         obj: Any = importlib.import_module(module)
     except ImportError as exc:
         raise ConfigError(f"--policy {spec}: cannot import module {module!r} ({exc}); give "
                           f"package.module:name importable from here (PYTHONPATH)") from exc
+    except KeyboardInterrupt:
+        raise
+    except SyntaxError as exc:
+        raise ConfigError(f"--policy {spec}: module {module!r} has a syntax error "
+                          f"({exc.filename}, line {exc.lineno}: {exc.msg})") from exc
+    except BaseException as exc:  # noqa: BLE001 - SystemExit too: a guest ends nothing
+        raise ConfigError(f"--policy {spec}: importing module {module!r} raised "
+                          f"{type(exc).__name__}: {_line(exc)}") from exc
     for part in attr.split("."):
-        if not hasattr(obj, part):
+        try:
+            found = hasattr(obj, part)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - a module's __getattr__ is a guest too
+            raise ConfigError(f"--policy {spec}: reading {attr!r} of module {module!r} "
+                              f"raised {type(exc).__name__}: {_line(exc)}") from exc
+        if not found:
             raise ConfigError(f"--policy {spec}: module {module!r} has no attribute {attr!r}")
         obj = getattr(obj, part)
     return obj
+
+
+def _line(exc: BaseException) -> str:
+    """An exception's text on one line (its type when it has none)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _load(what: str, path: Path, loader: Callable[[Path], Any]) -> Any:
+    """``loader(path)``, any failure a one-line :class:`ConfigError` naming the file."""
+    try:
+        return loader(path)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - random bytes, a truncated archive, ...
+        raise ConfigError(f"policy {path} cannot be loaded as {what} ({type(exc).__name__}: "
+                          f"{_line(exc)})") from None
 
 
 def _sb3_policy(model: Any) -> Callable[[np.ndarray], Any]:
@@ -157,7 +203,7 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     if isinstance(policy, str) and ":" in policy and not Path(policy).exists():
         spec = policy
         policy = _import(spec)
-        name = name or spec.rpartition(":")[2].replace(".", "_")
+        name = name if name is not None else spec.rpartition(":")[2].replace(".", "_")
     if isinstance(policy, (str, Path)):
         return _path_controller(Path(policy), name, reserved)
     if hasattr(policy, "predict"):
@@ -167,7 +213,8 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     else:
         raise ConfigError(f"policy must be a callable obs -> action, an SB3 model, a path or "
                           f"package.module:name, got {type(policy).__name__}")
-    name = _check_name(name or ("policy" if default == "<lambda>" else default), reserved)
+    name = _check_name(name if name is not None else
+                       ("policy" if default == "<lambda>" else default), reserved)
     return Controller(name=name, method=name, kind="policy", stem=f"ctrl-{name}", policy=fn)
 
 
@@ -182,8 +229,15 @@ def _path_controller(path: Path, name: str | None, reserved: set[str]):
         if not (path / "config.json").is_file() or not (path / "policy.pt").is_file():
             raise ConfigError(f"policy {path} is not a finished run folder (config.json and "
                               f"policy.pt)")
+        from replication.training.runfolder import check_finished
+
+        # every file against the run's manifest before its recorded windows are reused
+        check_finished(path)
         spec = json.loads((path / "config.json").read_text())
         own = f"{spec['algo']}-seed{int(spec['seed'])}"
+        from replication.agents.dqn import load_greedy_policy
+
+        _load("a policy of this project (policy.pt)", path / "policy.pt", load_greedy_policy)
         ctrl = trained_controllers({own: path})[0]
         if name is None or name == own:  # the project's own controller: its own recordings
             _check_name(own, reserved)
@@ -194,19 +248,15 @@ def _path_controller(path: Path, name: str | None, reserved: set[str]):
     if path.suffix == ".zip":
         from replication.agents.peer import load_sb3_model
 
-        try:
-            model = load_sb3_model(path)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from exc
-        fn = _sb3_policy(model)
+        fn = _sb3_policy(_load("a Stable-Baselines3 model (.zip)", path, load_sb3_model))
     elif path.suffix == ".pt":
         from replication.agents.dqn import load_greedy_policy
 
-        fn = load_greedy_policy(path)
+        fn = _load("a policy of this project (policy.pt)", path, load_greedy_policy)
     else:
         raise ConfigError(f"policy {path}: a file must be an SB3 model (.zip) or a policy "
                           f"(.pt)")
-    name = _check_name(name or path.stem, reserved)
+    name = _check_name(name if name is not None else path.stem, reserved)
     root = data_dir().resolve()
     full = path.resolve()
     rel = str(full.relative_to(root) if full.is_relative_to(root) else full)
@@ -258,6 +308,12 @@ def evaluate_controller(policy: Any, profile: Profile | str = "paper",
         summarise,
     )
 
+    if name is not None:  # '' too: never silently the default name's table
+        _check_name(name, set())
+    if workers is not None and (isinstance(workers, bool) or not isinstance(
+            workers, (int, np.integer)) or workers < 1):
+        raise ConfigError(f"workers must be an integer >= 1 (or None: every core), got "
+                          f"{workers!r}")
     p = get_profile(profile, sets or None)
     ev = p.evaluation
     n = p.eval_states if states is None else states
@@ -293,9 +349,15 @@ def controllers_dir(profile: Profile | str) -> Path:
     return results_dir(profile) / "controllers"
 
 
+RESULT_FILES = ("controller.json", "episodes.csv", "summary.csv")
+"""An evaluated controller's files, listed with their hashes in its ``manifest.json``."""
+
+
 def write_result(result: BenchmarkResult, folder: Path) -> Path:
     """Write ``episodes.csv``, ``summary.csv`` and ``controller.json`` of ``result`` to
-    ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default); returns it."""
+    ``folder`` (atomically; :func:`controllers_dir` ``/ <name>`` by default), then its
+    ``manifest.json`` (through which the report reads them: :func:`read_result`); returns
+    it."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_to_csv(result.episodes, folder / "episodes.csv")
@@ -303,7 +365,69 @@ def write_result(result: BenchmarkResult, folder: Path) -> Path:
     atomic_write_json(folder / "controller.json", {"name": result.name, "profile": result.profile,
                                                    "states": result.states,
                                                    "identity": result.identity})
+    seal_result(folder)
     return folder
+
+
+def seal_result(folder: Path) -> dict[str, str]:
+    """Write the ``manifest.json`` of an evaluated controller's folder (the hashes of
+    :data:`RESULT_FILES` as they are, and the command that rebuilds them): the last step of
+    :func:`write_result`, and how the committed folders got theirs."""
+    return write_manifest(folder, RESULT_FILES)
+
+
+def _result_fix(folder: Path) -> str:
+    """What restores or rebuilds an evaluated controller's folder (from its
+    ``controller.json`` when it can be read: the policy and profile it was evaluated with)."""
+    folder = Path(folder)
+    policy, profile, states = "<your policy>", "<profile>", ""
+    try:
+        meta = json.loads((folder / "controller.json").read_text())
+        run = meta.get("identity", {}).get("run_dir") or ""
+        policy = f"data/{run}" if run else policy
+        profile = str(meta.get("profile", profile))
+        states = f" --states {int(meta['states'])}" if "states" in meta else ""
+    except (OSError, ValueError, TypeError, AttributeError, KeyError):
+        pass
+    return (f"restore it (git checkout -- {shown_path(folder)}) or evaluate the controller "
+            f"again: "
+            f"python -m replication evaluate --policy {policy} --profile {profile}{states} "
+            f"--name {folder.name}")
+
+
+def evaluated_folders(folder: Path) -> list[Path]:
+    """The evaluated controllers' folders under ``folder`` (``controllers/``): every
+    subfolder, whatever it holds (a folder that lost its files is an error when read, never
+    a silently absent row)."""
+    folder = Path(folder)
+    return sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+
+
+def read_result(folder: Path) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFrame]:
+    """An evaluated controller's ``controller.json``, ``episodes.csv`` and ``summary.csv``,
+    each read once and checked against the folder's ``manifest.json``.
+
+    Raises:
+        ArtifactError: the manifest or a file is missing, damaged or edited (naming the file
+            and the command that rebuilds it).
+    """
+    import io
+
+    folder = Path(folder)
+    fix = _result_fix(folder)
+    files = verify_manifest(folder, fix, required=RESULT_FILES)
+    out: list[Any] = []
+    for name in RESULT_FILES:
+        data = read_verified(folder / name, files[name], fix)
+        try:
+            out.append(json.loads(data) if name.endswith(".json")
+                       else pd.read_csv(io.BytesIO(data)))
+        except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+            raise ArtifactError(f"{folder / name} is damaged ({exc}); {fix}") from None
+    meta, episodes, summary = out
+    if not isinstance(meta, dict) or "name" not in meta:
+        raise ArtifactError(f"{folder / 'controller.json'} is damaged (no name); {fix}")
+    return meta, episodes, summary
 
 
 LEADERBOARD_START = "<!-- leaderboard:start (generated by write_leaderboard; do not edit) -->"
@@ -331,12 +455,10 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
 
     p = get_profile(profile)
     frames = [artifacts(p).read("evaluation_summary").copy().assign(source="project")]
-    folder = controllers_dir(p)
-    for spec in sorted(folder.glob("*/controller.json")) if folder.is_dir() else []:
-        meta = json.loads(spec.read_text())
+    for sub in evaluated_folders(controllers_dir(p)):
+        meta, _, s = read_result(sub)  # every file against its manifest, or an error
         if meta.get("states") != p.eval_states or meta.get("profile") != p.key:
             continue
-        s = pd.read_csv(spec.parent / "summary.csv")
         method = meta.get("identity", {}).get("method", meta["name"])  # a run: its algorithm
         frames.append(s[s["method"] == method].copy().assign(method=meta["name"],
                                                               source="evaluated"))

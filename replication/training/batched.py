@@ -42,7 +42,6 @@ import hashlib
 import json
 import math
 import multiprocessing
-import signal
 import time
 import traceback
 import types
@@ -165,8 +164,10 @@ def check_memory(cfg: TrainConfig, k: int, available: int | None = None) -> None
         k: seeds in the batch (``batch_seeds``).
         available: bytes available (default: the system's MemAvailable; unknown: no check).
     """
-    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-        raise ValueError(f"batch_seeds must be an integer >= 1, got {k!r}")
+    from replication.config import MAX_SEEDS
+
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_SEEDS:
+        raise ValueError(f"batch_seeds must be an integer in [1, {MAX_SEEDS}], got {k!r}")
     available = _available_bytes() if available is None else available
     if available is None:
         return
@@ -221,7 +222,9 @@ def _default_env(env_cfg: Any) -> Any:
 
 def _worker_main(conn: Any, env_fn: Callable | None, env_cfg: Any) -> None:
     """The worker process: build the env, then answer ``reset``/``step``/``close``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    from replication.procs import guard_worker
+
+    guard_worker()  # Ctrl-C is the parent's to handle; it ends with the parent, any signal
     env = None
     try:
         env = (env_fn or _default_env)(env_cfg)
