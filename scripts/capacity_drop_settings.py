@@ -32,46 +32,41 @@ SETTINGS: dict[str, dict[str, object]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Measure every setting; one line and exit 2 on a bad argument."""
-    from replication.__main__ import _one_line, _Parser, _user_errors
+    """Measure every setting (a bad argument is one line and exit 2, before anything runs)."""
+    import pandas as pd
 
-    ap = _Parser(prog="capacity_drop_settings.py", description=__doc__.splitlines()[0])
+    from replication.__main__ import at_least, script_parser
+    from replication.config import DropConfig, scenario_variant
+    from replication.io import atomic_to_csv
+    from replication.studies.capacity import drop_runs, drop_summary
+
+    ap = script_parser(prog="capacity_drop_settings.py", description=__doc__.splitlines()[0])
     ap.add_argument("--demands", type=float, nargs="+",
                     default=[2600.0, 2800.0, 3000.0, 3200.0, 3400.0, 3600.0, 3800.0, 4000.0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--seeds", type=at_least(0), nargs="+", default=[0, 1, 2])
+    ap.add_argument("--workers", type=at_least(1), default=1)
     ap.add_argument("--out", type=Path, default=Path("data/calibration/drop_settings.csv"))
     args = ap.parse_args(argv)
-    try:
-        import pandas as pd
-
-        from replication.config import ConfigError, DropConfig, scenario_variant
-        from replication.io import atomic_to_csv
-        from replication.studies.capacity import drop_runs, drop_summary
-
-        if args.workers < 1:
-            raise ConfigError(f"--workers must be an integer >= 1, got {args.workers}")
-        dc = DropConfig(demands=tuple(args.demands), seeds=tuple(args.seeds))
-        roads = {name: scenario_variant("calibrated", **ov) for name, ov in SETTINGS.items()}
-        print("| setting | C veh/h | q_d veh/h | drop % [95 % CI] | first breakdown veh/h |")
-        print("|---|---:|---:|---:|---:|")
-        frames = []
-        t0 = time.perf_counter()
-        for name, cfg in roads.items():
-            runs = drop_runs(cfg, dc, workers=args.workers).assign(setting=name)
-            frames.append(runs)
-            r = drop_summary(runs.assign(variant=name)).iloc[0]
-            drop = ("n/a" if pd.isna(r["drop_pct"]) else
-                    f"{r['drop_pct']:.1f} [{r['drop_ci_low']:.1f}, {r['drop_ci_high']:.1f}]")
-            print(f"| {name} | {r['capacity']:.0f} | {r['discharge']:.0f} | {drop} | "
-                  f"{r['breakdown_demand']:.0f} |", flush=True)
-        atomic_to_csv(pd.concat(frames, ignore_index=True), args.out)
-        print(f"{len(SETTINGS)} settings in {time.perf_counter() - t0:.0f} s; runs in "
-              f"{args.out}", file=sys.stderr)
-        return 0
-    except _user_errors() as exc:
-        return _one_line(exc, 2)
-
+    dc = DropConfig(demands=tuple(args.demands), seeds=tuple(args.seeds))
+    roads = {name: scenario_variant("calibrated", **ov) for name, ov in SETTINGS.items()}
+    print("| setting | C veh/h | q_d veh/h | drop % [95 % CI] | first breakdown veh/h |")
+    print("|---|---:|---:|---:|---:|")
+    frames = []
+    t0 = time.perf_counter()
+    for name, cfg in roads.items():
+        runs = drop_runs(cfg, dc, workers=args.workers).assign(setting=name)
+        frames.append(runs)
+        r = drop_summary(runs.assign(variant=name)).iloc[0]
+        drop = ("n/a" if pd.isna(r["drop_pct"]) else
+                f"{r['drop_pct']:.1f} [{r['drop_ci_low']:.1f}, {r['drop_ci_high']:.1f}]")
+        print(f"| {name} | {r['capacity']:.0f} | {r['discharge']:.0f} | {drop} | "
+              f"{r['breakdown_demand']:.0f} |", flush=True)
+    atomic_to_csv(pd.concat(frames, ignore_index=True), args.out)
+    print(f"{len(SETTINGS)} settings in {time.perf_counter() - t0:.0f} s; runs in {args.out}",
+          file=sys.stderr)
+    return 0
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))

@@ -69,13 +69,13 @@ def test_the_bound_of_a_committed_state_holds_in_sumo():
     bound.csv's rows again, and the searched best plan, replayed in SUMO, does not beat it."""
     from replication.config import EvalConfig
     from replication.pipeline.experiments import evaluation_controllers, evaluation_env_config
-    from replication.pipeline.limit_search import limit_dir
+    from replication.io import repo_root
     from replication.sim.env import PlatoonEnv
     from replication.sim.rollout import window_rollout
     from replication.studies.evaluation import load_window
     from replication.studies.limit import Plan, plan_policy
 
-    folder = limit_dir()
+    folder = repo_root() / "data" / "results" / "limit"  # the committed search
     table = pd.read_csv(folder / "bound.csv")
     env_E = pd.read_csv(folder / "envelope.csv")
     assert (table["below_bound"] == 0).all()  # no searched plan of any search beats it

@@ -123,8 +123,8 @@ def capacity_drop_tables(profile: Profile | str) -> tuple[pd.DataFrame, pd.DataF
     runs = capacity_drop(profile)
     art = artifacts(profile)
     summary = drop_summary(runs)
-    atomic_to_csv(summary, art.table("capacity_drop"))
-    atomic_to_csv(breakdown_curve(runs), art.table("breakdown"))
+    art.write("capacity_drop", summary)
+    art.write("breakdown", breakdown_curve(runs))
     return runs, summary
 
 

@@ -44,7 +44,7 @@ def searched_tts(folders: Sequence[Path], window: float) -> pd.DataFrame:
     rows = []
     key = f"{window:g}"
     for folder in folders:
-        if not (Path(folder) / "config.json").is_file():
+        if not (Path(folder) / "manifest.json").is_file():  # a search under way: not adopted
             continue
         conf, states = _states(folder)
         method = conf["search"].get("method", "tpe")
@@ -127,6 +127,9 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
                          "below_bound": int((f < b[k]["tts_bound_vehh"] - 1e-9).sum())})
     table = pd.DataFrame(rows)
     atomic_to_csv(table, folder / "bound.csv")
+    from replication.pipeline.limit_report import write_summary
+
+    write_summary(folder)  # the same tables again, and the manifest now lists the bound's
     return table
 
 
@@ -166,7 +169,7 @@ def convergence_table(folders: Sequence[Path]) -> pd.DataFrame:
     rows = []
     for folder in folders:
         folder = Path(folder)
-        if not (folder / "config.json").is_file():
+        if not (folder / "manifest.json").is_file():  # a search under way is not adopted
             continue
         conf, states = _states(folder)
         if not states:
@@ -190,10 +193,12 @@ def bracket_text(folder: Path, window: float) -> dict[str, Any] | None:
     """The bracket of row N-limit over ``window``: the best found by every search and the
     bound (``bound.csv``, :func:`replication.pipeline.limit_bound.write_bound`), with the
     searches' convergence; None without ``bound.csv``."""
-    path = Path(folder) / "bound.csv"
-    if not path.is_file():
+    from replication.pipeline.limit_report import read_table
+
+    table = read_table(Path(folder), "bound.csv")
+    if table is None:
         return None
-    b = bracket_summary(path)
+    b = bracket_summary(table)
     row = b[b["window"] == window]
     if row.empty:
         return None
@@ -229,17 +234,18 @@ def limit_figures(profile: Any, path: Path, folder: Path | None = None) -> Path 
     (:func:`replication.pipeline.limit_report.limit_figure`) and, with ``bound.csv``,
     ``fig_limit_bracket.png`` beside it (:func:`replication.pipeline.plots.plot_limit_bracket`);
     None elsewhere or without the search."""
-    from replication.pipeline.limit_report import limit_figure
+    from replication.pipeline.limit_report import limit_figure, read_table
     from replication.pipeline.limit_search import limit_dir
     from replication.pipeline.plots import plot_limit_bracket
 
     folder = Path(folder) if folder is not None else limit_dir()
     out = limit_figure(profile, path, folder)
-    if out is None or not (folder / "bound.csv").is_file():
+    table = read_table(folder, "bound.csv") if out is not None else None
+    if table is None:
         return out
     conv = convergence_table([p for _, name in SEARCHES if (p := folder.parent / name).is_dir()])
     conf, _ = _states(folder)
-    plot_limit_bracket(bracket_summary(folder / "bound.csv"), conv,
+    plot_limit_bracket(bracket_summary(table), conv,
                        Path(path).with_name("fig_limit_bracket.png"),
                        float(conf["search"]["window"]))
     return out

@@ -27,11 +27,17 @@ from replication.io import (
 from replication.studies.limit import SEED_PLAN_NAMES, Plan, corrected_fuel
 
 __all__ = ["read_states", "state_table", "summary_table", "write_summary", "row_text",
-           "plan_kinds", "verify_limit", "LIMIT_TABLES", "limit_fix"]
+           "plan_kinds", "verify_limit", "LIMIT_TABLES", "BOUND_TABLES", "limit_fix",
+           "read_table"]
 
 LIMIT_TABLES = ("config.json", "summary.csv", "states.csv", "plans.csv")
 """The files of a finished search its ``manifest.json`` always lists (beside its
 ``state-*.json``): written by :func:`write_summary`, checked by every read here."""
+
+
+BOUND_TABLES = ("bound.csv", "envelope.csv")
+"""The bound's tables (:func:`replication.pipeline.limit_bound.write_bound`), listed in the
+manifest when the folder has them."""
 
 
 def limit_fix(folder: Path) -> str:
@@ -108,6 +114,13 @@ def read_states(folder: Path, verified: bool = True
                                 f"{folder / 'config.json'} (search_hash); {fix}")
         states.append(doc)
     return conf, states
+
+
+def read_table(folder: Path, name: str) -> pd.DataFrame | None:
+    """Table ``name`` of the limit's folder through its manifest (None when the manifest
+    does not list it; an edited or missing listed file is an :class:`ArtifactError`)."""
+    files = verify_limit(folder)
+    return _read_csv(Path(folder) / name, files[name]) if name in files else None
 
 
 def _read_csv(path: Path, digest: str) -> pd.DataFrame:
@@ -245,7 +258,8 @@ def write_summary(folder: Path, idle_rate_ml_s: float | None = None) -> pd.DataF
     atomic_to_csv(plan_kinds(folder, verified=False), folder / "plans.csv")
     from replication.pipeline.limit_search import state_path
 
-    names = [*LIMIT_TABLES, *(state_path(folder, int(d["state"])).name for d in states)]
+    names = [*LIMIT_TABLES, *(state_path(folder, int(d["state"])).name for d in states),
+             *(n for n in BOUND_TABLES if (folder / n).is_file())]
     write_manifest(folder, names)
     return summary
 

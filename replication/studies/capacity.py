@@ -167,8 +167,10 @@ def drop_runs(cfg: ScenarioConfig, dc: DropConfig, workers: int = 1) -> pd.DataF
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from replication.procs import guard_worker
+
         with ProcessPoolExecutor(max_workers=min(workers, len(dc.demands)),
-                                 max_tasks_per_child=1,
+                                 max_tasks_per_child=1, initializer=guard_worker,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             parts = list(pool.map(rows_of, dc.demands))
     else:

@@ -6,7 +6,6 @@ best any controller of the platoon could do for it (N-limit, from the committed 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
