@@ -68,8 +68,8 @@ def test_the_bound_of_a_committed_state_holds_in_sumo():
     """State 0 of the committed search: Krauss's window through the committed envelope gives
     bound.csv's rows again, and the searched best plan, replayed in SUMO, does not beat it."""
     from replication.config import EvalConfig
-    from replication.pipeline.experiments import evaluation_controllers, evaluation_env_config
     from replication.io import repo_root
+    from replication.pipeline.experiments import evaluation_controllers, evaluation_env_config
     from replication.sim.env import PlatoonEnv
     from replication.sim.rollout import window_rollout
     from replication.studies.evaluation import load_window

@@ -46,7 +46,7 @@ from replication.config import DropConfig, ScenarioConfig
 from replication.studies.calibration import run_uncontrolled
 
 __all__ = ["minute_series", "onset", "run_measures", "drop_runs", "drop_summary",
-           "breakdown_curve", "describe", "N_BOOT"]
+           "breakdown_curve", "describe", "road_name", "ROAD_NAMES", "N_BOOT"]
 
 N_BOOT = 10_000
 """Bootstrap resamples of the drop's interval."""
@@ -252,21 +252,31 @@ def drop_summary(runs: pd.DataFrame, n_boot: int = N_BOOT, seed: int = 0) -> pd.
     return pd.DataFrame(rows)
 
 
+ROAD_NAMES = {"paper": "literal road", "calibrated": "calibrated road",
+              "capacity_drop": "capacity-drop road"}
+"""How the report names each variant's road."""
+
+
+def road_name(variant: str) -> str:
+    """The road of ``variant`` in words (:data:`ROAD_NAMES`, else the variant's name)."""
+    return ROAD_NAMES.get(variant, str(variant))
+
+
 def describe(summary: pd.DataFrame) -> str:
     """One sentence per road of :func:`drop_summary`: its capacity drop with the interval, or
     that it never broke down (and the flow it carried at most)."""
     parts = []
     for r in summary.itertuples():
         if np.isfinite(r.drop_pct):
-            parts.append(f"{r.variant}: C {r.capacity:.0f} veh/h before breakdown, queue "
-                         f"discharge q_d {r.discharge:.0f} veh/h, a drop of {r.drop_pct:.1f} % "
+            parts.append(f"{road_name(r.variant)}: C {r.capacity:.0f} veh/h before breakdown, "
+                         f"queue discharge q_d {r.discharge:.0f} veh/h, a drop of {r.drop_pct:.1f} % "
                          f"[{r.drop_ci_low:.1f}, {r.drop_ci_high:.1f}] (first breakdown at "
                          f"{r.breakdown_demand:.0f} veh/h, {r.breakdowns} of {r.runs} runs broke "
                          f"down)")
         elif r.breakdowns == 0:
-            parts.append(f"{r.variant}: no queue formed before the lane drop at any demand "
-                         f"tried ({r.runs} runs); it carried at most {r.capacity:.0f} veh/h")
+            parts.append(f"{road_name(r.variant)}: no queue formed before the lane drop at any "
+                         f"demand tried ({r.runs} runs), at most {r.capacity:.0f} veh/h carried")
         else:
-            parts.append(f"{r.variant}: {r.breakdowns} of {r.runs} runs broke down, too few "
-                         f"measured minutes for a drop")
+            parts.append(f"{road_name(r.variant)}: {r.breakdowns} of {r.runs} runs broke down, "
+                         f"too few measured minutes for a drop")
     return "; ".join(parts) + "."

@@ -409,7 +409,7 @@ def row_capacity_drop(ctx: Context) -> Row | None:
     """The report's row "N-capacity-drop": each road's flow before breakdown C, queue
     discharge q_d and drop (C - q_d) / C (``capacity_drop.csv``, notebook 01); None without
     the table."""
-    from replication.studies.capacity import describe
+    from replication.studies.capacity import describe, road_name
 
     if not ctx.has("capacity_drop"):
         return None
@@ -418,27 +418,29 @@ def row_capacity_drop(ctx: Context) -> Row | None:
     runs = int(t["runs"].max())
 
     def word(r: dict[str, Any]) -> str:
+        name = road_name(r["variant"])
         if not np.isfinite(r["drop_pct"]):
-            return f"{r['variant']}: no breakdown"
+            return f"{name}: no breakdown"
         if r["drop_ci_low"] > CAPACITY_HEADROOM_PCT:
-            return f"{r['variant']}: a drop of {r['drop_pct']:.1f} % (room to gain)"
+            return f"{name}: a drop of {r['drop_pct']:.1f} % (room to gain)"
         if r["drop_ci_high"] < CAPACITY_HEADROOM_PCT:
-            return f"{r['variant']}: {r['drop_pct']:.1f} %, below {CAPACITY_HEADROOM_PCT:g} %"
-        return f"{r['variant']}: {r['drop_pct']:.1f} %, not decided against " \
-               f"{CAPACITY_HEADROOM_PCT:g} %"
+            return f"{name}: {r['drop_pct']:.1f} %, no drop (below {CAPACITY_HEADROOM_PCT:g} %)"
+        return f"{name}: {r['drop_pct']:.1f} %, not decided against {CAPACITY_HEADROOM_PCT:g} %"
 
     main = roads.get(ctx.profile.variant)
     verdict = "; ".join(word(r) for r in roads.values())
     headline = "; ".join(
-        f"{r['variant']} {r['drop_pct']:.1f} % [{r['drop_ci_low']:.1f}, {r['drop_ci_high']:.1f}]"
-        if np.isfinite(r["drop_pct"]) else f"{r['variant']} none" for r in roads.values())
+        f"{road_name(r['variant'])} {r['drop_pct']:.1f} % [{r['drop_ci_low']:.1f}, "
+        f"{r['drop_ci_high']:.1f}]" if np.isfinite(r["drop_pct"])
+        else f"{road_name(r['variant'])}: no breakdown" for r in roads.values())
     why = ("a controller of the platoon lowers the road's time only by making vehicles leave "
            "sooner, and through a lane drop they leave at its discharge rate: only a drop "
            "that discharges less once it queues (C > q_d) leaves anything to save by "
            "preventing or delaying the breakdown")
     if main is not None and np.isfinite(main["drop_pct"]) and \
             main["drop_ci_high"] < CAPACITY_HEADROOM_PCT:
-        why += (f"; the road trained and evaluated on ({main['variant']}) discharges at its "
+        why += (f"; the road trained and evaluated on (the {road_name(main['variant'])}) "
+                f"discharges at its "
                 f"capacity whatever anyone does, which bounds every controller's gain there "
                 f"(N-limit)")
     fig = ctx.art.figures / "capacity_drop.png"
