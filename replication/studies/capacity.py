@@ -268,11 +268,11 @@ def describe(summary: pd.DataFrame) -> str:
     parts = []
     for r in summary.itertuples():
         if np.isfinite(r.drop_pct):
-            parts.append(f"{road_name(r.variant)}: C {r.capacity:.0f} veh/h before breakdown, "
-                         f"queue discharge q_d {r.discharge:.0f} veh/h, a drop of {r.drop_pct:.1f} % "
-                         f"[{r.drop_ci_low:.1f}, {r.drop_ci_high:.1f}] (first breakdown at "
-                         f"{r.breakdown_demand:.0f} veh/h, {r.breakdowns} of {r.runs} runs broke "
-                         f"down)")
+            parts.append(
+                f"{road_name(r.variant)}: C {r.capacity:.0f} veh/h before breakdown, queue "
+                f"discharge q_d {r.discharge:.0f} veh/h, a drop of {r.drop_pct:.1f} % "
+                f"[{r.drop_ci_low:.1f}, {r.drop_ci_high:.1f}] (first breakdown at "
+                f"{r.breakdown_demand:.0f} veh/h, {r.breakdowns} of {r.runs} runs broke down)")
         elif r.breakdowns == 0:
             parts.append(f"{road_name(r.variant)}: no queue formed before the lane drop at any "
                          f"demand tried ({r.runs} runs), at most {r.capacity:.0f} veh/h carried")
