@@ -501,3 +501,84 @@ def apply_holm(family: Sequence[Comparison], alpha: float = ALPHA,
             a, b = samples[i]
             c.mde_family = min_detectable_shift(a, b, alpha / m, -1.0 if c.effect < 0 else 1.0)
     return family
+
+
+# --------------------------------------------------------------------------------------
+# Power by simulation (issue 36)
+# --------------------------------------------------------------------------------------
+
+POWER = 0.8
+"""The power at which every comparison's detectable shift is stated (issue 36)."""
+N_SIM = 200
+"""Simulated experiments of :func:`power_shift` (seeded)."""
+
+
+@dataclass(frozen=True)
+class PowerShift:
+    """What a test at a given n and level detects with :data:`POWER` (:func:`power_shift`)."""
+
+    shift: float
+    """The shift of the means detected with probability :data:`POWER` (inf: no shift can
+    pass at this n and level; nan: no finite values)."""
+    low: float
+    """Monte Carlo 95 % interval of ``shift`` (order statistics of the simulated
+    experiments' detectable shifts, binomial)."""
+    high: float
+    level: float
+    """The level of the test (two-sided p below it; a one-sided test at alpha is the
+    two-sided at 2 alpha)."""
+    n_a: int
+    n_b: int
+    n_sim: int
+
+
+def power_shift(a: Sequence[float], b: Sequence[float], level: float,
+                n_a: int | None = None, n_b: int | None = None, power: float = POWER,
+                n_sim: int = N_SIM, seed: int = 0, rel_tol: float = 1e-3) -> PowerShift:
+    """The shift of the means the exact permutation test detects with probability ``power``.
+
+    Simulated experiments keep the observed spreads: each draws ``n_a`` residuals of arm a
+    (``a - mean(a)``) and ``n_b`` of arm b with replacement (seeded); for each, the smallest
+    shift of arm a that the exact test calls at ``level`` (:func:`min_detectable_shift`;
+    p falls monotonically as the arms separate) is its detection threshold, so the power at
+    a shift d is the share of experiments whose threshold is at most d, and the shift
+    detected with probability ``power`` is that quantile of the thresholds. Where even
+    complete separation cannot reach ``level`` at this n (:func:`min_p`), no shift can:
+    inf.
+
+    Args:
+        a, b: the observed arms (their spreads), shapes (k_a,), (k_b,).
+        level: the two-sided p to reach (the comparison's own alpha: its family's
+            ``ALPHA / m`` at Holm's first step; ``2 alpha`` for a one-sided test at alpha).
+        n_a, n_b: the runs per arm of the design (default: the observed).
+        power: the probability of detection.
+        n_sim: simulated experiments.
+        seed: the simulation's seed.
+        rel_tol: bisection tolerance of each threshold relative to the spread.
+
+    Returns:
+        A :class:`PowerShift`.
+    """
+    fa, fb = _finite(a), _finite(b)
+    n_a = int(n_a if n_a is not None else fa.size)
+    n_b = int(n_b if n_b is not None else fb.size)
+    if fa.size == 0 or fb.size == 0 or n_a < 1 or n_b < 1:
+        return PowerShift(math.nan, math.nan, math.nan, level, n_a, n_b, n_sim)
+    if min_p(n_a, n_b) >= level:
+        return PowerShift(math.inf, math.inf, math.inf, level, n_a, n_b, n_sim)
+    ra, rb = fa - fa.mean(), fb - fb.mean()
+    rng = np.random.default_rng(seed)
+    thr = np.empty(n_sim)
+    for i in range(n_sim):
+        xa = ra[rng.integers(0, ra.size, n_a)]
+        xb = rb[rng.integers(0, rb.size, n_b)]
+        thr[i] = min_detectable_shift(xa, xb, level, sign=-1.0, rel_tol=rel_tol)
+    thr.sort()
+    from scipy.stats import binom
+
+    k = int(math.ceil(power * n_sim)) - 1  # the quantile's order statistic (0-based)
+    lo_k = int(binom.ppf(0.025, n_sim, power)) - 1
+    hi_k = int(binom.ppf(0.975, n_sim, power))
+    clip = lambda j: thr[min(max(j, 0), n_sim - 1)]  # noqa: E731
+    return PowerShift(float(thr[k]), float(clip(lo_k)), float(clip(hi_k)), level, n_a, n_b,
+                      n_sim)
