@@ -115,7 +115,10 @@ class Primary:
     b: Arm
     """DQN."""
     seeds: tuple[int, ...]
-    """The fresh seeds of both arms, trained after this plan was committed."""
+    """The fresh seeds of both arms, trained after this plan was committed, one pair at a
+    time in this order; if training stops before every pair is finished, the test runs on
+    the complete pairs from the first seed on (:meth:`complete_pairs`), reported as a
+    departure."""
     exploratory_seeds: tuple[int, ...]
     """The committed seeds already read (reported as exploratory, not confirmatory)."""
     metric: str = "last_timeout_step"
@@ -157,6 +160,16 @@ class Primary:
                               f"got {sorted(set(self.seeds) & set(self.exploratory_seeds))}")
         if any(m <= 0 for m in self.margins):
             raise ConfigError(f"primary margins must be > 0, got {self.margins!r}")
+
+    def complete_pairs(self, done_a: set[int], done_b: set[int]) -> tuple[int, ...]:
+        """The seeds the test uses: the longest prefix of :attr:`seeds` finished in both
+        arms (all of them when training completed)."""
+        out = []
+        for s in self.seeds:
+            if s not in done_a or s not in done_b:
+                break
+            out.append(s)
+        return tuple(out)
 
 
 PRIMARY = Primary(
