@@ -220,10 +220,12 @@ def variant_seeds(study: Study, variant: Variant) -> tuple[int, ...]:
         return study.seeds
     registered = STUDIES.get(study.name) == study
     own = _declared(study, variant, registered)
-    if not registered or _run_key(study, variant) is None:
+    if not registered or study.confirmatory or _run_key(study, variant) is None:
         return own
     key, seeds = _run_key(study, variant), set(own)
     for other in STUDIES.values():
+        if other.confirmatory:  # a pre-registered test's fresh seeds stay its own
+            continue
         for v in other.variants:
             if _run_key(other, v) == key:
                 seeds |= set(_declared(other, v, True))
@@ -511,6 +513,8 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
     - ``policy_curves.csv`` and ``fig_<study>_policy.png``, where runs have held-out
       policy evaluations (:func:`policy_curves`,
       :func:`replication.pipeline.plots.plot_policy_curves`);
+    - ``survival.csv`` and ``fig_<study>_survival.png``: the Kaplan-Meier curve of the runs
+      still timing out per variant (:func:`survival_table`, issue 36);
     - with ``verdicts``: every study's ``verdicts.csv`` beside it
       (:func:`replication.pipeline.verdicts.write_verdicts`: the report's family of
       comparisons is corrected over all studies, so one study's new runs can move another's
@@ -533,6 +537,7 @@ def summarise_study(name: str | Study, only: Iterable[str] | None = None,
         atomic_to_csv(pd.DataFrame([rank_trend(per_run, study.x)], columns=TREND_COLUMNS),
                       out / "trend.csv")
     _write_policy_curves(study, runs, out)
+    _write_survival(study, per_run, out)
     if len(per_run):
         from replication.pipeline.plots import plot_study
 
@@ -596,6 +601,37 @@ def _write_policy_curves(study: Study, runs: list, out: Path) -> None:
     atomic_to_csv(curves, out / "policy_curves.csv")
     plot_policy_curves(curves, out / f"fig_{study.name}_policy.png",
                        title=f"study {study.name}: the greedy policy on held-out states")
+
+
+def survival_table(study: Study, per_run: pd.DataFrame) -> pd.DataFrame:
+    """The Kaplan-Meier curve of "still timing out" per variant of a study's finished runs
+    (the last timeout censored at the budget, :mod:`replication.studies.survival`)."""
+    from replication.studies.survival import KM_COLUMNS, censor, kaplan_meier
+
+    parts = []
+    for v in study.variants:
+        sub = per_run[per_run["variant"] == v.name]
+        if sub.empty:
+            continue
+        t, e = censor(sub["last_timeout_step"].to_numpy(dtype=float),
+                      sub["steps"].to_numpy(dtype=float))
+        parts.append(kaplan_meier(t, e, v.name))
+    return (pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=KM_COLUMNS))
+
+
+def _write_survival(study: Study, per_run: pd.DataFrame, out: Path) -> None:
+    """``survival.csv`` and ``fig_<study>_survival.png`` where the study has finished runs."""
+    km = survival_table(study, per_run)
+    if km.empty:
+        return
+    from replication.pipeline.plots import plot_survival
+    from replication.studies.plan import CENSOR_TAIL
+
+    atomic_to_csv(km, out / "survival.csv")
+    plot_survival(km, out / f"fig_{study.name}_survival.png", float(study.budget),
+                  title=f"study {study.name}: runs still timing out (last timeout censored "
+                        f"in the last {100 * CENSOR_TAIL:.0f} % of the budget)",
+                  censor_from=(1.0 - CENSOR_TAIL) * study.budget)
 
 
 def regenerate_studies(out_root: str | Path | None = None, evaluate: bool = True,

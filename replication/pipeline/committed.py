@@ -11,7 +11,7 @@ __all__ = ["REGENERATED", "stale_message"]
 
 
 REGENERATED = ("runs.csv", "summary.csv", "curves.csv", "trend.csv", "verdicts.csv",
-               "policy_curves.csv")
+               "policy_curves.csv", "survival.csv", "primary.csv")
 """The tables :func:`regenerate_studies` compares with the committed ones (``study.json``
 carries the commit and date of its writing, the figure's bytes depend on the renderer)."""
 

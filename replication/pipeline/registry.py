@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from replication.config import ALGOS, ConfigError
+from replication.studies.plan import PRIMARY
 
 __all__ = ["Variant", "Study", "STUDIES", "TEN_SEEDS", "ROAD_WEIGHT", "get_study"]
 
@@ -96,6 +97,10 @@ class Study:
     seeds_given: bool = False
     """Whether :attr:`seeds` was asked for (``get_study(..., seeds=...)``, ``study
     --seeds``): then every variant runs over them, its own seeds aside."""
+    confirmatory: bool = False
+    """Whether the study holds a pre-registered test's fresh seeds (issue 36): its seeds are
+    its own, neither given to nor taken from the same runs in other studies, so that the
+    exploratory studies keep the seeds already read."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "variants", tuple(self.variants))
@@ -244,6 +249,16 @@ STUDIES: dict[str, Study] = {
                   Variant("dyna road", "dyna", {"planning_steps": 5},
                           {"road_weight": ROAD_WEIGHT},
                           note=f"Dyna-Q N = 5, road_weight {ROAD_WEIGHT:g}"))),
+    "f4_primary": Study(
+        name="f4_primary",
+        question="The pre-registered primary test (issue 36, replication.studies.plan.PRIMARY): "
+                 "does Dyna-Q N = 5 stop timing out earlier than DQN, default reward, on fresh "
+                 "seeds trained after the plan was committed?",
+        variants=(Variant("dyna default", "dyna", {"planning_steps": 5},
+                          note="Dyna-Q N = 5: the default reward (reward_density's dyna default)"),
+                  Variant("dqn default", "dqn",
+                          note="DQN: the default reward (reward_density's dqn default)")),
+        seeds=PRIMARY.seeds, confirmatory=True),
 }
 """The studies of issue 13, by name. Budget 30k real steps, seeds 0-2, the ``short``
 profile's settings (the paper's hyperparameters on the calibrated road) unless stated."""

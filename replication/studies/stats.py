@@ -6,8 +6,9 @@ Every "faster" or "slower" of the training studies comes from here:
   samples (all ``C(n_a + n_b, n_a)`` splits of the pooled runs enumerated, so its level holds
   at any n; a seeded Monte Carlo test beyond :data:`EXACT_LIMIT` splits), the effect (the
   difference of means) with a 95 % stratified bootstrap interval (each arm resampled within
-  itself), the probability of improvement with its stratified bootstrap interval, and the
-  smallest shift the design could have detected (:func:`min_detectable_shift`);
+  itself) and the probability of improvement with its stratified bootstrap interval
+  (:func:`min_detectable_shift`: the smallest shift that would pass, a threshold, not a
+  power: :func:`power_shift` states the power);
 - :func:`trend`: Spearman's rank correlation with a permutation test (the metric permuted
   over the runs);
 - :func:`holm`: the Holm correction over a family of comparisons
@@ -15,13 +16,20 @@ Every "faster" or "slower" of the training studies comes from here:
 - :func:`verdict`: **the verdict rule**, the one function the study summaries, the report's
   text and the tests use (:data:`VERDICT_RULE` states it in words);
 - :func:`iqm_ci`: the interquartile mean with a bootstrap interval (the field's summary,
-  Agarwal et al. 2021; the ``rliable`` package does not import beside pandas 3, whose
-  ``deprecate_kwarg`` its dependency ``arch`` 7 calls with an old signature, so the same
-  statistics come from scipy).
+  Agarwal et al. 2021): the point estimates of the IQM and of the probability of improvement
+  are ``rliable.metrics``' (numpy and scipy only); ``rliable.library`` (its bootstrap and
+  performance profiles) does not import beside pandas 3, whose ``deprecate_kwarg`` its
+  dependency ``arch`` 7 calls with an old signature, so the intervals are the stratified
+  bootstrap here;
+- :func:`permutation_p_one_sided`, :func:`tost`: the one-sided exact test and the
+  equivalence test of the pre-registered primary hypothesis (issue 36);
+- :func:`power_shift`: the shift each test detects with 80 % power at its own level, by
+  simulation from the observed spreads (issue 36).
 
 All metrics here are "lower is better" (the real step of the last timed-out episode, the
 number of timed-out episodes, the area under the timed-out share): a negative difference of
-``a`` against ``b`` means ``a`` learns faster. numpy, scipy and statsmodels only.
+``a`` against ``b`` means ``a`` learns faster. numpy, scipy, statsmodels and rliable's
+metrics.
 """
 
 from __future__ import annotations
@@ -37,6 +45,9 @@ import numpy as np
 __all__ = ["ALPHA", "CORRECTION", "TEST", "TREND_TEST", "EXACT_LIMIT", "N_BOOT",
            "VERDICT_RULE", "FASTER", "SLOWER", "WORDS", "LESS_STANDING", "MORE_STANDING",
            "Comparison", "verdict", "not_distinguishable",
+           "BELOW_THRESHOLD", "EQUIVALENT", "not_decidable", "Equivalence", "tost",
+           "permutation_p_one_sided", "mc_error", "POWER", "N_SIM", "PowerShift",
+           "power_shift",
            "permutation_p", "min_p", "min_detectable_shift", "diff_ci",
            "probability_of_improvement", "iqm", "iqm_ci", "compare", "trend", "holm",
            "apply_holm"]
@@ -62,10 +73,28 @@ WORDS = (FASTER, SLOWER)
 LESS_STANDING, MORE_STANDING = "stands less", "stands more"
 """The words of a standing comparison (higher share: more standing)."""
 
-VERDICT_RULE = (f"'{FASTER}' ('{SLOWER}') only where the Holm-corrected p over the family "
-                f"is below {ALPHA:g} and the difference of means (the rank correlation for a "
-                f"trend) is negative (positive); otherwise 'not distinguishable at n = k'")
-"""The verdict rule (:func:`verdict`) in words, for tables, docs and the report."""
+BELOW_THRESHOLD = "distinguishable, below the practical threshold"
+"""A Holm-significant difference smaller than the measure's practical threshold."""
+EQUIVALENT = "equivalent within"
+"""The start of a TOST verdict: ``equivalent within +-1.0k`` (:func:`tost`)."""
+
+VERDICT_RULE = (f"'{FASTER}' ('{SLOWER}') only where the Holm-corrected p over the "
+                f"question's family is below {ALPHA:g} and the difference of means (the rank "
+                f"correlation for a trend) is negative (positive) and at least the measure's "
+                f"practical threshold; '{BELOW_THRESHOLD}' where the p is below {ALPHA:g} but "
+                f"the difference is smaller; 'not distinguishable at n = k' where it is not; "
+                f"'not decidable at n = k' where no shift of any size could pass at the test's "
+                f"own level (the exact test's smallest p is not below alpha / m)")
+"""The verdict rule (:func:`verdict`) in words, for tables, docs and the report: a closed
+vocabulary (:data:`FASTER`, :data:`SLOWER`, :data:`BELOW_THRESHOLD`,
+:func:`not_distinguishable`, :func:`not_decidable`; the standing family's words in place of
+faster and slower)."""
+
+
+def not_decidable(n_a: int, n_b: int | None = None) -> str:
+    """``not decidable at n = 3`` (or ``... at n = 3 vs 10``): no shift of any size could
+    pass at the comparison's own level at this n."""
+    return not_distinguishable(n_a, n_b).replace("not distinguishable", "not decidable")
 
 
 def not_distinguishable(n_a: int, n_b: int | None = None) -> str:
@@ -77,8 +106,9 @@ def not_distinguishable(n_a: int, n_b: int | None = None) -> str:
 
 def verdict(p_corrected: float, effect: float, n_a: int, n_b: int | None = None,
             alpha: float = ALPHA, words: tuple[str, str] = WORDS,
-            min_effect: float = 0.0) -> str:
-    """The verdict rule: :data:`FASTER`, :data:`SLOWER` or "not distinguishable at n = k".
+            min_effect: float = 0.0, decidable: bool = True) -> str:
+    """The verdict rule: :data:`FASTER`, :data:`SLOWER`, :data:`BELOW_THRESHOLD`, "not
+    distinguishable at n = k" or "not decidable at n = k".
 
     Args:
         p_corrected: the comparison's p-value after the family's correction (Holm).
@@ -88,15 +118,20 @@ def verdict(p_corrected: float, effect: float, n_a: int, n_b: int | None = None,
         alpha: family-wise level.
         words: what a negative and a positive effect are called (other measures than
             learning speed, e.g. ``("stands less", "stands more")``).
-        min_effect: the smallest effect worth a word beside the test (0: any), e.g. one
-            percentage point of standing.
+        min_effect: the practical threshold: a significant effect smaller than this is
+            :data:`BELOW_THRESHOLD` (0: none), e.g. one percentage point of standing.
+        decidable: whether any shift could pass at the comparison's own level at this n
+            (False: "not decidable" in place of "not distinguishable").
     """
-    if (np.isfinite(p_corrected) and np.isfinite(effect) and p_corrected < alpha
-            and abs(effect) >= min_effect):
+    if np.isfinite(p_corrected) and np.isfinite(effect) and p_corrected < alpha:
+        if abs(effect) < min_effect:
+            return BELOW_THRESHOLD
         if effect < 0:
             return words[0]
         if effect > 0:
             return words[1]
+    if not decidable:
+        return not_decidable(n_a, n_b)
     return not_distinguishable(n_a, n_b)
 
 
@@ -185,6 +220,89 @@ def _scale(a: np.ndarray, b: np.ndarray) -> float:
 
 def _diff_stat(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.mean(x, axis=axis) - np.mean(y, axis=axis)
+
+
+def permutation_p_one_sided(a: Sequence[float], b: Sequence[float],
+                            alternative: str = "less", seed: int = 0) -> float:
+    """One-sided p of the difference of means ``mean(a) - mean(b)``, exact over every split.
+
+    ``alternative="less"``: the share of splits whose difference is at most the observed one
+    (a lower than b); ``"greater"``: at least. The same value as
+    ``scipy.stats.permutation_test(..., alternative=alternative, n_resamples=np.inf)``
+    (tested); beyond :data:`EXACT_LIMIT` splits scipy's seeded Monte Carlo test.
+
+    Returns:
+        The p-value; nan if an arm has no finite value.
+    """
+    if alternative not in ("less", "greater"):
+        raise ValueError(f"alternative must be 'less' or 'greater', got {alternative!r}")
+    a, b = _finite(a), _finite(b)
+    if a.size == 0 or b.size == 0:
+        return math.nan
+    if not _exact(a, b):
+        from scipy.stats import permutation_test
+
+        res = permutation_test((a, b), _diff_stat, permutation_type="independent",
+                               vectorized=True, n_resamples=N_PERM, alternative=alternative,
+                               rng=np.random.default_rng(seed))
+        return float(res.pvalue)
+    s, _ = _null_sums(a, b)
+    total = float(a.sum() + b.sum())
+    null = _mean_diff_from_sums(s, total, a.size, b.size)
+    observed = float(_mean_diff_from_sums(a.sum(), total, a.size, b.size))
+    gamma = max(abs(observed), _scale(a, b)) * np.finfo(np.float64).eps * 100
+    if alternative == "less":
+        return float(np.count_nonzero(null <= observed + gamma) / null.size)
+    return float(np.count_nonzero(null >= observed - gamma) / null.size)
+
+
+@dataclass(frozen=True)
+class Equivalence:
+    """Two one-sided tests (TOST) of ``|mean(a) - mean(b)| < margin`` (:func:`tost`)."""
+
+    margin: float
+    """The equivalence margin, in the measure's unit."""
+    p_lower: float
+    """p of H0 ``mean(a) - mean(b) <= -margin`` (one-sided exact test of ``a + margin``
+    against ``b``, alternative greater)."""
+    p_upper: float
+    """p of H0 ``mean(a) - mean(b) >= margin`` (``a - margin`` against ``b``, less)."""
+    p: float
+    """The TOST p, ``max(p_lower, p_upper)``."""
+    alpha: float
+    equivalent: bool
+    """``p < alpha``: the difference lies within +-margin."""
+
+
+def tost(a: Sequence[float], b: Sequence[float], margin: float, alpha: float = ALPHA
+         ) -> Equivalence:
+    """Equivalence of two arms within +-``margin`` by two one-sided exact permutation tests.
+
+    Under a shift model (the arms differ by a constant), H0 ``mean(a) - mean(b) <= -margin``
+    is tested by the exact one-sided permutation test of ``a + margin`` against ``b``
+    (greater), H0 ``>= margin`` by ``a - margin`` against ``b`` (less); equivalence is
+    declared where both reject at ``alpha`` (Schuirmann's TOST; its level is ``alpha``).
+
+    Args:
+        a, b: the arms' run values, shapes (n_a,), (n_b,).
+        margin: the equivalence margin (> 0).
+        alpha: the level of each one-sided test.
+    """
+    if not margin > 0:
+        raise ValueError(f"margin must be > 0, got {margin!r}")
+    fa, fb = _finite(a), _finite(b)
+    lo = permutation_p_one_sided(fa + margin, fb, "greater")
+    hi = permutation_p_one_sided(fa - margin, fb, "less")
+    p = max(lo, hi) if np.isfinite(lo) and np.isfinite(hi) else math.nan
+    return Equivalence(float(margin), lo, hi, p, alpha, bool(np.isfinite(p) and p < alpha))
+
+
+def mc_error(p: float, n_resamples: int) -> float:
+    """Monte Carlo standard error of a resampled p-value, ``sqrt(p (1 - p) / R)`` (0 for an
+    exact p: ``n_resamples`` 0)."""
+    if not n_resamples or not np.isfinite(p):
+        return 0.0
+    return float(math.sqrt(max(p * (1.0 - p), 0.0) / n_resamples))
 
 
 def min_p(n_a: int, n_b: int) -> float:
@@ -298,23 +416,27 @@ def probability_of_improvement(a: Sequence[float], b: Sequence[float], level: fl
     Returns:
         ``(poi, low, high)``; nan without finite values in an arm.
     """
+    from rliable.metrics import probability_of_improvement as rly_poi
+
     a, b = _finite(a), _finite(b)
     if a.size == 0 or b.size == 0:
         return (math.nan, math.nan, math.nan)
     rng = np.random.default_rng(seed)
     boots = _poi(a[_boot_idx(rng, a.size, n_boot)], b[_boot_idx(rng, b.size, n_boot)])
     q = (1.0 - level) / 2.0
-    return (float(_poi(a[None], b[None])[0]), float(np.quantile(boots, q)),
+    # rliable's P(X > Y) of the negated values: lower is better here (tested equal to _poi)
+    return (float(rly_poi(-a[:, None], -b[:, None])), float(np.quantile(boots, q)),
             float(np.quantile(boots, 1.0 - q)))
 
 
 def iqm(x: Sequence[float]) -> float:
-    """Interquartile mean: ``scipy.stats.trim_mean(x, 0.25)`` (rliable's definition; below 4
-    runs nothing is trimmed, it is the mean)."""
-    from scipy.stats import trim_mean
+    """Interquartile mean: ``rliable.metrics.aggregate_iqm`` (scipy's ``trim_mean(x, 0.25)``,
+    which the bootstrap of :func:`iqm_ci` uses, tested equal; below 4 runs nothing is
+    trimmed, it is the mean)."""
+    from rliable.metrics import aggregate_iqm
 
     v = _finite(x)
-    return float(trim_mean(v, 0.25)) if v.size else math.nan
+    return float(aggregate_iqm(v[:, None])) if v.size else math.nan
 
 
 def iqm_ci(x: Sequence[float], level: float = 0.95, n_boot: int = N_BOOT, seed: int = 0
@@ -365,13 +487,17 @@ class Comparison:
     poi_ci_high: float = math.nan
     min_p: float = math.nan
     """The smallest p the exact test can give at this n (:func:`min_p`)."""
-    mde: float = math.nan
-    """Smallest shift the exact test at this n could call at :data:`ALPHA` given the observed
-    spread (:func:`min_detectable_shift`; inf where no shift can): no smaller difference
-    could have been called, whatever the rest of the family."""
-    mde_family: float = math.nan
-    """The same at Holm's first step, ``ALPHA / m``: a shift this large is called whatever
-    the rest of the family (set by :func:`apply_holm`)."""
+    p_mc_se: float = 0.0
+    """Monte Carlo standard error of ``p`` (:func:`mc_error`; 0: exact)."""
+    level: float = math.nan
+    """The comparison's own level, ``ALPHA / m`` (Holm's first step: the level at which it
+    passes whatever the rest of its family; set by :func:`apply_holm`)."""
+    power_shift: float = math.nan
+    """The shift of the means detected with 80 % power at :attr:`level` (:func:`power_shift`;
+    inf: not powered for any shift at this n; set by :func:`apply_holm`)."""
+    power_low: float = math.nan
+    """Monte Carlo 95 % interval of :attr:`power_shift`."""
+    power_high: float = math.nan
     p_holm: float = math.nan
     """p after the Holm correction over the family (set by :func:`apply_holm`)."""
     family: int = 0
@@ -386,17 +512,17 @@ class Comparison:
 def compare(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Comparison:
     """Arm ``a`` against arm ``b`` on a lower-is-better run metric (uncorrected; see
     :func:`apply_holm`): exact permutation p, difference of means with its stratified bootstrap
-    interval, probability of improvement, the smallest p and the smallest detectable shift
-    at :data:`ALPHA`."""
+    interval, probability of improvement and the smallest p at this n (the power at the
+    family's level: :func:`apply_holm`)."""
     fa, fb = _finite(a), _finite(b)
     effect, lo, hi = diff_ci(fa, fb, seed=seed)
     poi, plo, phi = probability_of_improvement(fa, fb, seed=seed)
-    sign = -1.0 if effect < 0 else 1.0
     return Comparison(
         n_a=int(fa.size), n_b=int(fb.size), test=TEST, p=permutation_p(fa, fb, seed),
         effect=effect, ci_low=lo, ci_high=hi, poi=poi, poi_ci_low=plo, poi_ci_high=phi,
         min_p=min_p(fa.size, fb.size) if fa.size and fb.size else math.nan,
-        mde=min_detectable_shift(fa, fb, ALPHA, sign))
+        p_mc_se=0.0 if _exact(fa, fb) or not fa.size or not fb.size else mc_error(
+            permutation_p(fa, fb, seed), N_PERM))
 
 
 def _spearman_rows(rx: np.ndarray, ry: np.ndarray) -> np.ndarray:
@@ -443,6 +569,7 @@ def trend(x: Sequence[float], y: Sequence[float], n_perm: int = N_PERM, n_boot: 
     perms = np.argsort(rng.random((n_perm, ry.size)), axis=1)
     null = _spearman_rows(rx, ry[perms])
     row.p = _two_sided(null, rho, adjust=1)
+    row.p_mc_se = mc_error(row.p, n_perm)
     row.effect = rho
     groups = [np.flatnonzero(xv == v) for v in levels]
     picks = np.concatenate([g[rng.integers(0, g.size, size=(n_boot, g.size))]
@@ -477,29 +604,36 @@ def holm(ps: Sequence[float], alpha: float = ALPHA) -> np.ndarray:
 
 def apply_holm(family: Sequence[Comparison], alpha: float = ALPHA,
                samples: Sequence[tuple[Sequence[float], Sequence[float]] | None] | None = None,
-               words: tuple[str, str] = WORDS, min_effect: float = 0.0
-               ) -> list[Comparison]:
+               words: tuple[str, str] = WORDS, min_effect: float = 0.0,
+               n_sim: int = 0) -> list[Comparison]:
     """Correct a family in place and give each comparison its :func:`verdict`.
 
     Args:
-        family: the comparisons (pairwise and trends), corrected together.
-        samples: per comparison, the two arms' values (None for a trend), to compute the
-            smallest shift detectable at Holm's first step (``alpha / m``).
+        family: the comparisons (pairwise and trends) of one question, corrected together.
+        samples: per comparison, the two arms' values (None for a trend): with them a
+            comparison whose smallest possible p is not below its own level ``alpha / m`` is
+            "not decidable", and (``n_sim`` > 0) its 80 % power shift is simulated.
         words, min_effect: as for :func:`verdict`.
+        n_sim: simulated experiments of :func:`power_shift` (0: no power figures).
 
     Returns:
-        ``family``, each with ``p_holm``, ``family`` (m), ``mde_family`` and ``verdict``.
+        ``family``, each with ``p_holm``, ``family`` (m), ``level``, the power figures and
+        ``verdict``.
     """
     family = list(family)
     p_holm = holm([c.p for c in family], alpha)
     m = int(np.isfinite([c.p for c in family]).sum())
     for i, c in enumerate(family):
         c.p_holm, c.family = float(p_holm[i]), m
+        c.level = alpha / m if m else math.nan
+        pair = samples is not None and samples[i] is not None and m > 0
+        decidable = not (pair and np.isfinite(c.min_p) and c.min_p >= c.level)
         c.verdict = verdict(c.p_holm, c.effect, c.n_a, c.n_b if c.n_b else None, alpha,
-                            words, min_effect)
-        if samples is not None and samples[i] is not None and m:
+                            words, min_effect, decidable)
+        if pair and n_sim:
             a, b = samples[i]
-            c.mde_family = min_detectable_shift(a, b, alpha / m, -1.0 if c.effect < 0 else 1.0)
+            ps = power_shift(a, b, c.level, n_sim=n_sim)
+            c.power_shift, c.power_low, c.power_high = ps.shift, ps.low, ps.high
     return family
 
 

@@ -35,6 +35,7 @@ from replication.pipeline.plots.learning import (
     plot_study,
 )
 from replication.pipeline.plots.learning import plot_policy_curves as plot_policy_curves
+from replication.pipeline.plots.learning import plot_survival as plot_survival
 from replication.pipeline.plots.model import _PARAM_STYLE as _PARAM_STYLE
 from replication.pipeline.plots.model import _PREDICTOR_STYLE as _PREDICTOR_STYLE
 from replication.pipeline.plots.model import (

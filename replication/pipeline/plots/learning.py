@@ -189,3 +189,45 @@ def plot_policy_curves(curves: pd.DataFrame | str | Path, path: str | Path,
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_survival(km: pd.DataFrame | str | Path, path: str | Path, budget: float,
+                  title: str = "", censor_from: float | None = None) -> Path:
+    """Kaplan-Meier curves of "still timing out" against real steps, one step line per
+    variant with its 95 % band (issue 36: the last timeout as a time-to-event).
+
+    Args:
+        km: a study's ``survival.csv`` (:data:`replication.studies.survival.KM_COLUMNS`) or
+            the table.
+        path: PNG file to write.
+        budget: the runs' budget (the x axis ends there; censored runs end at it).
+        title: figure title.
+        censor_from: where censoring starts (drawn as a dashed line; None: not drawn).
+    """
+    c = _read(km)
+    fig = _new_figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    for variant, g in c.groupby("variant", sort=False):
+        g = g.sort_values("step")
+        x = np.concatenate([[0.0], g["step"].to_numpy(dtype=float), [budget]])
+        y = 100 * np.concatenate([[1.0], g["still_timing_out"].to_numpy(dtype=float),
+                                  [g["still_timing_out"].iloc[-1]]])
+        lo = 100 * np.concatenate([[1.0], g["ci_low"].to_numpy(dtype=float),
+                                   [g["ci_low"].iloc[-1]]])
+        hi = 100 * np.concatenate([[1.0], g["ci_high"].to_numpy(dtype=float),
+                                   [g["ci_high"].iloc[-1]]])
+        n = int(g["at_risk"].max()) if "at_risk" in g else 0
+        line, = ax.step(x, y, where="post", lw=1.2, label=f"{variant} ({n} runs)")
+        ax.fill_between(x, lo, hi, step="post", color=line.get_color(), alpha=0.15, lw=0)
+    if censor_from is not None:
+        ax.axvline(censor_from, color="0.5", ls="--", lw=0.8,
+                   label="censored: still timing out after here")
+    ax.set_xlim(0, budget)
+    ax.set_ylim(-2, 102)
+    ax.set_xlabel("real training steps")
+    ax.set_ylabel("runs still timing out, %\n(Kaplan-Meier, 95 % band)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)

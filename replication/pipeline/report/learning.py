@@ -111,6 +111,11 @@ def row_f4(ctx: Context) -> Row:
     test = f4_text(tr)  # Dyna-Q against DQN by the studies' test and rule (issue 20)
     if test is not None:
         parts.append("timeout-free step, " + test.body[0])
+    from replication.pipeline.report.studies import primary_sentence
+
+    primary = primary_sentence(ctx)  # issue 36: the pre-registered test comes first
+    if primary is not None:
+        parts.insert(0, primary + "; this profile's own runs")
     return Row(id="F4", paper=_paper("F4"), ours="; ".join(parts) + f" ({budget})",
                verdict=verdict, why_key=why_key, headline=_f4_headline(tr, free),
                rule=f"agree if every Dyna-Q seed is timeout-free by {_k(F4_DYNA_BY)} and some "

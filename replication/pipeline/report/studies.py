@@ -48,12 +48,31 @@ def _speed(r: pd.Series) -> str:
             f"{r[f'{STUDY_METRIC}_ci_high'] / 1000:.1f}] ({int(r['seeds_done'])} seeds)")
 
 
-def row_f4_studies(ctx: Context) -> Row | None:
-    """F4 explained: which ingredient makes an agent stop timing out sooner (issues 13, 20).
+def primary_sentence(ctx: Context) -> str | None:
+    """The pre-registered primary result in one sentence (its test, n, power and equivalence
+    bounds, ``f4_primary/primary.csv``), or, before its fresh seeds are trained, the same
+    analysis on the exploratory seeds said to be that; None without either."""
+    from replication.pipeline import verdicts as vd
 
-    Every verdict is :func:`replication.studies.stats.verdict` of an exact permutation test,
-    Holm-corrected over the family of comparisons (the studies' ``verdicts.csv``, written by
-    :mod:`replication.pipeline.verdicts`); the interval-overlap reading is gone.
+    t = vd.read_primary(ctx.art.studies)
+    text = vd.primary_text(t, "confirmatory")
+    if text is not None:
+        return "Primary (pre-registered, docs/studies.md): " + text
+    text = vd.primary_text(t, "exploratory")
+    if text is not None:
+        return ("Primary (pre-registered, docs/studies.md): its fresh seeds are not trained "
+                "yet; " + text)
+    return None
+
+
+def row_f4_studies(ctx: Context) -> Row | None:
+    """F4 explained, from the pre-registered plan (issue 36): the primary result first (its
+    test, n, power, equivalence bounds), then each study's family of secondary questions
+    with its own Holm correction, the implementation check apart.
+
+    Every verdict is :func:`replication.studies.stats.verdict` of an exact permutation test
+    on the last timeout censored at the budget (the studies' ``verdicts.csv``, written by
+    :mod:`replication.pipeline.verdicts`).
     """
     from replication.pipeline import verdicts as vd
     from replication.studies.stats import FASTER, SLOWER, VERDICT_RULE
@@ -62,11 +81,13 @@ def row_f4_studies(ctx: Context) -> Row | None:
                                           "reward_density", "peer_dqn")}
     table = vd.read_verdicts(ctx.art.studies, vd.PRIMARY_METRIC)
     text = vd.f4_explained_text(table)
-    if text is None:
+    primary = primary_sentence(ctx)
+    if text is None and primary is None:
         return None
-    claims = [(str(r["claim"]), r["where"] if isinstance(r["where"], str)
-               and r["where"].startswith("N = ") else "", r["verdict"])
-              for _, r in table.iterrows()]
+    claims = ([] if text is None else
+              [(str(r["claim"]), r["where"] if isinstance(r["where"], str)
+                and r["where"].startswith("N = ") else "", r["verdict"])
+               for _, r in table.iterrows()])
     holds = [(c, w) for c, w, v in claims if v == FASTER]
     fails = [(c, w) for c, w, v in claims if v not in (FASTER, SLOWER)]
     budget, steps = "", float("inf")
@@ -76,20 +97,64 @@ def row_f4_studies(ctx: Context) -> Row | None:
         budget = f" (studies of {steps / 1000:.0f}k real steps)"
     n_f = sum(v == FASTER for *_, v in claims)
     n_s = sum(v == SLOWER for *_, v in claims)
+    pr = vd.read_primary(ctx.art.studies)
+    conf = pr[pr["set"] == "confirmatory"] if len(pr) else pr
+    lead = (f"primary test: {conf.iloc[0]['verdict']} (n = {int(conf.iloc[0]['n_a'])} vs "
+            f"{int(conf.iloc[0]['n_b'])}, pre-registered)" if len(conf) else
+            "primary test: fresh seeds not trained yet")
+    body = ([primary] if primary else []) + (
+        ["secondary questions, one Holm family per study (the plan's), on the exploratory "
+         "seeds: " + " || ".join(text.body)] if text else [])
+    figure = (ctx.figure("study_f4_primary_survival")
+              if (ctx.art.figures / "study_f4_primary_survival.png").exists()
+              else ctx.figure("study_planning_steps"))
     return Row(id="F4 explained", paper=_paper("F4"),
-               ours="real step of the last timed-out episode, per comparison" + budget + ": "
-                    + "; ".join(text.body),
-               verdict=text.headline,
-               headline=(f"{central}; " if (central := vd.central_text(table)) else "")
-               + f"of {len(claims)} comparisons{budget}: {n_f} faster with the "
-                 f"ingredient, {n_s} slower, {len(claims) - n_f - n_s} not "
-                 f"distinguishable (exact tests, Holm)",
-               short=clip(text.headline, 200),
-               rule=VERDICT_RULE,
-               rests_on="A4, A5, A21, A24, A25, A26, A27, docs/studies.md",
-               figure=ctx.figure("study_planning_steps"),
-               why=_f4_why(found, bool(holds), steps) + _content_why(holds, fails)
-               + _policy_why(ctx, found.get("reward_density")))
+               ours="real steps until the last timed-out episode, a time-to-event censored "
+                    "at the budget" + budget + ": " + "; ".join(body),
+               verdict=lead + ("; " + text.headline if text else ""),
+               headline=lead + f"; of {len(claims)} secondary comparisons{budget}: {n_f} "
+                               f"faster with the ingredient, {n_s} slower, "
+                               f"{len(claims) - n_f - n_s} without a verdict (exact tests, "
+                               f"Holm per family)",
+               short=clip(lead, 200),
+               rule="the primary hypothesis (Dyna-Q N = 5 stops timing out earlier than DQN) "
+                    "by its pre-registered one-sided exact permutation test at 0.05 on fresh "
+                    "seeds; the secondary questions by: " + VERDICT_RULE,
+               rests_on="A4, A5, A21, A24, A25, A26, A27, A-36, docs/studies.md",
+               figure=figure,
+               why=_f4_why(ctx, found, bool(holds), steps) + _content_why(holds, fails)
+               + _replay_why(ctx) + _policy_why(ctx, found.get("reward_density")))
+
+
+def _replay_why(ctx: Context) -> str:
+    """``; 20 replayed updates per real step break learning: ...`` (measured), or empty."""
+    from replication.pipeline import verdicts as vd
+
+    path = ctx.art.studies / "replay_control" / "runs.csv"
+    if not path.exists():
+        return ""
+    text = vd.replay_breaks_text(pd.read_csv(path))
+    return f"; {text}" if text else ""
+
+
+def _runs(ctx: Context, name: str) -> pd.DataFrame | None:
+    """A study's ``runs.csv``, if it ran."""
+    path = ctx.art.studies / name / "runs.csv"
+    return pd.read_csv(path) if path.exists() and path.stat().st_size > 1 else None
+
+
+def _censored_share(runs: pd.DataFrame | None, variant: str) -> tuple[int, int]:
+    """(censored runs, runs) of a variant (the last timeout in the last tenth of the budget)."""
+    from replication.studies.survival import censor
+
+    if runs is None:
+        return (0, 0)
+    sub = runs[runs["variant"] == variant]
+    if sub.empty:
+        return (0, 0)
+    _, event = censor(sub[STUDY_METRIC].to_numpy(dtype=float),
+                      sub["steps"].to_numpy(dtype=float))
+    return (int((~event).sum()), len(sub))
 
 
 POLICY_ARMS = (("reward_density", "dqn default", "DQN"),
@@ -152,23 +217,38 @@ def _content_why(holds: list[tuple[str, str]], fails: list[tuple[str, str]]) -> 
             f"macroscopic model knows about traffic")
 
 
-def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -> str:
-    """Which variants learn to reach the end within the budget, and how soon, measured."""
-    rows = [(f"{name} {v}", r) for name, df in found.items() if df is not None
-            for v, r in df.iterrows() if np.isfinite(r[f"{STUDY_METRIC}_mean"])]
-    if not rows:
+def _f4_why(ctx: Context, found: dict[str, pd.DataFrame | None], holds: bool,
+            budget: float) -> str:
+    """Which variants stop timing out within the budget, and how soon (measured); where more
+    than half a variant's runs are censored it "did not stop timing out within the budget"
+    (no mean is given for it)."""
+    from replication.studies.plan import MOSTLY_CENSORED
+
+    rows, never = [], []
+    for name, df in found.items():
+        if df is None:
+            continue
+        runs = _runs(ctx, name)
+        for v, r in df.iterrows():
+            if not np.isfinite(r[f"{STUDY_METRIC}_mean"]):
+                continue
+            c, n = _censored_share(runs, str(v))
+            if n and c / n > MOSTLY_CENSORED:
+                never.append((f"{name} {v}", r, c, n))
+            else:
+                rows.append((f"{name} {v}", r))
+    if not rows and not never:
         return ""
-    never = [(n, r) for n, r in rows if r[f"{STUDY_METRIC}_mean"] >= STUDY_NEVER * budget]
-    names = {n for n, _ in never}
-    learn = [r[f"{STUDY_METRIC}_mean"] for n, r in rows if n not in names]
     parts = []
-    if learn:
+    if rows:
         parts.append(f"every {'other ' if never else ''}variant has its last timeout by "
-                     f"{max(learn) / 1000:.1f}k real steps (mean over seeds)")
+                     f"{max(r[f'{STUDY_METRIC}_mean'] for _, r in rows) / 1000:.1f}k real "
+                     f"steps (mean over seeds)")
     if never:
-        parts.append("still timing out at the end of the budget (timed-out share of the "
-                     "episodes in the first 20k steps, then in the last tenth): "
-                     + ", ".join(f"{n}{_timeout_shares(r)}" for n, r in never))
+        parts.append("did not stop timing out within the budget (runs censored; timed-out "
+                     "share of the episodes in the first 20k steps, then in the last tenth): "
+                     + ", ".join(f"{n} ({c} of {k} runs{_timeout_shares(r, ', ')})"
+                                 for n, r, c, k in never))
     txt = "; ".join(parts)
     peer = found.get("peer_dqn")
     if peer is not None and "sb3 dqn" in peer.index:
@@ -178,34 +258,42 @@ def _f4_why(found: dict[str, pd.DataFrame | None], holds: bool, budget: float) -
             txt += (f"; Stable-Baselines3's DQN with the same hyperparameters has its last "
                     f"timeout at {_speed(r)}: a DQN still unstable at 100k is a property of "
                     f"neither implementation on this road")
-    gap = _largest_gap(found.get("reward_density"))
+    gap = _largest_gap(found.get("reward_density"), _runs(ctx, "reward_density"))
     if gap:
-        txt += (f"; the largest lead of Dyna-Q over DQN under any reward here: {gap}, against "
-                f"the paper's ~20k for Dyna-Q and > 100k for DQN")
+        txt += (f"; the largest lead of Dyna-Q over DQN under any reward where both arms stop "
+                f"timing out within the budget: {gap}, against the paper's ~20k for Dyna-Q "
+                f"and > 100k for DQN")
     if not holds:
         txt += ("; so the paper's gap between Dyna-Q (~20k) and DQN (> 100k) does not appear "
                 "under any of these choices")
     return txt
 
 
-def _timeout_shares(r: pd.Series) -> str:
+def _timeout_shares(r: pd.Series, sep: str = " (") -> str:
     """`` (5 %, then 12 %)``: a variant's timed-out shares early and at the end of training
     (a variant that learns and then relapses has the second above the first); empty if the
-    summary lacks them."""
+    summary lacks them. ``sep`` ", " gives ``, 5 %, then 12 %`` (inside other brackets)."""
     early, final = r.get("early_timeout_share_mean"), r.get("final_timeout_share_mean")
     if early is None or final is None or not (np.isfinite(early) and np.isfinite(final)):
         return ""
-    return f" ({100 * early:.0f} %, then {100 * final:.0f} %)"
+    body = f"{100 * early:.0f} %, then {100 * final:.0f} %"
+    return f"{sep}{body})" if sep == " (" else f"{sep}{body}"
 
 
-def _largest_gap(rd: pd.DataFrame | None) -> str:
+def _largest_gap(rd: pd.DataFrame | None, runs: pd.DataFrame | None = None) -> str:
     """``2.6k vs 3.7k (default)``: the reward under which DQN's mean last timeout exceeds
-    Dyna-Q's the most; empty if it does under none."""
+    Dyna-Q's the most, among those where neither arm is mostly censored (two arms at the
+    budget measure the budget, not a lead); empty if it does under none."""
+    from replication.studies.plan import MOSTLY_CENSORED
+
     if rd is None:
         return ""
     best, where = 0.0, ""
     for v in rd.index:
         if not v.startswith("dyna ") or f"dqn {v[5:]}" not in rd.index:
+            continue
+        if any(n and c / n > MOSTLY_CENSORED for c, n in
+               (_censored_share(runs, v), _censored_share(runs, f"dqn {v[5:]}"))):
             continue
         a, b = (rd.loc[v, f"{STUDY_METRIC}_mean"], rd.loc[f"dqn {v[5:]}", f"{STUDY_METRIC}_mean"])
         if np.isfinite(a) and np.isfinite(b) and b - a > best:
@@ -233,7 +321,7 @@ def row_standing_studies(ctx: Context) -> Row | None:
     (issue 13 item 6), decided by an exact test with Holm over the standing family (issue 20,
     :func:`replication.pipeline.verdicts.standing_text`)."""
     from replication.pipeline import verdicts as vd
-    from replication.studies.stats import LESS_STANDING, MORE_STANDING
+    from replication.studies.stats import BELOW_THRESHOLD, LESS_STANDING, MORE_STANDING
 
     tables = study_standing(ctx)
     parts, top = [], None
@@ -248,6 +336,7 @@ def row_standing_studies(ctx: Context) -> Row | None:
     text = vd.standing_text(table)
     more = int((table["verdict"] == MORE_STANDING).sum()) if text else 0
     less = int((table["verdict"] == LESS_STANDING).sum()) if text else 0
+    below = int((table["verdict"] == BELOW_THRESHOLD).sum()) if text else 0
     tests = ("; the tests: " + "; ".join(text.body)) if text else ""
     return Row(id="B-standing in the studies", paper="(not in the paper)",
                ours="share of the evaluation steps with the platoon below 0.5 m/s past the lane "
@@ -259,11 +348,13 @@ def row_standing_studies(ctx: Context) -> Row | None:
                     f"N=0; for peer_dqn: our DQN) if an exact permutation test of the "
                     f"difference of mean shares gives a Holm-corrected p < 0.05 over the "
                     f"standing family and the means differ by at least "
-                    f"{100 * STANDING_MIN_DIFF:g} percentage point(s)",
+                    f"{100 * STANDING_MIN_DIFF:g} percentage point(s); a Holm-significant "
+                    f"difference smaller than that is '{BELOW_THRESHOLD}', one with Holm p "
+                    f">= 0.05 'not distinguishable'",
                rests_on="A19, A27, docs/studies.md",
                headline=f"most: {top[0]} {_share(top[1])} of the steps past the drop",
                short=(f"{more} variant(s) stand more, {less} less than their "
-                      f"study's reference (exact tests, Holm)"),
+                      f"study's reference, {below} {BELOW_THRESHOLD} (exact tests, Holm)"),
                why=_standing_why(ctx, top, tables))
 
 
