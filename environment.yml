@@ -10,6 +10,7 @@ dependencies:
   - pandas>=2.1
   - scipy>=1.15
   - statsmodels>=0.14
+  - lifelines>=0.30
   - matplotlib>=3.8
   - jupyter
   - ipykernel
@@ -29,4 +30,5 @@ dependencies:
       - sumolib==1.28.0
       - stable-baselines3==2.9.2
       - optuna>=5.0
+      - rliable>=1.2
       - -e .
