@@ -43,10 +43,14 @@ def test_three_seeds_with_complete_separation_are_not_distinguishable() -> None:
     assert c.p == pytest.approx(0.1) == S.min_p(3, 3)  # 2 / C(6, 3): the smallest possible
     assert c.poi == 1.0 and c.effect == pytest.approx(-1000.0)
     assert c.ci_low <= c.effect <= c.ci_high < 0  # the bootstrap interval excludes 0 ...
-    assert c.mde == math.inf  # ... yet no shift of any size can reach p < 0.05 at 3 vs 3
-    [out] = S.apply_holm([c], samples=[(a, b)])
-    assert out.verdict == "not distinguishable at n = 3" == S.not_distinguishable(3, 3)
+    # ... yet no shift of any size can reach p < 0.05 at 3 vs 3
+    assert S.min_detectable_shift(a, b) == math.inf
+    [out] = S.apply_holm([c], samples=[(a, b)], n_sim=10)
+    assert out.verdict == "not decidable at n = 3" == S.not_decidable(3, 3)
+    assert out.power_shift == math.inf  # not powered for any shift at this n
     assert out.p_holm == pytest.approx(0.1) and out.family == 1
+    [plain] = S.apply_holm([S.compare(a, b)])  # without the samples: no decidability known
+    assert plain.verdict == "not distinguishable at n = 3" == S.not_distinguishable(3, 3)
 
 
 def test_ten_seeds_with_a_large_true_difference_are_found() -> None:
@@ -54,10 +58,11 @@ def test_ten_seeds_with_a_large_true_difference_are_found() -> None:
     a, b = rng.normal(3000, 500, 10), rng.normal(4500, 500, 10)  # 3 standard deviations
     nulls = [(rng.normal(0, 1, 10), rng.normal(0, 1, 10)) for _ in range(23)]
     family = [S.compare(a, b)] + [S.compare(x, y) for x, y in nulls]
-    S.apply_holm(family, samples=[(a, b), *nulls])
+    S.apply_holm(family, samples=[(a, b), *nulls], n_sim=50)
     assert family[0].p < 0.05 / 24 and family[0].p_holm < S.ALPHA
     assert family[0].verdict == S.FASTER and family[0].family == 24
-    assert family[0].mde < 1500.0 <= 1500.0 + family[0].mde_family  # detectable by design
+    assert family[0].level == pytest.approx(0.05 / 24)
+    assert 0 < family[0].power_shift < 1500.0  # powered for the true shift by design
     assert S.compare(b, a).effect > 0
     [back] = S.apply_holm([S.compare(b, a)])
     assert back.verdict == S.SLOWER
@@ -166,7 +171,7 @@ def _runs(values: dict[str, list[float]], study: str = "planning_steps",
 def test_the_verdict_table_uses_the_one_verdict_rule(monkeypatch) -> None:
     runs = {"planning_steps": _runs({"N=0": [3700, 3200, 4000], "N=1": [3400, 2600, 4400],
                                      "N=5": [2600, 2300, 3000], "N=20": [2800, 2200, 3500]})}
-    t = V.verdict_table(runs)
+    t = V.verdict_table(runs, n_sim=0)
     assert list(t.columns) == [*V.VERDICT_COLUMNS, "home"]
     primary = t[t["metric"] == V.PRIMARY_METRIC]
     # planning N vs N = 0 for the three N with runs, and the trend over N: one family of 4
@@ -176,22 +181,26 @@ def test_the_verdict_table_uses_the_one_verdict_rule(monkeypatch) -> None:
         "Dyna-Q N = 20 against N = 0 (planning against none)",
         "rank correlation with N over the planning_steps runs"]
     assert (primary["family"] == 4).all() and set(t["metric"]) == set(V.VERDICT_METRICS)
+    assert (primary["family_name"] == "planning").all()
     np.testing.assert_allclose(primary["p_holm"], S.holm(primary["p"]))
     for _, r in primary.iterrows():
+        decidable = not (r["test"] == S.TEST and r["min_p"] >= r["level"])
         assert r["verdict"] == S.verdict(r["p_holm"], r["effect"], r["n_a"],
-                                         r["n_b"] or None)
+                                         r["n_b"] or None, decidable=decidable)
     text = V.f4_explained_text(t)
-    assert text.headline.startswith("no ingredient is distinguishable")
-    assert "smallest possible p 0.10" in text.headline and len(text.body) == 4
-    assert "exact permutation test of the difference of means p = 0.10, Holm p = " in text.body[1]
-    assert "over 4 comparisons: not distinguishable at n = 3" in text.body[1]
+    assert text.headline.startswith("planning (4 comparisons, Holm): 4 not distinguishable "
+                                    "(3 not decidable at their n)")
+    assert len(text.body) == 1 and text.body[0].startswith("family 'planning': ")
+    assert "exact permutation test of the difference of means p = 0.10, Holm p = " in text.body[0]
+    assert "over 4 comparisons: not decidable at n = 3; not powered for any shift" in text.body[0]
 
     # the tables' verdicts are those of stats.verdict, whatever it says
     monkeypatch.setattr(S, "verdict", lambda *args, **kwargs: S.FASTER)
-    t = V.verdict_table(runs)
+    t = V.verdict_table(runs, n_sim=0)
     assert (t["verdict"] == S.FASTER).all()
     text = V.f4_explained_text(t)
-    assert text.headline.startswith("faster with planning (N = 1, 5, 20), more planning steps")
+    assert text.headline.startswith("planning (4 comparisons, Holm): faster with planning "
+                                    "(N = 1, 5, 20), more planning steps")
     assert V.ablations_text(t).headline.startswith("comparisons with a verdict")
 
 
@@ -203,6 +212,7 @@ def test_write_verdicts_puts_each_comparison_in_its_study(tmp_path) -> None:
         df.to_csv(tmp_path / name / "runs.csv", index=False)
     table = V.write_verdicts(tmp_path)
     assert sorted(table["home"].unique()) == ["planning_steps", "replay_control"]
+    assert not (tmp_path / V.PRIMARY_STUDY / "primary.csv").exists()  # no fresh runs
     back = V.read_verdicts(tmp_path, None)
     assert len(back) == len(table) == 2 * len(V.VERDICT_METRICS)
     rc = pd.read_csv(tmp_path / "replay_control" / "verdicts.csv")
@@ -215,7 +225,7 @@ def test_f4_text_tests_the_profiles_own_runs() -> None:
     tr = pd.DataFrame({"algo": ["dyna"] * 3 + ["dqn"] * 3,
                        "timeout_free_step": [1100.0, 2600.0, 2300.0, 2300.0, 2700.0, np.nan]})
     t = V.f4_text(tr)
-    assert t.headline == "Dyna-Q against DQN: not distinguishable at n = 3 vs 2"
+    assert t.headline == "Dyna-Q against DQN: not decidable at n = 3 vs 2"  # min p 0.2
     assert "1 runs of dqn never timeout-free" in t.body[0] and "over 1 comparison:" in t.body[0]
     assert V.f4_text(tr[tr["algo"] == "dyna"]) is None
 
@@ -231,18 +241,21 @@ def test_standing_is_compared_with_each_studys_reference() -> None:
                                   [[0.0] * 10, [0.2 + 0.01 * i for i in range(10)]]),
              "replay_control": ev([("replay N=5", "dyna")], [[0.0, 0.01, 0.0]]),
              "peer_dqn": ev([("dqn", "dqn"), ("sb3 dqn", "dqn")], [[0.0] * 3, [0.005] * 3])}
-    t = V.verdict_table({}, evaluations=evals)
+    t = V.verdict_table({}, evaluations=evals, n_sim=0)
     assert t["comparison"].tolist() == ["planning_steps N=5 against planning_steps N=0",
                                         "replay_control replay N=5 against planning_steps N=0",
                                         "peer_dqn sb3 dqn against peer_dqn dqn"]
     assert (t["metric"] == V.STANDING_METRIC).all() and (t["family"] == 3).all()
     assert t["verdict"].tolist() == [S.MORE_STANDING, "not distinguishable at n = 3 vs 10",
-                                     "not distinguishable at n = 3"]
+                                     "not decidable at n = 3"]
     assert V.standing_text(t).headline.startswith(
         "stands more: planning_steps N=5 against planning_steps N=0 (Holm over 3")
-    # a significant difference below one percentage point is no verdict
+    # a significant difference below one percentage point is distinguishable, but below
+    # the practical threshold: neither "stands more" nor "not distinguishable"
     assert S.verdict(0.001, 0.005, 10, 10, words=(S.LESS_STANDING, S.MORE_STANDING),
-                     min_effect=V.STANDING_MIN_DIFF).startswith("not distinguishable")
+                     min_effect=V.STANDING_MIN_DIFF) == S.BELOW_THRESHOLD
+    assert S.verdict(0.2, 0.005, 10, 10, min_effect=V.STANDING_MIN_DIFF).startswith(
+        "not distinguishable")
 
 
 def test_committed_verdicts_follow_the_rule() -> None:
@@ -253,10 +266,12 @@ def test_committed_verdicts_follow_the_rule() -> None:
     assert set(t["metric"]) == {*V.VERDICT_METRICS, V.STANDING_METRIC}
     for _, r in t.iterrows():
         extra = standing if r["metric"] == V.STANDING_METRIC else {}
+        decidable = not (r["test"] == S.TEST and r["min_p"] >= r["level"])
         assert r["verdict"] == S.verdict(r["p_holm"], r["effect"], int(r["n_a"]),
-                                         int(r["n_b"]) or None, **extra)
-    for _metric, g in t.groupby("metric"):
+                                         int(r["n_b"]) or None, decidable=decidable, **extra)
+    for _key, g in t.groupby(["family_name", "metric"]):
         np.testing.assert_allclose(g["p_holm"], S.holm(g["p"]))
+        assert (g["family"] == len(g)).all()
 
 
 # --------------------------------------------------------------------------------------

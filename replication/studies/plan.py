@@ -181,7 +181,9 @@ PRIMARY = Primary(
     seeds=tuple(range(10, 20)), exploratory_seeds=tuple(range(10)))
 """The primary hypothesis. n = 10 against 10 (the compute budget of the session that
 pre-registered it; the power simulation on the exploratory spreads: 80 % power for a shift of
-0.80k real steps at one-sided 0.05, docs/studies.md)."""
+about 1.1k real steps at one-sided 0.05, docs/studies.md; the first commit's 0.80k came from
+a simulation without the sampling error of the means, corrected before any fresh run was
+read)."""
 
 _N = (1, 2, 5, 10, 20)
 _PS, _RC, _PM, _RD = "planning_steps", "replay_control", "planning_model", "reward_density"

@@ -672,11 +672,14 @@ def power_shift(a: Sequence[float], b: Sequence[float], level: float,
     """The shift of the means the exact permutation test detects with probability ``power``.
 
     Simulated experiments keep the observed spreads: each draws ``n_a`` residuals of arm a
-    (``a - mean(a)``) and ``n_b`` of arm b with replacement (seeded); for each, the smallest
-    shift of arm a that the exact test calls at ``level`` (:func:`min_detectable_shift`;
-    p falls monotonically as the arms separate) is its detection threshold, so the power at
-    a shift d is the share of experiments whose threshold is at most d, and the shift
-    detected with probability ``power`` is that quantile of the thresholds. Where even
+    (``a - mean(a)``) and ``n_b`` of arm b with replacement (seeded). Under a true shift d
+    (arm a lowered by d) such an experiment observes the difference ``noise - d``, with
+    ``noise`` the difference of its draws' means; the exact test is shift-invariant, so it
+    calls the difference (in the shift's direction) once ``d - noise`` reaches the smallest
+    shift the test calls on the re-centred draws (:func:`min_detectable_shift`; p falls
+    monotonically as the arms separate): the experiment's detection threshold is that plus
+    ``noise``. The power at d is the share of experiments whose threshold is at most d, and
+    the shift detected with probability ``power`` is that quantile of the thresholds. Where even
     complete separation cannot reach ``level`` at this n (:func:`min_p`), no shift can:
     inf.
 
@@ -706,7 +709,11 @@ def power_shift(a: Sequence[float], b: Sequence[float], level: float,
     for i in range(n_sim):
         xa = ra[rng.integers(0, ra.size, n_a)]
         xb = rb[rng.integers(0, rb.size, n_b)]
-        thr[i] = min_detectable_shift(xa, xb, level, sign=-1.0, rel_tol=rel_tol)
+        # with a true shift d (a lowered by d) the experiment's observed difference is
+        # noise - d, noise = mean(xa) - mean(xb); the test is shift-invariant, so it calls
+        # the difference once d - noise reaches the re-centred draw's threshold
+        noise = float(xa.mean() - xb.mean())
+        thr[i] = min_detectable_shift(xa, xb, level, sign=-1.0, rel_tol=rel_tol) + noise
     thr.sort()
     from scipy.stats import binom
 
