@@ -50,14 +50,22 @@ def test_a_run_shared_between_studies_has_the_same_seeds_in_each() -> None:
     """A variant's own seeds (issue 20's ten) hold wherever its runs appear, so that no
     study's verdict reads three seeds of a run that another reads over ten."""
     arms: dict[str, dict[tuple[str, str], set[int]]] = {}
-    for name in ablations.STUDIES:
+    fresh: dict[str, set[int]] = {}
+    for name, study in ablations.STUDIES.items():
         for r in ablations.study_runs(name):
             if r.cfg is not None:
                 key = config_hash(dataclasses.replace(r.cfg, seed=0))
+                if study.confirmatory:  # a pre-registered test's fresh seeds (issue 36)
+                    fresh.setdefault(key, set()).add(r.seed)
+                    continue
                 arms.setdefault(key, {}).setdefault((name, r.variant), set()).add(r.seed)
     for key, where in arms.items():
         assert len({frozenset(s) for s in where.values()}) == 1, (key, where)
     assert any(len(w) > 1 for w in arms.values())  # the check has something to check
+    # the confirmatory seeds are the same runs' configs, and none of the exploratory seeds
+    assert fresh and all(key in arms for key in fresh)
+    for key, seeds in fresh.items():
+        assert not seeds & set().union(*arms[key].values()), key
 
 
 def test_variant_seeds_override_the_study_unless_seeds_are_asked_for() -> None:
