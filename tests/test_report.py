@@ -252,16 +252,20 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     results = tmp_path / "paper"
     results.mkdir()
     row = report.row_f4_studies(_ctx(results, "paper"))
-    assert row.verdict == f4_explained_text(studies).headline
-    assert row.verdict.startswith("faster with planning (N = 5)")
-    assert "slower with the model beyond more updates (N = 2)" in row.verdict
+    # issue 36: the primary test first (no fresh seeds here), then each family by itself
+    assert row.verdict == ("primary test: fresh seeds not trained yet; "
+                           + f4_explained_text(studies).headline)
+    assert "planning (2 comparisons, Holm): faster with planning (N = 5)" in row.verdict
+    assert ("model against replay (2 comparisons, Holm): slower with the model beyond more "
+            "updates (N = 2)") in row.verdict
     assert "exact permutation test" in row.ours and "Holm p" in row.ours
     # DQN against SB3's differ by 50 steps at n = 10: not distinguishable, whatever intervals
     assert "our DQN against Stable-Baselines3's DQN" in row.ours
-    assert "not distinguishable at n = 10" in row.ours
+    assert "not distinguishable at n = 10; powered (80 %) for" in row.ours
+    assert "implementation check (1 comparison, Holm)" in row.verdict  # apart
     from replication.studies.stats import VERDICT_RULE
 
-    assert row.rule == VERDICT_RULE  # the one named rule
+    assert row.rule.endswith(VERDICT_RULE)  # the one named rule
     assert "by 9.5k real steps" in row.why
     assert "Stable-Baselines3's DQN with the same hyperparameters has its last timeout at " \
            "4.2k" in row.why
@@ -280,15 +284,25 @@ def test_content_why_needs_both_models_to_beat_replay_and_to_tie() -> None:
     assert report._content_why(beat[1:], tie) == ""  # the Kalman model does not beat replay
 
 
-def test_f4_why_tells_a_relapse_from_a_variant_that_learns() -> None:
+def test_f4_why_tells_a_relapse_from_a_variant_that_learns(tmp_path) -> None:
     cols = ["seeds_done", "last_timeout_step_mean", "last_timeout_step_ci_low",
             "last_timeout_step_ci_high", "early_timeout_share_mean", "final_timeout_share_mean"]
     replay = pd.DataFrame([[3, 3500.0, 2900.0, 4000.0, 0.05, 0.0],
                            [3, 28400.0, 27000.0, 29900.0, 0.03, 0.12]], columns=cols,
                           index=["replay N=10", "replay N=20"])
-    why = report._f4_why({"replay_control": replay}, holds=True, budget=30000.0)
+    ctx = _ctx(tmp_path)
+    folder = ctx.art.studies / "replay_control"
+    folder.mkdir(parents=True)
+    pd.DataFrame([{"variant": v, "seed": k, "last_timeout_step": x, "steps": 30000}
+                  for v, xs in (("replay N=10", (3000.0, 3500.0, 4000.0)),
+                                ("replay N=20", (26000.0, 29000.0, 29900.0)))
+                  for k, x in enumerate(xs)]).to_csv(folder / "runs.csv", index=False)
+    why = report._f4_why(ctx, {"replay_control": replay}, holds=True, budget=30000.0)
     assert "every other variant has its last timeout by 3.5k real steps" in why
-    assert "replay_control replay N=20 (3 %, then 12 %)" in why
+    # 2 of 3 runs still time out in the last tenth of the budget: no mean, the censoring
+    assert ("did not stop timing out within the budget (runs censored; timed-out share of the "
+            "episodes in the first 20k steps, then in the last tenth): replay_control replay "
+            "N=20 (2 of 3 runs, 3 %, then 12 %)") in why
 
 
 def test_the_greedy_policys_curve_says_what_f4_counts_only_where_measured(tmp_path) -> None:
@@ -403,6 +417,14 @@ def test_largest_gap_between_dyna_and_dqn() -> None:
                              "dyna alone"])
     assert report._largest_gap(rd) == "2.6k vs 3.7k (default)"  # DQN faster when sparse
     assert report._largest_gap(rd.drop(["dyna default"])) == ""
+    # two arms at the budget measure the budget, not a lead (issue 36)
+    both = pd.DataFrame({"last_timeout_step_mean": [2600.0, 3700.0, 27000.0, 29900.0]},
+                        index=["dyna default", "dqn default", "dyna short", "dqn short"])
+    runs = pd.DataFrame([{"variant": v, "last_timeout_step": x, "steps": 30000}
+                         for v, x in (("dyna default", 2600.0), ("dqn default", 3700.0),
+                                      ("dyna short", 28000.0), ("dqn short", 29900.0))])
+    assert report._largest_gap(both) == "27.0k vs 29.9k (short)"
+    assert report._largest_gap(both, runs) == "2.6k vs 3.7k (default)"
 
 
 def _rows(fuel_verdict: str = "differ (no reduction distinguishable from 0)") -> list:

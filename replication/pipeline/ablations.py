@@ -629,8 +629,8 @@ def _write_survival(study: Study, per_run: pd.DataFrame, out: Path) -> None:
 
     atomic_to_csv(km, out / "survival.csv")
     plot_survival(km, out / f"fig_{study.name}_survival.png", float(study.budget),
-                  title=f"study {study.name}: runs still timing out (last timeout censored "
-                        f"in the last {100 * CENSOR_TAIL:.0f} % of the budget)",
+                  title=f"study {study.name}: runs still timing out\n(the last timeout "
+                        f"censored in the last {100 * CENSOR_TAIL:.0f} % of the budget)",
                   censor_from=(1.0 - CENSOR_TAIL) * study.budget)
 
 

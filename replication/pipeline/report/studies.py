@@ -147,7 +147,7 @@ def _censored_share(runs: pd.DataFrame | None, variant: str) -> tuple[int, int]:
     """(censored runs, runs) of a variant (the last timeout in the last tenth of the budget)."""
     from replication.studies.survival import censor
 
-    if runs is None:
+    if runs is None or "steps" not in runs.columns:
         return (0, 0)
     sub = runs[runs["variant"] == variant]
     if sub.empty:
