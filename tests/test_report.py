@@ -255,7 +255,7 @@ def test_f4_is_decided_by_the_studies(tmp_path) -> None:
     # issue 36: the primary test first (no fresh seeds here), then each family by itself
     assert row.verdict == ("primary test: fresh seeds not trained yet; "
                            + f4_explained_text(studies).headline)
-    assert "planning (2 comparisons, Holm): faster with planning (N = 5)" in row.verdict
+    assert "planning (3 comparisons, Holm): faster with planning (N = 5)" in row.verdict
     assert ("model against replay (2 comparisons, Holm): slower with the model beyond more "
             "updates (N = 2)") in row.verdict
     assert "exact permutation test" in row.ours and "Holm p" in row.ours
