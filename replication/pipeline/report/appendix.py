@@ -207,12 +207,18 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
                          f"{_share(st.loc[r['variant']]) if r['variant'] in st.index else 'n/a'}"
                          f" | {_minutes(r.get('wall_time_s_mean', np.nan))} | "
                          f"{budget} | {run} |")
-    from replication.pipeline.verdicts import ablations_text
+    from replication.pipeline.verdicts import ablations_text, primary_text, read_primary
 
+    primary = read_primary(folder)
+    first = [t for t in (primary_text(primary, "confirmatory"),
+                         primary_text(primary, "exploratory")) if t]
+    if first:  # issue 36: the pre-registered primary result first, then the families
+        lines += ["", "### The pre-registered primary test (issue 36, docs/studies.md)", ""]
+        lines += [f"- {t}" for t in first]
     tests = ablations_text(folder)
     if tests is not None:
-        lines += ["", "### Verdicts: exact tests, Holm-corrected (issue 20)", "",
-                  tests.headline, ""] + tests.body
+        lines += ["", "### Verdicts: exact tests, Holm-corrected within each question's family "
+                      "(issues 20, 36)", "", tests.headline, ""] + tests.body
     if ctx is not None:
         for path in found:
             name = path.parent.name
