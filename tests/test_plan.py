@@ -321,3 +321,13 @@ def test_the_stratified_bootstrap_is_scipys_resampling() -> None:
     # the same random stream (each arm's indices drawn in turn): the same interval
     assert lo == pytest.approx(res.confidence_interval.low, rel=1e-12)
     assert hi == pytest.approx(res.confidence_interval.high, rel=1e-12)
+
+
+def test_the_survival_figure_is_drawn_from_a_survival_table(tmp_path: Path) -> None:
+    from replication.pipeline.plots import plot_survival
+
+    t, e = SV.censor([1000.0, 2500.0, 28_000.0], 30_000)
+    km = pd.concat([SV.kaplan_meier(t, e, "a"), SV.kaplan_meier(t[:2], e[:2], "b")])
+    out = plot_survival(km, tmp_path / "fig.png", 30_000.0, title="t", censor_from=27_000.0)
+    assert out.exists() and out.stat().st_size > 1000
+    assert set(km["variant"]) == {"a", "b"} and km["still_timing_out"].between(0, 1).all()
