@@ -10,7 +10,6 @@ dependencies:
   - pandas>=2.1
   - scipy>=1.15
   - statsmodels>=0.14
-  - lifelines>=0.30
   - matplotlib>=3.8
   - jupyter
   - ipykernel

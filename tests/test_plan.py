@@ -1,6 +1,6 @@
 """The pre-registered analysis plan (issue 36): the code's families are the plan's, the
 censoring of the last timeout, the equivalence test, the power figures, the primary table,
-and the libraries (scipy, lifelines, rliable) equal to the hand-written code."""
+and the libraries (scipy, statsmodels, rliable) equal to the hand-written code."""
 
 from __future__ import annotations
 
@@ -129,23 +129,36 @@ def test_a_run_still_timing_out_in_the_last_tenth_is_censored_at_the_budget() ->
     assert text.startswith("20 replayed updates per real step break learning: 4 of 5 runs")
 
 
-def test_kaplan_meier_median_and_log_rank_are_lifelines() -> None:
-    from lifelines import KaplanMeierFitter
-    from lifelines.statistics import logrank_test
+def _product_limit(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Kaplan-Meier estimate written out: at each distinct event time, times (1 - d/n)."""
+    times = np.unique(t[e])
+    S, s = [], 1.0
+    for u in times:
+        s *= 1.0 - ((t == u) & e).sum() / (t >= u).sum()
+        S.append(s)
+    return times, np.asarray(S)
+
+
+def test_kaplan_meier_median_and_log_rank_are_statsmodels_and_hand_written() -> None:
+    from statsmodels.duration.survfunc import survdiff
 
     rng = np.random.default_rng(36)
     ta = np.round(rng.exponential(3000, 12), -2)
     tb = np.round(rng.exponential(9000, 10), -2)
     (ta, ea), (tb, eb) = SV.censor(ta, 30_000), SV.censor(tb, 30_000)
     km = SV.kaplan_meier(ta, ea, "a")
-    ref = KaplanMeierFitter().fit(ta, ea)
-    np.testing.assert_allclose(km["still_timing_out"], ref.survival_function_.iloc[:, 0])
-    assert SV.median_ci(ta, ea)[0] == ref.median_survival_time_
+    times, S = _product_limit(ta, ea)
+    np.testing.assert_allclose(km["step"].iloc[1:], times)
+    np.testing.assert_allclose(km["still_timing_out"].iloc[1:], S, rtol=1e-12)
+    assert (km["ci_low"] <= km["still_timing_out"]).all()
+    assert (km["still_timing_out"] <= km["ci_high"]).all()
+    assert SV.median_ci(ta, ea)[0] == times[np.flatnonzero(S <= 0.5)[0]]
     lr = SV.logrank(ta, ea, tb, eb)
-    ref_lr = logrank_test(ta, tb, event_observed_A=ea, event_observed_B=eb)
+    stat, p = survdiff(np.r_[ta, tb], np.r_[ea, eb].astype(float),
+                       np.r_[np.zeros(ta.size), np.ones(tb.size)])
     o_e, var = SV.observed_minus_expected(ta, ea, tb, eb)
-    assert lr.statistic == pytest.approx(ref_lr.test_statistic) == pytest.approx(o_e**2 / var)
-    assert lr.p == pytest.approx(ref_lr.p_value)
+    assert lr.statistic == pytest.approx(stat) == pytest.approx(o_e**2 / var)
+    assert lr.p == pytest.approx(p)
     assert lr.observed_minus_expected > 0 and lr.p_one_sided < lr.p  # a stops sooner
     assert SV.logrank(tb, eb, ta, ea).p_one_sided > 0.5
     # mostly censored: no median within the budget
@@ -156,13 +169,11 @@ def test_kaplan_meier_median_and_log_rank_are_lifelines() -> None:
 def test_the_mean_of_the_censored_times_is_the_restricted_mean() -> None:
     """With every censored run at the budget, the mean of the censored times is the area
     under the Kaplan-Meier curve up to the budget (RMST)."""
-    from lifelines.utils import restricted_mean_survival_time
-
     t, e = SV.censor([1000.0, 2200.0, 2200.0, 5000.0, 28_500.0, 29_900.0], 30_000)
-    from lifelines import KaplanMeierFitter
-
-    rmst = restricted_mean_survival_time(KaplanMeierFitter().fit(t, e), t=30_000)
-    assert float(rmst) == pytest.approx(t.mean())
+    km = SV.kaplan_meier(t, e)
+    steps = np.r_[km["step"].to_numpy(), 30_000.0]
+    rmst = float((np.diff(steps) * km["still_timing_out"].to_numpy()).sum())
+    assert rmst == pytest.approx(t.mean())
 
 
 # --------------------------------------------------------------------------------------

@@ -142,7 +142,7 @@ class Primary:
                              "difference of restricted means")
     """The equivalence test, each one-sided test at :attr:`alpha`."""
     supporting: tuple[str, ...] = (
-        "log-rank test (lifelines), one-sided by the sign of the observed minus expected",
+        "log-rank test (statsmodels), one-sided by the sign of the observed minus expected",
         "Kaplan-Meier curves per arm with 95 % bands and the median with its interval",
         "IQM and probability of improvement (rliable) with stratified bootstrap intervals")
     """Reported beside the primary test; no verdict rests on them."""

@@ -3,10 +3,12 @@
 "Real steps until the last timeout" of a training run is the time until the run stops timing
 out; a run still timing out in the last tenth of its budget has not been seen to stop and is
 censored at the budget (:func:`censor`, :data:`replication.studies.plan.CENSOR_TAIL`). The
-estimates come from lifelines (Kaplan-Meier with Greenwood's exponential bands, the median
-with its interval, the log-rank test); :func:`logrank` adds the sign (observed minus expected
-events of arm a) that a one-sided reading needs, and a test checks that its statistic is
-lifelines'.
+estimates come from statsmodels' ``statsmodels.duration`` (the Kaplan-Meier estimate and its
+Greenwood standard error, ``SurvfuncRight``; the median's interval; the log-rank test,
+``survdiff``), with the band of the exponential Greenwood (log-log) form; :func:`logrank`
+adds the sign (observed minus expected events of arm a) that a one-sided reading needs, and a
+test checks that statsmodels' statistic is the hand-written one. (lifelines, the first
+choice, pins pandas below 3; docs/assumptions.md A-36.)
 """
 
 from __future__ import annotations
@@ -53,39 +55,58 @@ def censored_values(df: pd.DataFrame, metric: str = "last_timeout_step") -> np.n
 
 
 def _fitter(time: np.ndarray, event: np.ndarray):  # noqa: ANN202
-    from lifelines import KaplanMeierFitter
+    from statsmodels.duration.survfunc import SurvfuncRight
 
-    return KaplanMeierFitter(alpha=0.05).fit(time, event_observed=event)
+    return SurvfuncRight(time, event.astype(float))
+
+
+def _band(S: np.ndarray, se: np.ndarray, z: float = 1.959963984540054
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The exponential Greenwood (log-log) 95 % band of a Kaplan-Meier curve ``S`` with
+    Greenwood standard errors ``se``: ``S ** exp(+-z sqrt(V))``, ``V = (se / S)^2 /
+    log(S)^2``; where ``S`` is 0 or 1 the band is ``S``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.sqrt((se / S) ** 2 / np.log(S) ** 2)
+        lo, hi = S ** np.exp(z * v), S ** np.exp(-z * v)
+    inner = (S > 0) & (S < 1) & np.isfinite(v)
+    return np.where(inner, lo, S), np.where(inner, hi, S)
 
 
 def kaplan_meier(time: Sequence[float], event: Sequence[bool], label: str = "") -> pd.DataFrame:
-    """The Kaplan-Meier curve of "still timing out" with its 95 % band (lifelines), one row per
-    step of the timeline (columns :data:`KM_COLUMNS`)."""
+    """The Kaplan-Meier curve of "still timing out" with its 95 % band (statsmodels' estimate,
+    the log-log band of :func:`_band`): step 0 and one row per distinct stopping time
+    (columns :data:`KM_COLUMNS`; ``at_risk`` the runs still timing out just before it)."""
     t, e = np.asarray(time, dtype=float), np.asarray(event, dtype=bool)
-    if t.size == 0:
-        return pd.DataFrame(columns=KM_COLUMNS)
+    if t.size == 0 or not e.any():
+        return pd.DataFrame({"variant": label, "step": [0.0], "still_timing_out": [1.0],
+                             "ci_low": [1.0], "ci_high": [1.0], "at_risk": [t.size]},
+                            columns=KM_COLUMNS) if t.size else pd.DataFrame(columns=KM_COLUMNS)
     k = _fitter(t, e)
-    sf = k.survival_function_.iloc[:, 0]
-    ci = k.confidence_interval_survival_function_
-    at_risk = k.event_table["at_risk"].reindex(sf.index).fillna(0)
-    return pd.DataFrame({"variant": label, "step": sf.index.to_numpy(dtype=float),
-                         "still_timing_out": sf.to_numpy(), "ci_low": ci.iloc[:, 0].to_numpy(),
-                         "ci_high": ci.iloc[:, 1].to_numpy(),
-                         "at_risk": at_risk.to_numpy(dtype=int)}, columns=KM_COLUMNS)
+    S, se = np.asarray(k.surv_prob, dtype=float), np.asarray(k.surv_prob_se, dtype=float)
+    lo, hi = _band(S, se)
+    return pd.DataFrame({"variant": label,
+                         "step": np.r_[0.0, np.asarray(k.surv_times, dtype=float)],
+                         "still_timing_out": np.r_[1.0, S], "ci_low": np.r_[1.0, lo],
+                         "ci_high": np.r_[1.0, hi],
+                         "at_risk": np.r_[t.size, np.asarray(k.n_risk)].astype(int)},
+                        columns=KM_COLUMNS)
 
 
 def median_ci(time: Sequence[float], event: Sequence[bool]) -> tuple[float, float, float]:
-    """Median time to the last timeout with its 95 % interval (lifelines: where the
-    Kaplan-Meier curve and its band cross one half); inf where it does not within the
-    budget (more than half the runs censored)."""
-    from lifelines.utils import median_survival_times
-
+    """Median time to the last timeout, the first time the Kaplan-Meier curve reaches one
+    half, with its 95 % interval (statsmodels' ``quantile_ci``, log-log); inf where it does
+    not within the budget (more than half the runs censored)."""
     t, e = np.asarray(time, dtype=float), np.asarray(event, dtype=bool)
     if t.size == 0:
         return (math.nan, math.nan, math.nan)
+    if not e.any():
+        return (math.inf, math.inf, math.inf)
     k = _fitter(t, e)
-    ci = median_survival_times(k.confidence_interval_)
-    return (float(k.median_survival_time_), float(ci.iloc[0, 0]), float(ci.iloc[0, 1]))
+    S = np.asarray(k.surv_prob, dtype=float)
+    reached = np.flatnonzero(S <= 0.5)
+    med = float(np.asarray(k.surv_times)[reached[0]]) if reached.size else math.inf
+    lo, hi = k.quantile_ci(0.5)
+    return (med, float(lo), float(hi))
 
 
 @dataclass(frozen=True)
@@ -93,9 +114,10 @@ class LogRank:
     """The log-rank test of two arms (:func:`logrank`)."""
 
     statistic: float
-    """lifelines' chi-square statistic, ``(O - E)^2 / V`` (one degree of freedom)."""
+    """The chi-square statistic, ``(O - E)^2 / V`` (one degree of freedom; statsmodels'
+    ``survdiff``)."""
     p: float
-    """Two-sided p (lifelines, chi-square)."""
+    """Two-sided p (chi-square)."""
     observed_minus_expected: float
     """Events of arm a minus those expected under the null: positive, arm a stops timing out
     sooner."""
@@ -108,19 +130,20 @@ class LogRank:
 
 def logrank(ta: Sequence[float], ea: Sequence[bool], tb: Sequence[float], eb: Sequence[bool]
             ) -> LogRank:
-    """The log-rank test of arm a against arm b (lifelines' ``logrank_test``), with the sign
+    """The log-rank test of arm a against arm b (statsmodels' ``survdiff``), with the sign
     of arm a's observed minus expected events and the one-sided p it gives."""
-    from lifelines.statistics import logrank_test
     from scipy.stats import norm
+    from statsmodels.duration.survfunc import survdiff
 
     ta, tb = np.asarray(ta, dtype=float), np.asarray(tb, dtype=float)
     ea, eb = np.asarray(ea, dtype=bool), np.asarray(eb, dtype=bool)
     if ta.size == 0 or tb.size == 0 or not (ea.any() or eb.any()):
         return LogRank(math.nan, math.nan, math.nan, math.nan)
-    res = logrank_test(ta, tb, event_observed_A=ea, event_observed_B=eb)
+    stat, p = survdiff(np.r_[ta, tb], np.r_[ea, eb].astype(float),
+                       np.r_[np.zeros(ta.size), np.ones(tb.size)])
     o_e, var = observed_minus_expected(ta, ea, tb, eb)
     z = o_e / math.sqrt(var) if var > 0 else math.nan
-    return LogRank(float(res.test_statistic), float(res.p_value), o_e,
+    return LogRank(float(stat), float(p), o_e,
                    float(norm.sf(z)) if np.isfinite(z) else math.nan)
 
 
