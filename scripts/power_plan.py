@@ -13,8 +13,6 @@ committed studies (the exploratory seeds); the measure is the censored last time
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pandas as pd
 
@@ -33,10 +31,13 @@ def _arm(arm: tuple[str, str], seeds: tuple[int, ...] | None = None) -> np.ndarr
     return np.where(v > (1.0 - plan.CENSOR_TAIL) * budget, budget, v)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n-sim", type=int, default=stats.N_SIM)
-    args = ap.parse_args()
+def main(argv: list[str] | None = None) -> int:
+    """Print the power of every pre-registered test (a bad argument is one line, exit 2)."""
+    from replication.__main__ import at_least, script_parser
+
+    ap = script_parser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n-sim", type=at_least(1), default=stats.N_SIM)
+    args = ap.parse_args(argv)
     p = plan.PRIMARY
     a, b = _arm(p.a, p.exploratory_seeds), _arm(p.b, p.exploratory_seeds)
     print(f"primary: {p.label}; exploratory spreads sd {a.std(ddof=1):.0f} and "
@@ -57,7 +58,12 @@ def main() -> None:
             what = ("not powered for any shift at this n" if s.shift == np.inf else
                     f"powered for +-{s.shift:.0f} [MC 95 % {s.low:.0f}, {s.high:.0f}]")
             print(f"  {h.label} (n = {a.size} vs {b.size}): {what}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from replication.__main__ import run_script
+
+    sys.exit(run_script(main))
