@@ -197,10 +197,9 @@ def breakdown_curve(runs: pd.DataFrame) -> pd.DataFrame:
             .apply(per_demand).reset_index())
 
 
-def _capacity(runs: pd.DataFrame) -> tuple[float, float]:
-    """``C`` (module docstring) and the demand it was carried at; NaN if every demand broke
-    down in most of its seeds."""
-    curve = breakdown_curve(runs)
+def _capacity(curve: pd.DataFrame) -> tuple[float, float]:
+    """``C`` (module docstring) from one road's :func:`breakdown_curve`, and the demand it
+    was carried at; NaN if every demand broke down in most of its seeds."""
     ok = curve[(curve["p_breakdown"] <= 0.5) & curve["pre_flow_unbroken"].notna()]
     if ok.empty:
         return np.nan, np.nan
@@ -221,10 +220,10 @@ def drop_summary(runs: pd.DataFrame, n_boot: int = N_BOOT, seed: int = 0) -> pd.
     rng = np.random.default_rng(seed)
     rows = []
     for variant, g in runs.groupby("variant", sort=False):
-        C, at = _capacity(g)
+        curve = breakdown_curve(g)
+        C, at = _capacity(curve)
         broke = g[g["broke_down"].astype(bool) & g["discharge"].notna()]
         qd = broke["discharge"].to_numpy(dtype=float)
-        curve = breakdown_curve(g)
         row: dict[str, Any] = {"variant": variant, "runs": len(g),
                                "breakdowns": int(g["broke_down"].sum()),
                                "capacity": C, "capacity_demand": at,

@@ -201,17 +201,28 @@ def permutation_p(a: Sequence[float], b: Sequence[float], seed: int = 0) -> floa
     if a.size == 0 or b.size == 0:
         return math.nan
     if not _exact(a, b):
-        from scipy.stats import permutation_test
+        return _monte_carlo_p(a, b, "two-sided", seed)
+    null, observed = _exact_null(a, b)
+    return _two_sided(null, observed, scale=_scale(a, b))
 
-        res = permutation_test((a, b), _diff_stat, permutation_type="independent",
-                               vectorized=True, n_resamples=N_PERM, alternative="two-sided",
-                               rng=np.random.default_rng(seed))
-        return float(res.pvalue)
+
+def _monte_carlo_p(a: np.ndarray, b: np.ndarray, alternative: str, seed: int) -> float:
+    """scipy's seeded Monte Carlo permutation test of the difference of means (beyond
+    :data:`EXACT_LIMIT` splits)."""
+    from scipy.stats import permutation_test
+
+    res = permutation_test((a, b), _diff_stat, permutation_type="independent",
+                           vectorized=True, n_resamples=N_PERM, alternative=alternative,
+                           rng=np.random.default_rng(seed))
+    return float(res.pvalue)
+
+
+def _exact_null(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """The difference of means over every split, and the observed one."""
     s, _ = _null_sums(a, b)
     total = float(a.sum() + b.sum())
     null = _mean_diff_from_sums(s, total, a.size, b.size)
-    observed = float(_mean_diff_from_sums(a.sum(), total, a.size, b.size))
-    return _two_sided(null, observed, scale=_scale(a, b))
+    return null, float(_mean_diff_from_sums(a.sum(), total, a.size, b.size))
 
 
 def _scale(a: np.ndarray, b: np.ndarray) -> float:
@@ -240,16 +251,8 @@ def permutation_p_one_sided(a: Sequence[float], b: Sequence[float],
     if a.size == 0 or b.size == 0:
         return math.nan
     if not _exact(a, b):
-        from scipy.stats import permutation_test
-
-        res = permutation_test((a, b), _diff_stat, permutation_type="independent",
-                               vectorized=True, n_resamples=N_PERM, alternative=alternative,
-                               rng=np.random.default_rng(seed))
-        return float(res.pvalue)
-    s, _ = _null_sums(a, b)
-    total = float(a.sum() + b.sum())
-    null = _mean_diff_from_sums(s, total, a.size, b.size)
-    observed = float(_mean_diff_from_sums(a.sum(), total, a.size, b.size))
+        return _monte_carlo_p(a, b, alternative, seed)
+    null, observed = _exact_null(a, b)
     gamma = max(abs(observed), _scale(a, b)) * np.finfo(np.float64).eps * 100
     if alternative == "less":
         return float(np.count_nonzero(null <= observed + gamma) / null.size)
