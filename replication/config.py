@@ -291,6 +291,14 @@ class ScenarioConfig:
     inflow_process: str = "uniform"
     """Departure times of the demand: ``uniform`` (SUMO ``vehsPerHour``, equally spaced) or
     ``poisson`` (SUMO ``period="exp(rate)"``, exponential gaps with mean rate ``inflow``)."""
+    peak_inflow: float = field(default=0.0, metadata={"omit_if_default": True})
+    """Demand during the peak ``[peak_begin, peak_end)``, veh/h (0: no peak, ``inflow``
+    throughout). Issue 35's demand peak (the paper's Fig. 6: a jam that forms and clears);
+    ``omit_if_default``, so the roads without a peak keep their hashes."""
+    peak_begin: float = field(default=0.0, metadata={"omit_if_default": True})
+    """Simulation time at which the peak's demand begins, s."""
+    peak_end: float = field(default=0.0, metadata={"omit_if_default": True})
+    """Simulation time at which the peak's demand ends and ``inflow`` resumes, s."""
     hdv_length: float = 5.0  # Sec. 4.1
     """Length of a human-driven vehicle, m."""
     hdv_min_gap: float = 2.5  # SUMO default
@@ -352,6 +360,14 @@ class ScenarioConfig:
         _check("speed_limit", self.speed_limit, 0.0, 70.0, lo_open=True, unit="m/s")
         _check("inflow", self.inflow, 0.0, 20_000.0, unit="veh/h")
         _check_choice("inflow_process", self.inflow_process, ("uniform", "poisson"))
+        _check("peak_inflow", self.peak_inflow, 0.0, 20_000.0, unit="veh/h")
+        _check("peak_begin", self.peak_begin, 0.0, 86_400.0, unit="s")
+        if self.peak_inflow > 0:
+            _check("peak_end", self.peak_end, self.peak_begin, 86_400.0, lo_open=True, unit="s")
+        elif self.peak_begin or self.peak_end:
+            raise ConfigError(f"peak_begin and peak_end need a peak_inflow > 0 veh/h, got "
+                              f"peak_inflow = {self.peak_inflow:g} with peak_begin = "
+                              f"{self.peak_begin:g} s and peak_end = {self.peak_end:g} s")
         _check("hdv_length", self.hdv_length, 0.0, 30.0, lo_open=True, unit="m")
         _check("hdv_min_gap", self.hdv_min_gap, 0.0, 20.0, unit="m")
         _check("hdv_accel", self.hdv_accel, 0.0, 10.0, lo_open=True, unit="m/s^2")

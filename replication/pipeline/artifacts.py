@@ -129,6 +129,9 @@ FIGURES: dict[str, Artifact] = {
     "limit": Artifact("fig_limit.png", "06_report",
                       "the road's limit: searched plans, fixed rules and policies vs Krauss "
                       "(paper profile)"),
+    "limit_map": Artifact("fig_limit_map.png", "06_report",
+                          "where one platoon can help: the bracket over demand, per road "
+                          "(issue 35, paper profile)"),
 }
 """The figures of ``figures/`` (``figures/<profile key>/`` for any profile but ``paper``)."""
 

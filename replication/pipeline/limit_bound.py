@@ -22,7 +22,7 @@ import pandas as pd
 
 from replication.io import atomic_to_csv
 
-__all__ = ["write_bound", "searched_tts", "convergence_table", "bracket_summary",
+__all__ = ["write_bound", "searched_env", "searched_tts", "convergence_table", "bracket_summary",
            "bracket_text", "limit_figures", "SEARCHES"]
 
 SEARCHES = (("tpe", "limit"), ("cmaes", "limit-cmaes"), ("tpe 600 s", "limit-600"))
@@ -61,6 +61,23 @@ def searched_tts(folders: Sequence[Path], window: float) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def searched_env(conf: dict[str, Any]) -> Any:
+    """The environment a search ran on, rebuilt from its ``config.json`` (``env``) and
+    checked against the hash it was saved with.
+
+    Raises:
+        ArtifactError: the rebuilt environment hashes otherwise (another version's fields).
+    """
+    from replication.config import EnvConfig, config_hash, from_dict
+    from replication.io import ArtifactError
+
+    cfg = from_dict(EnvConfig, conf["env"])
+    if config_hash(cfg) != conf["env_hash"]:
+        raise ArtifactError(f"the search's environment rebuilds with hash {config_hash(cfg)}, "
+                            f"saved as {conf['env_hash']}")
+    return cfg
+
+
 def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.DataFrame:
     """Write ``bound.csv`` and ``envelope.csv`` into the committed search's ``folder``.
 
@@ -71,20 +88,23 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
 
     Returns:
         The rows of ``bound.csv``: ``state, window, tts_krauss, bound_tts, bound_pct``
-        (the measured envelope's), ``headway_tts, headway_pct, headway_violations`` (Krauss's
+        (the measured envelope's: of every reference's recording and every plan the
+        searches replayed), ``headway_tts, headway_pct, headway_violations`` (Krauss's
         headway alone; violations: steps at which Krauss's own recording beats it),
-        ``found_tts, found_pct`` (the least of every searched plan) and ``below_bound`` (the
-        searched plans under the measured bound: 0 for a bound that holds).
+        ``found_tts, found_pct`` (the least of every searched plan), ``below_bound`` (the
+        searched plans under the measured bound: 0 for a bound that holds), and
+        ``refs_bound_tts, refs_bound_pct, below_refs_bound``: the same bound from the
+        references' recordings alone, and the plans under it (a plan that discharges faster
+        than every reference: on a road with a capacity drop, the drop prevented).
     """
     from replication.config import EvalConfig
-    from replication.pipeline.experiments import evaluation_env_config
     from replication.pipeline.limit_search import _controllers
     from replication.studies import bound
     from replication.studies.evaluation import load_window
 
     folder = Path(folder)
     conf, states = _states(folder)
-    cfg = evaluation_env_config(profile)
+    cfg = searched_env(conf)
     sc = cfg.scenario
     window = float(conf["search"]["window"])
     windows = sorted({*map(float, conf["search"]["report_windows"]), window})
@@ -97,12 +117,14 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
             df = load_window(cfg, c, int(doc["state"]), ev)
             recs[(int(doc["state"]), c.name)] = df[["n_hdv", "n_pending",
                                                     "arrived_hdv"]].to_numpy(dtype=float)
-    E = bound.envelope([bound.departures(r[:, 2]) for r in recs.values()], steps)
+    Er = bound.envelope([bound.departures(r[:, 2]) for r in recs.values()], steps)
+    E = Er.copy()  # with every plan any search replayed on these states (issue 35)
+    for doc in [*states, *(d for o in others if (Path(o) / "manifest.json").is_file()
+                           for d in _states(Path(o))[1])]:
+        if "plan_envelope" in doc:
+            E = np.maximum(E, np.asarray(doc["plan_envelope"], dtype=float)[:steps + 1])
     Eh = bound.headway_envelope(steps, sc.bottleneck_lanes, sc.hdv_tau, sc.hdv_length,
                                 sc.hdv_min_gap, sc.speed_limit, sc.dt)
-    atomic_to_csv(pd.DataFrame({"lag_s": np.arange(steps + 1) * sc.dt, "measured": E,
-                                "headway": Eh, "curves": len(recs)}),
-                  folder / "envelope.csv")
     travel = int(np.ceil(sc.road_length / sc.speed_limit / sc.dt))
     found = {w: searched_tts([folder, *others], w) for w in windows}
     rows = []
@@ -111,6 +133,7 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
         r = recs[(s, "krauss")]
         ws = [round(w / sc.dt) for w in windows]
         b = bound.tts_lower_bound(r[:, 0], r[:, 1], r[:, 2], E, travel, sc.dt, ws)
+        br = bound.tts_lower_bound(r[:, 0], r[:, 1], r[:, 2], Er, travel, sc.dt, ws)
         bh = bound.tts_lower_bound(r[:, 0], r[:, 1], r[:, 2], Eh, travel, sc.dt, ws)
         for w, k in zip(windows, ws, strict=True):
             f = found[w]
@@ -124,8 +147,15 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
                          "headway_violations": bh[k]["violations"],
                          "found_tts": best, "found_pct": 100.0 * (1.0 - best / tts),
                          "plans": len(f),
-                         "below_bound": int((f < b[k]["tts_bound_vehh"] - 1e-9).sum())})
+                         "below_bound": int((f < b[k]["tts_bound_vehh"] - 1e-9).sum()),
+                         "refs_bound_tts": br[k]["tts_bound_vehh"],
+                         "refs_bound_pct": br[k]["gain_bound_pct"],
+                         "below_refs_bound": int((f < br[k]["tts_bound_vehh"] - 1e-9).sum())})
     table = pd.DataFrame(rows)
+    # written last: the reads above go through the folder's manifest, which lists both
+    atomic_to_csv(pd.DataFrame({"lag_s": np.arange(steps + 1) * sc.dt, "measured": E,
+                                "references": Er, "headway": Eh, "curves": len(recs)}),
+                  folder / "envelope.csv")
     atomic_to_csv(table, folder / "bound.csv")
     from replication.pipeline.limit_report import write_summary
 
@@ -148,8 +178,12 @@ def bracket_summary(bound_csv: pd.DataFrame | Path, confidence: float = 0.95
         row: dict[str, Any] = {"window": float(w), "n": len(g),
                                "below_bound": int(g["below_bound"].sum()),
                                "plans": int(g["plans"].sum())}
+        if "below_refs_bound" in g:
+            row["below_refs_bound"] = int(g["below_refs_bound"].sum())
         for col, name in (("found_tts", "found"), ("bound_tts", "bound"),
-                          ("headway_tts", "headway")):
+                          ("headway_tts", "headway"), ("refs_bound_tts", "refs_bound")):
+            if col not in g:
+                continue
             iv = reduction_intervals(g[col].to_numpy(dtype=float), k, confidence)
             row.update({f"{name}_pct": iv["of_means"], f"{name}_ci_low": iv["of_means_ci_low"],
                         f"{name}_ci_high": iv["of_means_ci_high"]})

@@ -20,14 +20,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from replication.config import ConfigError, config_hash, to_dict
+from replication.config import ConfigError, EnvConfig, config_hash, to_dict
 from replication.io import atomic_write_json
 from replication.profiles import get_profile
 from replication.sim.scenario import data_dir
 from replication.studies.limit import SearchConfig, reference_measures, search_state
 
-__all__ = ["limit_dir", "search_spec", "run_limit_search", "state_path", "LIMIT_REFERENCES",
-           "TRIAL_KEYS"]
+__all__ = ["limit_dir", "search_spec", "search_env", "run_limit_search", "state_path",
+           "LIMIT_REFERENCES", "TRIAL_KEYS"]
 
 LIMIT_REFERENCES = ("krauss", "no_platoon", "max_accel", "speed_hold")
 """Reference controllers measured on every state beside the trained policies."""
@@ -45,17 +45,18 @@ def state_path(out: Path, state: int) -> Path:
     return Path(out) / f"state-{state:03d}.json"
 
 
-def search_spec(profile: str, search: SearchConfig, with_trained: bool = True
-                ) -> dict[str, Any]:
-    """What a state's result depends on: the profile's held-out environment, the search and
-    which controllers are measured beside it (its hash names the search)."""
+def search_spec(profile: str, search: SearchConfig, with_trained: bool = True,
+                env: EnvConfig | None = None) -> dict[str, Any]:
+    """What a state's result depends on: the held-out environment (the profile's, or
+    ``env``), the search and which controllers are measured beside it (its hash names the
+    search)."""
     from replication.pipeline.experiments import evaluation_env_config
 
     p = get_profile(profile)
     if p.custom:
         raise ConfigError("the limit is searched on a named profile's held-out states, got a "
                           "profile with overrides")
-    cfg = evaluation_env_config(p)
+    cfg = env if env is not None else evaluation_env_config(p)
     fields = dataclasses.asdict(search)
     if fields["method"] == "tpe":  # the default: the committed TPE search keeps its hash
         del fields["method"]
@@ -78,14 +79,20 @@ def _slim(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
             for t in trials]
 
 
+def search_env(profile: str, env: EnvConfig | None = None) -> EnvConfig:
+    """The environment searched: ``env``, else the profile's held-out evaluation's."""
+    from replication.pipeline.experiments import evaluation_env_config
+
+    return env if env is not None else evaluation_env_config(profile)
+
+
 def _one_state(profile: str, state: int, search: SearchConfig, out: str,
-               spec_hash: str, with_trained: bool, data: str | None) -> dict[str, Any]:
+               spec_hash: str, with_trained: bool, env: EnvConfig | None,
+               data: str | None) -> dict[str, Any]:
     """Search one state and write its file (also the worker's task)."""
     if data is not None:
         os.environ["REPLICATION_DATA"] = data
-    from replication.pipeline.experiments import evaluation_env_config
-
-    cfg = evaluation_env_config(profile)
+    cfg = search_env(profile, env)
     t0, c0 = time.perf_counter(), time.process_time()
     refs = reference_measures(cfg, state, search, _controllers(profile, with_trained))
     t_refs = time.perf_counter() - t0
@@ -110,8 +117,8 @@ def _done(out: Path, state: int, spec_hash: str) -> bool:
 
 
 def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
-                     out: Path | None = None, workers: int = 1, with_trained: bool = True
-                     ) -> dict[str, Any]:
+                     out: Path | None = None, workers: int = 1, with_trained: bool = True,
+                     env: EnvConfig | None = None) -> dict[str, Any]:
     """Search every state of ``states`` not finished under ``out`` with the same search.
 
     Args:
@@ -122,6 +129,9 @@ def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
             the same search, or be absent.
         workers: processes, one state each at a time (one SUMO per process).
         with_trained: also measure the profile's trained policies on each state.
+        env: the environment searched instead of the profile's held-out evaluation's (a
+            point of the map, :mod:`replication.pipeline.limit_map`): another road or
+            demand, the same held-out seeds.
 
     Returns:
         ``{"searched": [...], "reused": [...], "timings": [...]}``; the timings of the states
@@ -130,10 +140,8 @@ def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
     Raises:
         ConfigError: a bad setting, or ``out`` holds another search (before any simulation).
     """
-    from replication.pipeline.experiments import evaluation_env_config
-
     out = Path(out) if out is not None else limit_dir()
-    cfg = evaluation_env_config(profile)
+    cfg = search_env(profile, env)
     search.check(cfg)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
@@ -141,7 +149,7 @@ def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
         if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < cfg.n_warmup_states:
             raise ConfigError(f"states must be held-out indices in [0, "
                               f"{cfg.n_warmup_states - 1}], got {i!r}")
-    spec = search_spec(profile, search, with_trained)
+    spec = search_spec(profile, search, with_trained, env)
     spec_hash = config_hash(spec)
     conf = out / "config.json"
     if conf.is_file():
@@ -155,7 +163,7 @@ def run_limit_search(profile: str, states: Sequence[int], search: SearchConfig,
     todo = [i for i in states if not _done(out, i, spec_hash)]
     reused = [i for i in states if i not in todo]
     timings: list[dict[str, Any]] = []
-    args = (search, str(out), spec_hash, with_trained)
+    args = (search, str(out), spec_hash, with_trained, env)
     if workers == 1 or len(todo) < 2:
         for i in todo:
             timings.append(_one_state(profile, i, *args, None))

@@ -31,7 +31,7 @@ from replication.sim.caches import record_scenario, scenario_ok
 
 __all__ = ["ScenarioFiles", "EDGES", "PLATOON_ID", "HDV_TYPE", "PLATOON_TYPE", "EMISSION_CLASS",
            "build_scenario", "edge_offsets", "sumo_binary", "data_dir", "data_root",
-           "figures_dir", "sim_end_time"]
+           "figures_dir", "sim_end_time", "demand_periods"]
 
 EDGES = ("e_pre", "e_main", "e_drop")
 """Edge ids in driving order."""
@@ -126,11 +126,25 @@ def _vtype_attrs(cfg: ScenarioConfig) -> dict[str, str]:
     }
 
 
-def _demand_attrs(cfg: ScenarioConfig) -> dict[str, str]:
-    """The flow's departure attribute: equally spaced (``vehsPerHour``) or Poisson."""
+def _demand_attrs(cfg: ScenarioConfig, rate: float | None = None) -> dict[str, str]:
+    """The flow's departure attribute for ``rate`` veh/h (default ``cfg.inflow``): equally
+    spaced (``vehsPerHour``) or Poisson."""
+    rate = cfg.inflow if rate is None else rate
     if cfg.inflow_process == "poisson":
-        return {"period": f"exp({cfg.inflow / 3600.0:g})"}
-    return {"vehsPerHour": f"{cfg.inflow:g}"}
+        return {"period": f"exp({rate / 3600.0:g})"}
+    return {"vehsPerHour": f"{rate:g}"}
+
+
+def demand_periods(cfg: ScenarioConfig, end: float) -> list[tuple[float, float, float]]:
+    """The demand as ``(begin, end, veh/h)`` periods up to ``end`` (s): ``inflow`` throughout,
+    or ``inflow`` before and after the peak's ``peak_inflow`` (issue 35); periods of zero
+    length or demand are left out."""
+    if cfg.peak_inflow > 0:
+        b, e = min(cfg.peak_begin, end), min(cfg.peak_end, end)
+        periods = [(0.0, b, cfg.inflow), (b, e, cfg.peak_inflow), (e, end, cfg.inflow)]
+    else:
+        periods = [(0.0, end, cfg.inflow)]
+    return [(b, e, q) for b, e, q in periods if e > b and q > 0]
 
 
 def _write_xml(path: Path, root: str, children: list[tuple[str, dict[str, str]]]) -> None:
@@ -171,13 +185,16 @@ def _write_sources(cfg: ScenarioConfig, folder: Path, time_limit: float) -> None
                      "departLane": cfg.platoon_depart_lane,
                      "departSpeed": "max", "departPos": "base"}),
     ]
-    if cfg.inflow > 0:
-        children.append(("flow", {"id": "hdv", "type": HDV_TYPE, "route": "r0", "begin": "0",
-                                  "end": f"{end:g}", **_demand_attrs(cfg),
-                                  "departLane": cfg.depart_lane,
+    for k, (begin, stop, rate) in enumerate(demand_periods(cfg, end)):
+        # the first flow keeps the id "hdv" (vehicles hdv.0, hdv.1, ...) of the roads
+        # without a peak; the peak's and the one after it are hdv1, hdv2
+        children.append(("flow", {"id": "hdv" if k == 0 else f"hdv{k}", "type": HDV_TYPE,
+                                  "route": "r0", "begin": f"{begin:g}", "end": f"{stop:g}",
+                                  **_demand_attrs(cfg, rate), "departLane": cfg.depart_lane,
                                   "departSpeed": cfg.depart_speed}))
     # SUMO wants vehicles and flows sorted by departure time
-    children.sort(key=lambda c: 0.0 if c[0] == "flow" else float(c[1].get("depart", -1)))
+    children.sort(key=lambda c: float(c[1]["begin"]) if c[0] == "flow"
+                  else float(c[1].get("depart", -1)))
     _write_xml(folder / "road.rou.xml", "routes", children)
 
 

@@ -388,6 +388,9 @@ class _Runner:
     search: SearchConfig
     env: Any = None
     cache: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    exits: Any = None
+    """The exit's envelope over every plan replayed (:func:`replication.studies.bound.
+    envelope` of their departure curves), shape (window steps + 1,)."""
 
     def measure(self, plan: Plan) -> dict[str, dict[str, float]]:
         from replication.sim.env import PlatoonEnv
@@ -402,6 +405,11 @@ class _Runner:
                                 seed=self.state)
             windows = (*self.search.report_windows, self.search.window)
             self.cache[key] = window_measures(df, self.cfg, windows)
+            from replication.studies import bound
+
+            E = bound.envelope([bound.departures(df["arrived_hdv"].to_numpy(dtype=float))],
+                               steps)
+            self.exits = E if self.exits is None else np.maximum(self.exits, E)
         return self.cache[key]
 
     def close(self) -> None:
@@ -424,7 +432,9 @@ def search_state(cfg: EnvConfig, state: int, search: SearchConfig,
         A JSON-ready dict: ``trials`` (every plan tried and its measures per window),
         ``best`` (the plan of least total time spent over ``search.window``, its measures),
         ``best_fuel`` (the one of least corrected fuel among the trials), and for each of
-        the two ``perturbed``: ``search.perturbations`` replays of perturbed copies.
+        the two ``perturbed``: ``search.perturbations`` replays of perturbed copies;
+        ``plan_envelope``: the exit's envelope over every plan replayed (vehicles that left
+        in ``k`` steps at most, ``k = 0..window steps``).
 
     Raises:
         ConfigError: a search setting out of range (before any simulation).
@@ -467,6 +477,9 @@ def search_state(cfg: EnvConfig, state: int, search: SearchConfig,
             out[name] = {"number": chosen["number"], "plan": chosen["plan"],
                          "describe": plan.describe(cfg.time_limit),
                          "measures": chosen["measures"], "perturbed": replays}
+        # the most vehicles any plan replayed here let leave in k steps (issue 35: on a road
+        # with a capacity drop a plan can discharge faster than every reference)
+        out["plan_envelope"] = [int(round(x)) for x in runner.exits]
         return out
     finally:
         runner.close()

@@ -29,6 +29,7 @@ from replication.pipeline.report.road import (
 from replication.pipeline.report.rows import _WHY, _WHY_LITERAL, report_rows
 from replication.pipeline.report.studies import study_standing
 from replication.pipeline.report.text import clip
+from replication.pipeline.report.where import MAP_FINDING, MAP_ROW_ID, where_lines
 from replication.profiles import Profile, get_profile
 
 
@@ -89,12 +90,13 @@ FINDINGS: dict[str, str] = {
     "B-standing in the studies": "standing of the ablations' policies",
     CAPACITY_ROW_ID: CAPACITY_FINDING,
     LIMIT_ROW_ID: LIMIT_FINDING,
+    MAP_ROW_ID: MAP_FINDING,
 }
 """Findings that are not claims of the paper (rows of the second table), by row id."""
 
 
 DECIDING = ("R-fuel", "R-fuel vs references", "R-fuel decomposed", "N-TTS", CAPACITY_ROW_ID,
-            "N-limit", "F4", "F4 explained")
+            "N-limit", MAP_ROW_ID, "F4", "F4 explained")
 """The rows whose findings decide the summary's verdict, in the summary's order: the
 headline saving, what controllers that need no learning save, what the saving is made of,
 what the controllers do to the road, whether the road's lane drop has a capacity drop to
@@ -300,6 +302,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     prov = _provenance(ctx, wall_time_s)
     rows = report_rows(ctx)
     lines = _header(p) + summary_lines(rows, base, ctx.figure("forest"))
+    lines += where_lines(ctx, rows, base)  # issue 35: on the first screen, after the summary
     lines += _tables(rows, base, ctx.literal) + _sections(rows, base, ctx.literal,
                                                           (ctx.figure("forest"),))
     lines += _studies_section(Path(results), base)

@@ -35,6 +35,7 @@ from replication.pipeline.report.road import (
     row_n_tts,
 )
 from replication.pipeline.report.studies import row_f4_studies, row_standing_studies
+from replication.pipeline.report.where import row_map
 
 ROWS: list[Callable[[Context], Row | None]] = [
     row_t1_density, row_t1_speed, row_t1_persistence, row_f3, row_f3_first_step, row_f4,
@@ -42,7 +43,7 @@ ROWS: list[Callable[[Context], Row | None]] = [
     row_r_reward, row_r_fuel,
     row_r_fuel_references, row_r_fuel_decomposed, row_r_fuel_convention,
     row_r_fuel_trainstates, row_f5, row_f6, row_n_tts, row_n_fuel, row_n_discharge,
-    row_n_sweep, row_capacity_drop, row_limit, row_behaviour, row_standing_studies,
+    row_n_sweep, row_capacity_drop, row_limit, row_map, row_behaviour, row_standing_studies,
 ]
 """The report's rows in order; each returns None where it does not apply to the profile."""
 
