@@ -143,3 +143,28 @@ def test_the_paper_point_replays_the_committed_limit():
         for ref in ("krauss", "no_platoon"):
             assert a["references"][ref]["1200"]["tts_vehh"] == \
                 b["references"][ref]["1200"]["tts_vehh"]
+
+
+def _made_up_map() -> pd.DataFrame:
+    rows = []
+    for road, gains in (("calibrated", (0.1, 1.5)), ("capacity_drop", (0.2, 6.0))):
+        for k, (demand, gain) in enumerate(zip((2400.0, 3300.0), gains, strict=True)):
+            point = f"{road}-{demand:g}"
+            for ctrl, g in (("limit", gain), ("bound", gain + 3.0), ("no_platoon", gain / 2),
+                            ("rule_stand_entry", gain), ("rule_full_speed", 0.0)):
+                rows.append({"point": point, "road": road, "inflow": demand,
+                             "peak_inflow": 0.0, "demand": demand, "d_over_c": 0.8 + 0.3 * k,
+                             "measure": "tts_vehh", "controller": ctrl, "n": 16,
+                             "gain_pct": g, "ci_low": g - 0.5, "ci_high": g + 0.5})
+    return pd.DataFrame(rows)
+
+
+def test_a_road_has_room_only_above_the_threshold():
+    from replication.pipeline.report.where import ROOM_PCT, road_verdicts
+
+    v = road_verdicts(_made_up_map()).set_index("road")
+    assert not v.loc["calibrated", "room"]  # 1.5 % [1.0, 2.0]: not above 2 %
+    assert v.loc["capacity_drop", "room"] and v.loc["capacity_drop", "found_low"] > ROOM_PCT
+    assert v.loc["capacity_drop", "point"] == "capacity_drop-3300"
+    assert v.loc["capacity_drop", "best_rule"] == "stand_entry"
+    assert v.loc["capacity_drop", "bound"] == pytest.approx(9.0)

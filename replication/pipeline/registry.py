@@ -158,6 +158,11 @@ TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("planning_model", "kalman N=20"): tuple(range(5)),
     ("planning_model", "persistence N=20"): tuple(range(5)),
     ("replay_control", "replay N=20"): tuple(range(5)),
+    # issue 36 item 5: every 3-seed arm of the sparse-reward study to 5 seeds
+    ("reward_density", "dqn no_cell_bonus_small_timeout"): tuple(range(5)),
+    ("reward_density", "dyna no_cell_bonus_small_timeout"): tuple(range(5)),
+    ("reward_density", "dqn no_cell_bonus_short_limit"): tuple(range(5)),
+    ("reward_density", "dyna no_cell_bonus_short_limit"): tuple(range(5)),
 }
 """Registered variants (study, variant) trained over more seeds than their study's (issue 20:
 seeds 0-9 for the variants a verdict of "F4 explained" rests on, 0-4 for the N = 20 ones whose
