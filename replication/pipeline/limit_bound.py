@@ -123,6 +123,13 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
                            for d in _states(Path(o))[1])]:
         if "plan_envelope" in doc:
             E = np.maximum(E, np.asarray(doc["plan_envelope"], dtype=float)[:steps + 1])
+    from replication.pipeline.limit_report import read_table
+
+    for o in others:  # another search's measured envelope on the same states (its references)
+        other = read_table(Path(o), "envelope.csv") if (Path(o) / "manifest.json").is_file() \
+            else None
+        if other is not None and len(other) >= steps + 1:
+            E = np.maximum(E, other["measured"].to_numpy(dtype=float)[:steps + 1])
     Eh = bound.headway_envelope(steps, sc.bottleneck_lanes, sc.hdv_tau, sc.hdv_length,
                                 sc.hdv_min_gap, sc.speed_limit, sc.dt)
     travel = int(np.ceil(sc.road_length / sc.speed_limit / sc.dt))

@@ -24,6 +24,7 @@ not measured here (they were trained on the paper profile's road and demand).
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +36,7 @@ import pandas as pd
 from replication.config import VARIANTS, ConfigError, EnvConfig, _check, _check_int
 
 __all__ = ["MapPoint", "MapConfig", "map_dir", "point_env", "run_map", "write_map",
+           "committed_searches",
            "read_map", "map_capacities", "map_figure", "limit_map_figure", "headroom",
            "MAP_PLANS", "MAP_FIX"]
 
@@ -245,12 +247,31 @@ def run_map(config: MapConfig | None = None, out: Path | None = None, workers: i
             write_summary(searched)
             res["searched"] += more["searched"]
         if bound:
-            write_bound("paper", home, [searched] if searched.is_dir() else [])
+            others = [searched] if searched.is_dir() else []
+            write_bound("paper", home, others + committed_searches(env))
         done.append({"point": point.name, "searched": len(res["searched"]),
                      "reused": len(res["reused"]), "wall_s": time.perf_counter() - t0})
         print(f"map: {point.name}: {len(res['searched'])} states measured, "
               f"{len(res['reused'])} reused, {done[-1]['wall_s']:.0f} s", flush=True)
     return done
+
+
+def committed_searches(env: EnvConfig) -> list[Path]:
+    """The committed searches of the limit (:data:`replication.pipeline.limit_bound.
+    SEARCHES`) that ran on ``env`` itself: the calibrated road at 3600 veh/h is the paper
+    profile's held-out evaluation, whose 2784 searched plans join that point's best found."""
+    from replication.config import config_hash
+    from replication.pipeline.limit_bound import SEARCHES
+    from replication.sim.scenario import data_dir
+
+    out = []
+    for _, name in SEARCHES:
+        folder = data_dir() / "results" / name
+        conf = folder / "config.json"
+        if (folder / "manifest.json").is_file() and conf.is_file():
+            if json.loads(conf.read_text()).get("env_hash") == config_hash(env):
+                out.append(folder)
+    return out
 
 
 def map_capacities(profile: str = "paper") -> dict[str, float]:
@@ -286,6 +307,12 @@ def _point_rows(point: MapPoint, folder: Path, searched: Path, window: float
         for plan in plans:
             if measure == "fuel_corrected_L" and plan.startswith("limit"):
                 plan = plan.replace("limit", "limit_fuel")
+            if measure == "tts_vehh" and plan == "limit":  # every search's plans (bound.csv)
+                rows.append({"measure": measure, "controller": plan, "n": int(br["n"]),
+                             "gain_pct": float(br["found_pct"]),
+                             "ci_low": float(br["found_ci_low"]),
+                             "ci_high": float(br["found_ci_high"]), "plans": int(br["plans"])})
+                continue
             r = s[(s["measure"] == measure) & (s["plan"] == plan)]
             if r.empty:
                 continue
