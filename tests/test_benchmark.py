@@ -16,6 +16,7 @@ import replication
 from replication.__main__ import main
 from replication.config import ConfigError
 from replication.pipeline.experiments import evaluation_env_config
+from replication.pipeline.style import SIGN_CONVENTION, comparison_label
 from replication.profiles import get_profile
 from replication.studies.evaluation import (
     PolicyError,
@@ -142,7 +143,8 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
     assert main(["evaluate", "--policy", "myctrl:policy", "--profile", "quick",
                  "--states", "2", "--workers", "1"]) == 0
     out = capsys.readouterr().out
-    assert "krauss" in out and "policy" in out and "tts_vs_krauss_%" in out
+    assert "krauss" in out and "policy" in out and comparison_label("tts_vehh_reduction_pct") in out
+    assert out.startswith(SIGN_CONVENTION)
     folder = Path(out.strip().splitlines()[-1].removeprefix("tables: "))
     assert folder.name == "policy" and folder.parent.name == "controllers"
     assert {f.name for f in folder.iterdir()} == {"episodes.csv", "summary.csv",

@@ -150,7 +150,7 @@ def test_n_fuel_decides_on_the_fuel_that_counts_the_backlog(tmp_path) -> None:
     assert "2.0 % more [95 % CI 1.0, 3.0]" in row.headline and "1.2 % less" in row.headline
     windows = pd.DataFrame([
         {"method": m, "measure": meas, "window": w, "n": 4, "mean": 100.0, "krauss_mean": 100.0,
-         "change": c, "ci_low": c - 1.0, "ci_high": c + 1.0, "unfinished_mean": 0.0}
+         "vs_krauss": c, "ci_low": c - 1.0, "ci_high": c + 1.0, "unfinished_mean": 0.0}
         for m in ("krauss", "dyna", "stand_entry")
         for meas, w, c in (("tts_vehh", 600.0, -1.0), ("tts_vehh", 900.0, -2.0),
                            ("tts_vehh", 1200.0, -3.0), ("fuel_all_L", 600.0, 11.0),

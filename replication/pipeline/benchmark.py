@@ -40,6 +40,7 @@ from replication.io import (
     verify_manifest,
     write_manifest,
 )
+from replication.pipeline.style import SIGN_CONVENTION, comparison_label
 from replication.profiles import Profile, get_profile
 from replication.studies.evaluation import PolicyError
 
@@ -81,30 +82,65 @@ class BenchmarkResult:
         s = self.summary.set_index("method")
         own = self.identity.get("method", self.name)
         order = [own] + sorted(m for m in s.index if m != own)
-        rows = []
-        for m in order:
-            r = s.loc[m]
-            row = {"controller": m, "n": int(r["n"]),
-                   "fuel_L": _num(r.get("fuel_mean")), "reward": _num(r.get("reward_mean")),
-                   "timeouts": _num(r.get("timed_out_mean"), 2),
-                   "standing_steps": _num(r.get("stand_three_mean", np.nan)
-                                          + r.get("stand_two_mean", np.nan)),
-                   "tts_vehh": _num(r.get("tts_vehh_mean"), 2)}
-            for key, label in _TABLE:
-                row[label] = ("baseline" if m == "krauss" else
-                              _cell(r.get(key), r.get(f"{key}_ci_low"), r.get(f"{key}_ci_high")))
-            rows.append(row)
-        return pd.DataFrame(rows).to_string(index=False)
+        rows = [_board_cells(m, s.loc[m].to_dict(), m == "krauss") for m in order]
+        return SIGN_CONVENTION + "\n" + pd.DataFrame(rows, columns=BOARD_HEAD).to_string(
+            index=False)
 
 
-_TABLE = (("fuel_reduction_of_means_pct", "fuel_vs_krauss_%"),
-          ("tts_vehh_reduction_pct", "tts_vs_krauss_%"),
-          ("fuel_all_L_reduction_pct", "sumo_fuel_vs_krauss_%"),
-          ("fuel_all_backlog_L_reduction_pct", "sumo_fuel_backlog_vs_krauss_%"),
-          ("kv_window_L_reduction_pct", "kv_window_vs_krauss_%"),
-          ("discharged_diff", "discharge_vs_krauss_veh"))
-"""Comparisons with Krauss that :meth:`BenchmarkResult.table` prints (reductions: positive is
-less than under Krauss)."""
+RANK_BY = "fuel_all_backlog_L_reduction_pct"
+"""The leaderboard's order: the road's fuel over the fixed window with the insertion
+backlog's idling charged (N-fuel's measure). It is the road's, over a window that does not end
+with the episode, so leaving the road sooner earns nothing (the episode fuel mostly measures
+the episode's length: R-fuel decomposed); and it charges the vehicles a controller holds back at
+the entry, which the road's total time spent and the fuel without the backlog do not (the rule
+that stands at the entry 'saves' 0.7 % time and 8.7 % fuel without the backlog, and costs 3.6 %
+with it: ``network_windows.csv``)."""
+
+BOARD_COMPARISONS: tuple[str, ...] = (
+    "fuel_all_backlog_L_reduction_pct", "tts_vehh_reduction_pct", "discharged_diff",
+    "fuel_all_L_reduction_pct", "kv_window_L_reduction_pct", "fuel_reduction_of_means_pct")
+"""The comparisons with Krauss of the leaderboard and the ``evaluate`` table, in their order:
+the ranking measure (:data:`RANK_BY`) first, the episode fuel (length-dominated) last."""
+
+STANDS_SHARE = 0.5
+"""A controller is flagged "stands before the drop" if its platoon stands (below
+``EvalConfig.standing_speed``) before the lane drop for at least this share of its episode
+steps on average (Krauss: 38 %, in the queue)."""
+
+BOARD_HEAD: tuple[str, ...] = (
+    "controller", "episodes", "episode fuel (L, length-dominated)", "reward",
+    "timed-out share", "standing before drop (steps)", "standing past drop (steps)",
+    *(comparison_label(k) for k in BOARD_COMPARISONS), "flags")
+"""The one set of column names of the leaderboard and the ``evaluate`` table (the comparisons
+as :data:`replication.pipeline.style.COMPARISONS` names them for every table)."""
+
+
+def board_flags(r: dict[str, Any]) -> str:
+    """What a reader should know before trusting a row's rank: ``times out in 14 %`` if any
+    episode timed out, ``stands before the drop 62 % of its steps`` at :data:`STANDS_SHARE`
+    or more; empty if neither."""
+    flags = []
+    timed_out = r.get("timed_out_mean")
+    if timed_out is not None and pd.notna(timed_out) and timed_out > 0:
+        flags.append(f"times out in {100 * timed_out:.0f} %")
+    stand, steps = r.get("stand_three_mean"), r.get("steps_mean")
+    if (stand is not None and steps is not None and pd.notna(stand) and pd.notna(steps)
+            and steps > 0 and stand / steps >= STANDS_SHARE):
+        flags.append(f"stands before the drop {100 * stand / steps:.0f} % of its steps")
+    return "; ".join(flags)
+
+
+def _board_cells(name: str, r: dict[str, Any], baseline: bool) -> list[str]:
+    """One row of :data:`BOARD_HEAD` from a summary row."""
+    cells = [name, str(int(r["n"])), _num(r.get("fuel_mean")), _num(r.get("reward_mean")),
+             _num(r.get("timed_out_mean"), 2), _num(r.get("stand_three_mean")),
+             _num(r.get("stand_two_mean"))]
+    if baseline:
+        cells += ["(baseline)"] * len(BOARD_COMPARISONS)
+    else:
+        cells += [_cell(r.get(k), r.get(f"{k}_ci_low"), r.get(f"{k}_ci_high"))
+                  for k in BOARD_COMPARISONS]
+    return [*cells, board_flags(r)]
 
 
 def _num(v: Any, digits: int = 1) -> str:
@@ -432,14 +468,6 @@ def read_result(folder: Path) -> tuple[dict[str, Any], pd.DataFrame, pd.DataFram
 
 LEADERBOARD_START = "<!-- leaderboard:start (generated by write_leaderboard; do not edit) -->"
 LEADERBOARD_END = "<!-- leaderboard:end -->"
-_BOARD = (("fuel_reduction_of_means_pct", "episode fuel vs Krauss (%)"),
-          ("tts_vehh_reduction_pct", "total time spent vs Krauss (%)"),
-          ("fuel_all_L_reduction_pct", "SUMO fuel, all vehicles, vs Krauss (%)"),
-          ("fuel_all_backlog_L_reduction_pct",
-           "SUMO fuel with the insertion backlog idling, vs Krauss (%)"),
-          ("kv_window_L_reduction_pct", "k(v) over the window vs Krauss (%)"),
-          ("discharged_diff", "discharge vs Krauss (veh)"))
-
 
 def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
     """One row per controller on the profile's ``eval_states`` held-out states: the methods of
@@ -447,9 +475,10 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
     the same number of states (``controllers/<name>/summary.csv``).
 
     Returns:
-        Columns method, source, n, fuel_mean, reward_mean, timed_out_mean, standing_mean
-        (episode steps standing, both sections) and each measure of :data:`_BOARD` with
-        ``_ci_low`` / ``_ci_high``; sorted by the episode fuel's reduction.
+        Columns method, source, n, fuel_mean, reward_mean, timed_out_mean, steps_mean,
+        stand_three_mean, stand_two_mean (episode steps standing before and past the lane
+        drop) and each measure of :data:`BOARD_COMPARISONS` with ``_ci_low`` / ``_ci_high``;
+        sorted by :data:`RANK_BY` (the road's fuel, backlog charged), best first.
     """
     from replication.pipeline.experiments import artifacts
 
@@ -463,14 +492,13 @@ def leaderboard(profile: Profile | str = "paper") -> pd.DataFrame:
         frames.append(s[s["method"] == method].copy().assign(method=meta["name"],
                                                               source="evaluated"))
     s = pd.concat(frames, ignore_index=True).drop_duplicates("method", keep="last").copy()
-    s["standing_mean"] = s["stand_three_mean"] + s["stand_two_mean"]
     cols = ["method", "source", "n", "fuel_mean", "reward_mean", "timed_out_mean",
-            "standing_mean"]
-    for key, _ in _BOARD:
+            "steps_mean", "stand_three_mean", "stand_two_mean"]
+    for key in BOARD_COMPARISONS:
         cols += [key, f"{key}_ci_low", f"{key}_ci_high"]
     board = s[[c for c in cols if c in s]].copy()
-    return board.sort_values("fuel_reduction_of_means_pct", ascending=False,
-                             na_position="last").reset_index(drop=True)
+    return board.sort_values(RANK_BY, ascending=False, na_position="last",
+                             kind="stable").reset_index(drop=True)
 
 
 def _cell(v: Any, lo: Any, hi: Any, digits: int = 1) -> str:
@@ -481,25 +509,35 @@ def _cell(v: Any, lo: Any, hi: Any, digits: int = 1) -> str:
 
 def leaderboard_markdown(board: pd.DataFrame, profile_key: str, states: int) -> str:
     """The leaderboard as a Markdown table with its caption."""
-    head = ["controller", "n", "episode fuel (L)", "reward", "timeouts", "standing (steps)",
-            *[label for _, label in _BOARD]]
-    lines = [f"Profile `{profile_key}`, {states} paired held-out states; each comparison with "
-             f"Krauss is the estimate [95 % paired bootstrap interval]; positive reductions "
-             f"are less than under Krauss. Sorted by the episode fuel's reduction.", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [SIGN_CONVENTION, "",
+             f"Profile `{profile_key}`, {states} paired held-out states; each comparison with "
+             f"Krauss is the estimate [95 % paired bootstrap interval]. Ranked by the first "
+             f"comparison, the road's fuel over the fixed window with the insertion backlog's "
+             f"idling charged (N-fuel's measure): the road's, so that leaving it sooner earns "
+             f"nothing, and charging the vehicles held back at the entry, so that standing "
+             f"there earns nothing either. The episode fuel is the paper's measure, shown "
+             f"last among the comparisons: it mostly measures the episode's length (R-fuel "
+             f"decomposed). Flags: timeouts, and a platoon that stands before the drop for "
+             f"{100 * STANDS_SHARE:.0f} % of its steps or more.", "",
+             "| " + " | ".join(BOARD_HEAD) + " |", "|" + "---|" * len(BOARD_HEAD)]
     for _, r in board.iterrows():
         name = r["method"] + ("" if r["source"] == "project" else " (evaluated)")
-        fuel = "–" if pd.isna(r["fuel_mean"]) else f"{r['fuel_mean']:.1f}"
-        reward = "–" if pd.isna(r["reward_mean"]) else f"{r['reward_mean']:.1f}"
-        stand = "–" if pd.isna(r["standing_mean"]) else f"{r['standing_mean']:.1f}"
-        cells = [name, str(int(r["n"])), fuel, reward, f"{r['timed_out_mean']:.2f}", stand]
-        if r["method"] == "krauss":
-            cells += ["(baseline)"] * len(_BOARD)
-        else:
-            cells += [_cell(r.get(k), r.get(f"{k}_ci_low"), r.get(f"{k}_ci_high"))
-                      for k, _ in _BOARD]
+        cells = _board_cells(name, r.to_dict(), r["method"] == "krauss")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _with_convention(text: str) -> str:
+    """``text`` (a page's hand-written head) with the sign convention in italics as the line
+    after its title: replaced where a line starts with ``*Sign convention``, else inserted."""
+    line = f"*{SIGN_CONVENTION}*"
+    lines = text.split("\n")
+    for i, old in enumerate(lines):
+        if old.startswith("*Sign convention"):
+            lines[i] = line
+            return "\n".join(lines)
+    at = 1 if lines and lines[0].startswith("# ") else 0
+    return "\n".join([*lines[:at], "", line, *lines[at:]])
 
 
 def write_leaderboard(profile: Profile | str = "paper", path: Path | None = None) -> Path:
@@ -514,6 +552,7 @@ def write_leaderboard(profile: Profile | str = "paper", path: Path | None = None
         raise ConfigError(f"{path} has no leaderboard markers ({LEADERBOARD_START} ... "
                           f"{LEADERBOARD_END})")
     before, rest = text.split(LEADERBOARD_START, 1)
+    before = _with_convention(before)
     after = rest.split(LEADERBOARD_END, 1)[1]
     table = leaderboard_markdown(leaderboard(p), p.key, p.eval_states)
     new = f"{before}{LEADERBOARD_START}\n{table}\n{LEADERBOARD_END}{after}"

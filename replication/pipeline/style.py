@@ -11,7 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["MethodStyle", "METHODS", "METHOD_ORDER", "method_style", "PREDICTORS",
-           "LANE_DROP", "DENSITY_CMAP", "DENSITY_VMAX", "CONGESTION_CONTOUR", "PAPER_MARK"]
+           "LANE_DROP", "DENSITY_CMAP", "DENSITY_VMAX", "CONGESTION_CONTOUR", "PAPER_MARK",
+           "SIGN_CONVENTION", "REDUCTION", "GAIN", "COMPARISONS", "comparison_label",
+           "reduction_label", "gain_label", "FORBIDDEN_SIGN_WORDS"]
 
 
 @dataclass(frozen=True)
@@ -84,3 +86,55 @@ CONGESTION_CONTOUR: dict[str, object] = {"colors": "w", "linewidths": 0.8}
 
 PAPER_MARK: dict[str, object] = {"color": "0.25", "ls": ":", "lw": 1.2}
 """A value the paper states (Fig. 4's ~20k and > 100k steps, Fig. 6's shares)."""
+
+
+SIGN_CONVENTION = ("Sign convention: every comparison with Krauss is on the same held-out "
+                   "states and positive is better: a reduction vs Krauss (less fuel, less "
+                   "time spent) or a gain vs Krauss (more vehicles past the lane drop).")
+"""The one line that states the sign of every table, figure, leaderboard, command output and
+sentence (top of REPORT.md, docs/benchmark.md and ``python -m replication evaluate``)."""
+
+REDUCTION = "reduction vs Krauss"
+"""The phrase of every comparison of a cost (fuel, time spent): positive = less than Krauss."""
+
+GAIN = "gain vs Krauss"
+"""The phrase of every comparison of a good (vehicles discharged): positive = more than
+Krauss."""
+
+FORBIDDEN_SIGN_WORDS: tuple[str, ...] = ("change vs", "change against", "minus krauss",
+                                         "- krauss", "difference from krauss",
+                                         "krauss minus", "- f_k")
+"""Phrasings of a comparison with Krauss whose sign a reader has to guess; no figure label or
+table header carries them (tests/test_signs.py)."""
+
+
+def reduction_label(what: str, unit: str = "%") -> str:
+    """``"<what>: reduction vs Krauss (<unit>)"``: the label of a cost's comparison."""
+    return f"{what}: {REDUCTION} ({unit})"
+
+
+def gain_label(what: str, unit: str) -> str:
+    """``"<what>: gain vs Krauss (<unit>)"``: the label of a good's comparison."""
+    return f"{what}: {GAIN} ({unit})"
+
+
+COMPARISONS: dict[str, str] = {
+    "fuel_reduction_of_means_pct": reduction_label("episode fuel, k(v)"),
+    "tts_vehh_reduction_pct": reduction_label("road's total time spent"),
+    "fuel_all_backlog_L_reduction_pct": reduction_label("road's fuel, backlog charged"),
+    "fuel_all_L_reduction_pct": reduction_label("road's fuel, no backlog"),
+    "kv_window_L_reduction_pct": reduction_label("k(v) fuel over the window"),
+    "discharged_diff": gain_label("vehicles past the lane drop", "veh"),
+}
+"""The comparisons with Krauss by their column in the result tables (``evaluation_summary.csv``,
+a controller's ``summary.csv``), each with the one header the leaderboard, the ``evaluate``
+table and the notebooks' tables give it."""
+
+
+def comparison_label(column: str) -> str:
+    """The shared header of the comparison column ``column`` (:data:`COMPARISONS`).
+
+    Raises:
+        KeyError: ``column`` is not a comparison column.
+    """
+    return COMPARISONS[column]

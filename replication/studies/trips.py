@@ -159,8 +159,8 @@ def window_summary(metrics: pd.DataFrame, ev: EvalConfig) -> pd.DataFrame:
         One row per method and measure: ``method``, ``measure`` (``tts_vehh``, ``fuel_all_L``,
         ``fuel_all_backlog_L``, ``discharged``, ``trip_tts_vehh``, ``trip_fuel_all_L``),
         ``window`` (s; for the trip set, the window its vehicles were loaded in), ``n``,
-        ``mean``, ``krauss_mean``, ``change`` (reduction in % against Krauss, positive: less;
-        for ``discharged`` the mean paired difference in vehicles) with ``ci_low`` /
+        ``mean``, ``krauss_mean``, ``vs_krauss`` (positive = better: the reduction in %
+        against Krauss; for ``discharged`` the mean paired gain in vehicles) with ``ci_low`` /
         ``ci_high`` (paired bootstrap, ``ev.confidence``), and ``unfinished_mean`` (trip-set
         vehicles still on the road at the cap, mean per state).
     """
@@ -176,6 +176,6 @@ def window_summary(metrics: pd.DataFrame, ev: EvalConfig) -> pd.DataFrame:
             value, lo, hi = _bootstrap(stat, x, b, ev.confidence, 0)
             rows.append({"method": method, "measure": measure, "window": w, "n": len(g),
                          "mean": float(x.mean()), "krauss_mean": float(b.mean()),
-                         "change": value, "ci_low": lo, "ci_high": hi,
+                         "vs_krauss": value, "ci_low": lo, "ci_high": hi,
                          "unfinished_mean": float(g["trip_unfinished"].mean())})
     return pd.DataFrame(rows)

@@ -87,17 +87,18 @@ def plot_fuel_rate_all(rate: pd.DataFrame | str | Path, path: str | Path,
     return _save(fig, path)
 
 
-FOREST_MEASURES: tuple[tuple[str, str, bool], ...] = (
-    ("fuel_reduction_of_means_pct", "(a) the paper's episode fuel, k(v)\nchange vs Krauss (%)",
-     True),
-    ("fuel_all_L_reduction_pct", "(b) SUMO's fuel of all vehicles, window\nchange vs Krauss (%)",
-     True),
-    ("tts_vehh_reduction_pct", "(c) total time spent, window\nchange vs Krauss (%)", True),
-    ("discharged_diff", "(d) vehicles past the lane drop, window\ndifference from Krauss",
-     False),
+FOREST_MEASURES: tuple[tuple[str, str], ...] = (
+    ("fuel_reduction_of_means_pct", "(a) the paper's episode fuel, k(v)\n"
+     + st.REDUCTION + " (%)"),
+    ("fuel_all_backlog_L_reduction_pct", "(b) the road's fuel, backlog charged, window\n"
+     + st.REDUCTION + " (%)"),
+    ("tts_vehh_reduction_pct", "(c) the road's total time spent, window\n"
+     + st.REDUCTION + " (%)"),
+    ("discharged_diff", "(d) vehicles past the lane drop, window\n" + st.GAIN + " (veh)"),
 )
-"""The forest plot's panels: (summary column, axis label, whether the column is a
-reduction, drawn as its negative so that every panel reads "change against Krauss")."""
+"""The forest plot's panels: (summary column, axis label). Every panel reads as the summary
+column does, positive = better (:data:`replication.pipeline.style.SIGN_CONVENTION`); panel
+(b) is the fuel N-fuel's verdict uses (the insertion backlog's idling charged)."""
 
 
 def _forest_rows(summary: pd.DataFrame) -> list[str]:
@@ -107,16 +108,17 @@ def _forest_rows(summary: pd.DataFrame) -> list[str]:
 
 def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
                 paper_fuel_pct: float | None = None) -> Path:
-    """The headline: every controller's change against Krauss, with its 95 % paired
-    bootstrap interval, on the paper's episode fuel, SUMO's fuel of the road, the road's
-    total time spent and the discharge past the lane drop.
+    """The headline: every controller against Krauss (positive = better), with its 95 %
+    paired bootstrap interval, on the paper's episode fuel, the road's fuel with the
+    insertion backlog charged (N-fuel's measure), the road's total time spent and the
+    discharge past the lane drop.
 
     Args:
         summary: ``evaluation_summary.csv`` (columns ``method`` and, for every measure of
             :data:`FOREST_MEASURES`, ``<m>``, ``<m>_ci_low``, ``<m>_ci_high``), or the table.
         path: PNG file to write.
-        paper_fuel_pct: the paper's fuel reduction (10.11 %), drawn on panel (a) as a change
-            of its negative; None: not drawn.
+        paper_fuel_pct: the paper's fuel reduction (10.11 %), drawn on panel (a); None: not
+            drawn.
     """
     df = _read(summary).copy().set_index("method")
     methods = _forest_rows(df.reset_index())
@@ -124,37 +126,36 @@ def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
     fig = _new_figure(3.0 * max(len(measures), 1) + 1.2, 0.45 * len(methods) + 1.6)
     axes = fig.subplots(1, max(len(measures), 1), sharey=True, squeeze=False)[0]
     y = np.arange(len(methods))[::-1]
-    for ax, (col, label, reduction) in zip(axes, measures, strict=False):
-        sign = -1.0 if reduction else 1.0
+    for ax, (col, label) in zip(axes, measures, strict=False):
         for yi, m in zip(y, methods, strict=True):
             if m not in df.index or not np.isfinite(df.loc[m, col]):
                 continue
             s = st.method_style(m)
-            mid = sign * df.loc[m, col]
-            a, b = sign * df.loc[m, f"{col}_ci_low"], sign * df.loc[m, f"{col}_ci_high"]
-            lo, hi = min(a, b), max(a, b)
+            mid = df.loc[m, col]
+            lo, hi = df.loc[m, f"{col}_ci_low"], df.loc[m, f"{col}_ci_high"]
             ax.errorbar([mid], [yi], xerr=[[mid - lo], [hi - mid]] if np.isfinite(lo) else None,
                         fmt=s.marker, color=s.colour, ms=6, capsize=3, lw=1.4)
         ax.axvline(0.0, color="k", lw=0.8)
-        if reduction and paper_fuel_pct is not None and col == "fuel_reduction_of_means_pct":
-            ax.axvline(-paper_fuel_pct, **st.PAPER_MARK,
+        if paper_fuel_pct is not None and col == "fuel_reduction_of_means_pct":
+            ax.axvline(paper_fuel_pct, **st.PAPER_MARK,
                        label=f"paper: Dyna-Q {paper_fuel_pct:.2f} % less")
-            ax.legend(fontsize=7, loc="lower right")
+            ax.legend(fontsize=7, loc="lower left")
         ax.set_xlabel(label, fontsize=8)
         ax.grid(alpha=0.3, axis="x")
     axes[0].set_yticks(y, [st.method_style(m).name for m in methods])
     axes[0].set_ylim(-0.7, len(methods) - 0.3)
     n = int(df["n"].max()) if "n" in df.columns else 0
-    fig.suptitle("Every controller against Krauss: mean change with its 95 % paired bootstrap "
-                 "interval" + (f" (up to {n} episodes per controller)" if n else ""),
+    fig.suptitle("Every controller against Krauss, positive = better: mean with its 95 % "
+                 "paired bootstrap interval"
+                 + (f" (up to {n} episodes per controller)" if n else ""),
                  fontsize=10)
     return _save(fig, path)
 
 
 def plot_fuel_decomposition(summary: pd.DataFrame | str | Path, path: str | Path) -> Path:
-    """R-fuel decomposed: each controller's episode fuel difference from Krauss, split into
-    the part of the episode's length, (S - S_K) r_K, and the part of the rate,
-    S (r - r_K), with their 95 % paired intervals.
+    """R-fuel decomposed: each controller's episode fuel saving against Krauss, F_K - F
+    (positive = better), split into the part of the episode's length, (S_K - S) r_K, and the
+    part of the rate, S (r_K - r), with their 95 % paired intervals.
 
     Args:
         summary: ``evaluation_summary.csv`` (columns ``method``, ``dfuel_mean``,
@@ -169,25 +170,26 @@ def plot_fuel_decomposition(summary: pd.DataFrame | str | Path, path: str | Path
     fig = _new_figure(7.0, 0.5 * len(methods) + 1.8)
     ax = fig.add_subplot()
     y = np.arange(len(methods))[::-1]
-    for key, label, off, colour in (("dfuel_length", "length: (S - S_K) r_K", 0.17, "0.35"),
-                                    ("dfuel_rate", "rate: S (r - r_K)", -0.17, "tab:olive")):
-        mid = df.loc[methods, f"{key}_mean"].to_numpy(dtype=float)
-        lo = mid - df.loc[methods, f"{key}_ci_low"].to_numpy(dtype=float)
-        hi = df.loc[methods, f"{key}_ci_high"].to_numpy(dtype=float) - mid
+    for key, label, off, colour in (("dfuel_length", "length: (S_K - S) r_K", 0.17, "0.35"),
+                                    ("dfuel_rate", "rate: S (r_K - r)", -0.17, "tab:olive")):
+        # the columns are F - F_K; drawn as the saving F_K - F (positive = better)
+        mid = -df.loc[methods, f"{key}_mean"].to_numpy(dtype=float)
+        lo = mid + df.loc[methods, f"{key}_ci_high"].to_numpy(dtype=float)
+        hi = -df.loc[methods, f"{key}_ci_low"].to_numpy(dtype=float) - mid
         ax.barh(y + off, mid, height=0.32, color=colour, label=label)
         ax.errorbar(mid, y + off, xerr=np.vstack([lo, hi]), fmt="none", ecolor="k",
                     capsize=2, lw=0.8)
     for yi, m in zip(y, methods, strict=True):
         s = st.method_style(m)
-        ax.plot(df.loc[m, "dfuel_mean"], yi, marker=s.marker, color=s.colour, ms=7, ls="",
+        ax.plot(-df.loc[m, "dfuel_mean"], yi, marker=s.marker, color=s.colour, ms=7, ls="",
                 markeredgecolor="k")
-    ax.plot([], [], "ko", ms=5, label="total F - F_K (controller's marker)")
+    ax.plot([], [], "ko", ms=5, label="total F_K - F (controller's marker)")
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_yticks(y, [st.method_style(m).name for m in methods])
-    ax.set_xlabel("episode fuel minus Krauss's on the same state (L, the paper's k(v))\n"
-                  "black bars: 95 % paired bootstrap intervals", fontsize=8)
-    ax.set_title("Where the episode fuel difference comes from: the episode's length or the "
-                 "rate", fontsize=9)
+    ax.set_xlabel(st.reduction_label("episode fuel on the same state", "L, the paper's k(v)")
+                  + "\nblack bars: 95 % paired bootstrap intervals", fontsize=8)
+    ax.set_title("Where the episode fuel saving comes from: the episode's length or the "
+                 "rate (positive = better)", fontsize=9)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3, axis="x")
     return _save(fig, path)

@@ -307,7 +307,7 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     ax.set_xticks(np.arange(len(demands)), [f"{q:.0f}" for q in demands])
     ax.set_xlim(-0.5, len(demands) - 0.5)
     ax.set_xlabel("demand (veh/h); bars: 95 % paired bootstrap interval")
-    ax.set_ylabel("total time spent: reduction vs Krauss (%)")
+    ax.set_ylabel(st.reduction_label("road's total time spent"))
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)
@@ -348,8 +348,8 @@ def plot_limit(summary: pd.DataFrame | str | Path, path: str | Path, window: flo
     s = _read(summary)
     s = s[(s["against"] == "krauss") & (s["window"] == window)]
     plans = [(p, label) for p, label in LIMIT_PLANS if p in set(s["plan"])]
-    measures = (("tts_vehh", "total time spent, % less than Krauss"),
-                ("fuel_corrected_L", "fuel, backlog charged idling, % less than Krauss"))
+    measures = (("tts_vehh", st.reduction_label("road's total time spent")),
+                ("fuel_corrected_L", st.reduction_label("road's fuel, backlog charged")))
     fig = _new_figure(9.0, 0.38 * len(plans) + 1.6)
     axes = fig.subplots(1, 2, sharey=True)
     floor = LIMIT_FLOOR_PCT
@@ -376,8 +376,8 @@ def plot_limit(summary: pd.DataFrame | str | Path, path: str | Path, window: flo
         ax.grid(alpha=0.3, axis="x")
     axes[0].set_yticks(y, [label for _, label in plans])
     n = int(s["n"].max()) if len(s) else 0
-    fig.suptitle(f"The road's limit: every plan against Krauss over {window:g} s "
-                 f"({n} held-out states, 95 % paired intervals)", fontsize=10)
+    fig.suptitle(f"The road's limit: every plan against Krauss over {window:g} s, positive = "
+                 f"better ({n} held-out states, 95 % paired intervals)", fontsize=10)
     return _save(fig, path)
 
 
@@ -409,7 +409,7 @@ def plot_limit_bracket(bracket: pd.DataFrame, convergence: pd.DataFrame, path: s
         left.axhspan(r["bound_ci_low"], r["bound_ci_high"], color="k", alpha=0.08)
     left.axhline(0.0, color="0.5", lw=0.8)
     left.set_xlabel("plans tried per state")
-    left.set_ylabel("total time spent, % less than Krauss")
+    left.set_ylabel(st.reduction_label("road's total time spent"))
     left.set_title(f"best found so far ({window:g} s window)", fontsize=9)
     left.legend(fontsize=7)
     left.grid(alpha=0.3)
@@ -428,10 +428,10 @@ def plot_limit_bracket(bracket: pd.DataFrame, convergence: pd.DataFrame, path: s
     right.set_yticks(y, [f"{w:g} s" for w in bracket["window"]])
     right.set_ylim(-0.7, len(bracket) + 0.1)
     right.axvline(0.0, color="0.5", lw=0.8)
-    right.set_xlabel("total time spent, % less than Krauss")
+    right.set_xlabel(st.reduction_label("road's total time spent"))
     right.set_title(f"the bracket per window ({int(bracket['n'].max())} states)", fontsize=9)
     right.legend(fontsize=7, loc="upper center", ncol=2)
     right.grid(alpha=0.3, axis="x")
-    fig.suptitle("The road's limit from both sides: achievable (searched) and possible (bound)",
-                 fontsize=10)
+    fig.suptitle("The road's limit from both sides: achievable (searched) and possible "
+                 "(bound), positive = better", fontsize=10)
     return _save(fig, path)

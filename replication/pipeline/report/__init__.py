@@ -152,6 +152,7 @@ from replication.pipeline.report.text import (
     COLUMNS,
     clip,
     readable,
+    vs_krauss,
 )
 from replication.pipeline.report.text import _change as _change
 from replication.pipeline.report.text import _ci as _ci
@@ -165,7 +166,8 @@ from replication.pipeline.report.text import _per_method as _per_method
 __all__ = [
     "build_report", "provenance", "Row", "Context", "ROWS", "paper_numbers", "report_rows",
     "summary_lines", "readme_summary", "update_readme", "verdict_class", "CLAIMS", "FINDINGS",
-    "VERDICTS", "DECIDING", "clip", "anchor", "refresh_parent", "user_overrides", "readable",
+    "VERDICTS", "DECIDING", "clip", "vs_krauss", "anchor", "refresh_parent", "user_overrides",
+    "readable",
     "COLUMNS", "CELL_MAX", "F3_KALMAN_MAX", "F3_UNTRAINED_MIN", "F4_DQN_BY", "F4_DYNA_BY",
     "F4_MIN_BUDGET", "F5_RUNNING", "F5_SHARE", "FUEL_TOLERANCE_PP", "LIMIT_FINDING",
     "LIMIT_ROW_ID", "POLICY_ARMS", "RANDOM_HARD", "README_BEGIN", "README_END", "STUDY_METRIC",

@@ -85,14 +85,18 @@ def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame,
            else "n/a")
     prov_path = folder / "provenance.json"
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
-    run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
     import os
 
-    link = Path(os.path.relpath((folder / "report.md").resolve(),
-                                Path(base if base is not None else repo_root()).resolve()))
-    report = f"[report]({link.as_posix()})"
+    if prov.get("commit") and (folder / "report.md").exists():
+        link = Path(os.path.relpath((folder / "report.md").resolve(),
+                                    Path(base if base is not None else repo_root()).resolve()))
+        run = f"{prov['commit']}, {prov.get('date', 'date not recorded')}, " \
+              f"[report]({link.as_posix()})"
+    else:  # its notebook 06 has not run: no provenance and no report to link to
+        run = (f"no report yet (`python -m replication reproduce --profile {desc['name']} "
+               f"--only 06` with its overrides writes it)")
     return (f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | {reward} | "
-            f"{cong} | {tts} | {dis} | {run}, {report} |")
+            f"{cong} | {tts} | {dis} | {run} |")
 
 
 def _studies_section(results: Path, base: Path | None = None) -> list[str]:
@@ -111,9 +115,10 @@ def _studies_section(results: Path, base: Path | None = None) -> list[str]:
              "--set ...`), each from its own run (its commit and date below). They give the "
              "headline numbers under another choice of an assumption; their full reports are "
              "`data/results/<study>/report.md`.", "",
-             "| study | overrides | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
-             "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | Dyna-Q total time "
-             "spent vs Krauss | Dyna-Q discharge - Krauss (veh) | run |",
+             "| study | overrides | budget | Dyna-Q episode fuel: reduction vs Krauss (A16) | "
+             "DQN episode fuel: reduction vs Krauss | reward Dyna-Q / Krauss | congested share "
+             "Krauss / Dyna-Q | Dyna-Q total time spent: reduction vs Krauss | Dyna-Q vehicles "
+             "past the drop: gain vs Krauss (veh) | run |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     return lines + [_study_line(*s, base=base) for s in studies]
 

@@ -20,6 +20,7 @@ from replication.pipeline.report.text import (
     _less,
     _methods,
     _per_method,
+    _words,
 )
 
 FUEL_TOLERANCE_PP = 5.0
@@ -168,24 +169,24 @@ def row_r_fuel_decomposed(ctx: Context) -> Row | None:
     if not _finite(dy, "dfuel_length_mean"):
         return None
 
-    def split(r: dict[str, Any]) -> str:
-        return (f"{r['dfuel_mean']:+.1f} L = length {r['dfuel_length_mean']:+.1f} "
-                f"[{r['dfuel_length_ci_low']:+.1f}, {r['dfuel_length_ci_high']:+.1f}] + rate "
-                f"{r['dfuel_rate_mean']:+.1f} [{r['dfuel_rate_ci_low']:+.1f}, "
-                f"{r['dfuel_rate_ci_high']:+.1f}]")
+    def split(r: dict[str, Any]) -> str:  # the columns are F - F_K: written as the saving
+        return (f"{-r['dfuel_mean']:+.1f} L = length {-r['dfuel_length_mean']:+.1f} "
+                f"[{-r['dfuel_length_ci_high']:+.1f}, {-r['dfuel_length_ci_low']:+.1f}] + rate "
+                f"{-r['dfuel_rate_mean']:+.1f} [{-r['dfuel_rate_ci_high']:+.1f}, "
+                f"{-r['dfuel_rate_ci_low']:+.1f}]")
 
     parts = [f"{_LABELS[m]} {split(r)}" for m, r in _methods(ctx)
              if _finite(r, "dfuel_length_mean") and _finite(r, "dfuel_length_ci_low")]
     length_led = abs(dy["dfuel_length_mean"]) >= abs(dy["dfuel_rate_mean"])
     kr = ctx.method("evaluation_summary", "krauss")
     return Row(id="R-fuel decomposed", paper="(not in the paper)",
-               ours="mean episode fuel difference from Krauss, F - F_K = (S - S_K) r_K + "
-                    "S (r - r_K), with 95 % intervals: " + "; ".join(parts)
+               ours="mean episode fuel saved against Krauss (positive = better), F_K - F = "
+                    "(S_K - S) r_K + S (r_K - r), with 95 % intervals: " + "; ".join(parts)
                     + f"; Krauss times out in {100 * kr['timed_out_mean']:.0f} % of the states",
                verdict=("mostly the episode's length" if length_led else "mostly the rate"),
                figure=ctx.figure("fuel_decomposition"),
-               headline=f"Dyna-Q {split(dy)} L",
-               rule="the larger in size of the two parts of Dyna-Q's difference",
+               headline=f"Dyna-Q saves {split(dy)} L",
+               rule="the larger in size of the two parts of Dyna-Q's saving",
                rests_on="A3, A16",
                why="the rate k(v) moves little between controllers; the length (and every "
                    "Krauss timeout, a whole time limit of fuel) moves the total")
@@ -223,10 +224,9 @@ def row_r_fuel_trainstates(ctx: Context) -> Row | None:
         return None
     paper = _value("R-fuel", "reduction_pct")
     return Row(id="R-fuel on training states", paper=f"{paper:.2f} % (states unstated)",
-               ours="Dyna-Q's reduction of the mean fuel against Krauss "
-                    + _fmt(dy_t.get("fuel_reduction_of_means_pct", float("nan")), None, 1)
-                    + " %" + _ci(dy_t, "fuel_reduction_of_means_pct")
-                    + " (negative: more fuel; mean of the per-episode reductions "
+               ours="Dyna-Q's mean fuel against Krauss: "
+                    + _change(dy_t, "fuel_reduction_of_means_pct")
+                    + " (mean of the per-episode reductions, positive = less fuel: "
                     + _fmt(dy_t["fuel_reduction_pct_mean"], dy_t["fuel_reduction_pct_std"], 1)
                     + f" %); reward {_fmt(dy_t['reward_mean'])} vs "
                       f"{_fmt(kr_t['reward_mean'])}",
@@ -234,6 +234,12 @@ def row_r_fuel_trainstates(ctx: Context) -> Row | None:
                headline="Dyna-Q " + _change(dy_t, "fuel_reduction_of_means_pct"),
                rule="the same policies on the warm-up states they trained on",
                rests_on="A13")
+
+
+def _rate_words(dy: dict[str, Any]) -> str:
+    """Dyna-Q's paired mean k(v) rate against Krauss's in words: ``0.0090 L/s less [...]``."""
+    return _words(dy["fuel_rate_mean_diff"], dy["fuel_rate_mean_diff_ci_low"],
+                  dy["fuel_rate_mean_diff_ci_high"], "L/s", 4)
 
 
 def row_f5(ctx: Context) -> Row | None:
@@ -255,24 +261,20 @@ def row_f5(ctx: Context) -> Row | None:
     if _finite(dy, "fuel_rate_mean_diff"):
         extra = (f"; the mean k(v) rate of an episode, over all {int(dy['n'])} policy-episodes: "
                  f"Dyna-Q {dy['fuel_rate_mean_mean']:.4f} vs Krauss "
-                 f"{kr['fuel_rate_mean_mean']:.4f} L/s, paired difference "
-                 f"{dy['fuel_rate_mean_diff']:+.4f} [95 % CI "
-                 f"{dy['fuel_rate_mean_diff_ci_low']:+.4f}, "
-                 f"{dy['fuel_rate_mean_diff_ci_high']:+.4f}]")
+                 f"{kr['fuel_rate_mean_mean']:.4f} L/s, paired: "
+                 + _rate_words(dy))
     why = ""
     if _finite(dy, "fuel_rate_mean_diff"):
+        rel = 100 * dy["fuel_rate_mean_diff"] / kr["fuel_rate_mean_mean"]
         why = (f"k(v) lies between 0.99 and 1.49 L/s, so the rate moves little: Dyna-Q's mean "
-               f"rate differs from Krauss's by "
-               f"{100 * dy['fuel_rate_mean_diff'] / kr['fuel_rate_mean_mean']:+.1f} %, and the "
+               f"rate is {abs(rel):.1f} % {'below' if rel <= 0 else 'above'} Krauss's, and the "
                f"totals differ through the episode's length (R-fuel decomposed)")
     return Row(id="F5", paper=_paper("F5"), why=why,
                ours=f"below at {100 * share:.0f} % of the steps at which at least {half} "
                     f"of the episodes of both still run{extra}",
                verdict="agree" if share >= F5_SHARE else "differ",
                headline=f"Dyna-Q's rate below Krauss's at {100 * share:.0f} % of the steps"
-                        + (f"; mean rate {dy['fuel_rate_mean_diff']:+.4f} L/s [95 % CI "
-                           f"{dy['fuel_rate_mean_diff_ci_low']:+.4f}, "
-                           f"{dy['fuel_rate_mean_diff_ci_high']:+.4f}]"
+                        + (f"; mean rate {_rate_words(dy)}"
                            if _finite(dy, "fuel_rate_mean_diff") else ""),
                rule=f"agree if below at >= {100 * F5_SHARE:.0f} % of the common steps",
                rests_on="A3", figure=ctx.figure("fuel_rate"))

@@ -20,6 +20,7 @@ from replication.pipeline.report.text import (
     _finite,
     _methods,
     _per_method,
+    _words,
 )
 
 
@@ -44,12 +45,11 @@ def row_f6(ctx: Context) -> Row:
                                                          "shorter and its peak not higher")
     dy = ctx.method("evaluation_summary", "dyna")
     if _finite(dy, "share_congested_diff") and _finite(dy, "peak_density_diff"):
-        ours += (f"; paired differences Dyna-Q - Krauss over {int(dy['n'])} policy-episodes: "
-                 f"congested share {100 * dy['share_congested_diff']:+.1f} pp [95 % CI "
-                 f"{100 * dy['share_congested_diff_ci_low']:+.1f}, "
-                 f"{100 * dy['share_congested_diff_ci_high']:+.1f}], peak "
-                 f"{dy['peak_density_diff']:+.2f} [{dy['peak_density_diff_ci_low']:+.2f}, "
-                 f"{dy['peak_density_diff_ci_high']:+.2f}] veh/cell")
+        ours += (f"; Dyna-Q against Krauss, paired over {int(dy['n'])} policy-episodes: "
+                 f"congested share {_share_words(dy)}, peak "
+                 + _words(dy["peak_density_diff"], dy["peak_density_diff_ci_low"],
+                          dy["peak_density_diff_ci_high"], "veh/cell", 2, ("lower", "higher"),
+                          ""))
         ok = bool(dy["share_congested_diff_ci_high"] < 0 and dy["peak_density_diff"] <= 0)
         rule = ("agree if the 95 % paired interval of Dyna-Q's congested share minus Krauss's "
                 "is below 0 and its peak is not higher on average")
@@ -64,12 +64,16 @@ def row_f6(ctx: Context) -> Row:
     headline = (f"congested share Krauss {100 * k['share_congested'].mean():.0f} %, Dyna-Q "
                 f"{100 * d['share_congested'].mean():.0f} %" if len(k) and len(d) else "n/a")
     if _finite(dy, "share_congested_diff"):
-        headline += (f"; Dyna-Q - Krauss {100 * dy['share_congested_diff']:+.1f} pp [95 % CI "
-                     f"{100 * dy['share_congested_diff_ci_low']:+.1f}, "
-                     f"{100 * dy['share_congested_diff_ci_high']:+.1f}]")
+        headline += f"; Dyna-Q's congested share {_share_words(dy)}"
     return Row(id="F6", paper=_paper("F6"), ours=ours, why=why, headline=headline,
                verdict="agree" if ok else "differ", rule=rule,
                rests_on="A2, A11", figure=ctx.figure("density"))
+
+
+def _share_words(dy: dict[str, Any]) -> str:
+    """Dyna-Q's paired congested share against Krauss's in words (``2.4 pp more [...]``)."""
+    return _words(100 * dy["share_congested_diff"], 100 * dy["share_congested_diff_ci_low"],
+                  100 * dy["share_congested_diff_ci_high"], "pp")
 
 
 def _sign_verdict(r: dict[str, Any] | None, key: str, worse: str) -> tuple[str, str]:
@@ -102,7 +106,7 @@ def _standing(ctx: Context) -> str:
 def _window_row(ctx: Context, method: str, measure: str, window: float | None = None
                 ) -> dict[str, Any] | None:
     """``network_windows.csv``'s row of ``method`` and ``measure`` (at ``window``; default
-    the evaluation's), as a dict with the change under ``change`` (None if absent)."""
+    the evaluation's), as a dict with the comparison under ``vs_krauss`` (None if absent)."""
     if not ctx.has("network_windows"):
         return None
     t = ctx.read("network_windows")
@@ -111,8 +115,8 @@ def _window_row(ctx: Context, method: str, measure: str, window: float | None = 
     if rows.empty:
         return None
     r = rows.iloc[0]
-    return {"mean": r["mean"], "krauss_mean": r["krauss_mean"], "change": r["change"],
-            "change_ci_low": r["ci_low"], "change_ci_high": r["ci_high"],
+    return {"mean": r["mean"], "krauss_mean": r["krauss_mean"], "vs_krauss": r["vs_krauss"],
+            "vs_krauss_ci_low": r["ci_low"], "vs_krauss_ci_high": r["ci_high"],
             "unfinished_mean": r["unfinished_mean"]}
 
 
@@ -125,8 +129,8 @@ def _per_method_windows(ctx: Context, measure: str, window: float | None = None)
     out = []
     for m in _WINDOW_METHODS:
         r = _window_row(ctx, m, measure, window)
-        if _finite(r, "change"):
-            out.append(f"{_LABELS.get(m, m)} {_change(r, 'change')}")
+        if _finite(r, "vs_krauss"):
+            out.append(f"{_LABELS.get(m, m)} {_change(r, 'vs_krauss')}")
     return out
 
 
@@ -150,14 +154,14 @@ def _window_sensitivity(ctx: Context) -> str:
         cells = []
         for w in sorted({ev.window, *ev.long_windows}):
             r = _window_row(ctx, m, "tts_vehh", w)
-            if _finite(r, "change"):
-                cells.append(f"{w:g} s {_change(r, 'change')}")
+            if _finite(r, "vs_krauss"):
+                cells.append(f"{w:g} s {_change(r, 'vs_krauss')}")
         if cells:
             parts.append(f"{_LABELS.get(m, m)}: " + ", ".join(cells))
     trip = _window_row(ctx, "dyna", "trip_tts_vehh")
     tail = (f"; over the fixed trip set (every vehicle loaded in the {ev.window:g} s window, "
             f"followed until it leaves the road, its wait to enter included) Dyna-Q "
-            f"{_change(trip, 'change')}" if _finite(trip, "change") else "")
+            f"{_change(trip, 'vs_krauss')}" if _finite(trip, "vs_krauss") else "")
     return ("the window's length (the road's time spent against Krauss, from one rollout per "
             "controller and state whose first " f"{ev.window:g} s are the window): "
             + "; ".join(parts) + tail)
@@ -259,12 +263,12 @@ def _stand_entry_text(ctx: Context) -> str:
     old = _window_row(ctx, "stand_entry", "fuel_all_L")
     new = _window_row(ctx, "stand_entry", "fuel_all_backlog_L")
     trip = _window_row(ctx, "stand_entry", "trip_fuel_all_L")
-    if not (_finite(old, "change") and _finite(new, "change") and _finite(trip, "change")):
+    if not (_finite(old, "vs_krauss") and _finite(new, "vs_krauss") and _finite(trip, "vs_krauss")):
         return ""
     return (f"; SUMO burns no fuel for a vehicle waiting to enter, so a platoon that stands "
             f"just past the entry until the time limit moves vehicles off the road and scores "
-            f"{_change(old, 'change')} fuel without the backlog, but "
-            f"{_change(new, 'change')} with it and {_change(trip, 'change')} over the fixed "
+            f"{_change(old, 'vs_krauss')} fuel without the backlog, but "
+            f"{_change(new, 'vs_krauss')} with it and {_change(trip, 'vs_krauss')} over the fixed "
             f"trip set")
 
 
@@ -276,8 +280,8 @@ def row_n_discharge(ctx: Context) -> Row | None:
     kr = ctx.method("evaluation_summary", "krauss")
 
     def diff(r: dict[str, Any]) -> str:
-        return (f"{r['discharged_diff']:+.1f} [95 % CI {r['discharged_diff_ci_low']:+.1f}, "
-                f"{r['discharged_diff_ci_high']:+.1f}]")
+        return _words(r["discharged_diff"], r["discharged_diff_ci_low"],
+                      r["discharged_diff_ci_high"], "", 1, ("fewer", "more"))
 
     parts = [f"{_LABELS[m]} {diff(r)}" for m, r in _methods(ctx) if _finite(r, "discharged_diff")]
     lo, hi = dy["discharged_diff_ci_low"], dy["discharged_diff_ci_high"]
@@ -285,12 +289,12 @@ def row_n_discharge(ctx: Context) -> Row | None:
                else "differ (no change distinguishable from 0)")
     return Row(id="N-discharge", paper=_paper("N-road") + " (throughput)",
                ours=f"vehicles past the lane drop {_window_text(ctx)}: Krauss "
-                    f"{kr['discharged_mean']:.1f}; difference from Krauss: " + "; ".join(parts),
+                    f"{kr['discharged_mean']:.1f}; against Krauss: " + "; ".join(parts),
                verdict=verdict,
-               rule="mean paired difference from Krauss; agree if Dyna-Q's 95 % interval is "
+               rule="mean paired gain vs Krauss (vehicles); agree if Dyna-Q's 95 % interval is "
                     "above 0 (more vehicles through the bottleneck)",
                rests_on="A18", figure=ctx.figure("forest"),
-               headline=f"Dyna-Q {diff(dy)} vehicles against Krauss's "
+               headline=f"Dyna-Q {diff(dy)} vehicles than Krauss's "
                         f"{kr['discharged_mean']:.1f}",
                why=(f"platoon steps standing past the lane drop per episode: {_standing(ctx)}"
                     if _standing(ctx) else ""))

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from replication.pipeline.report.base import Context
-from replication.pipeline.style import METHOD_ORDER, METHODS
+from replication.pipeline.style import COMPARISONS, METHOD_ORDER, METHODS
 
 
 def _fmt(mean: float, std: float | None = None, digits: int = 2, unit: str = "") -> str:
@@ -33,6 +33,25 @@ def _less(pct: float) -> str:
     if pct is None or not np.isfinite(pct):
         return "n/a"
     return f"{pct:.1f} % less" if pct >= 0 else f"{-pct:.1f} % more"
+
+
+def _words(diff: float, lo: float, hi: float, unit: str = "", digits: int = 1,
+           words: tuple[str, str] = ("less", "more"), ci: str = "95 % CI ") -> str:
+    """A paired difference ``x - Krauss`` (with its interval) in words, never a sign:
+    ``0.0090 L/s less [95 % CI 0.0078, 0.0102]`` or ``2.4 pp more [95 % CI 1.3, 3.5]``; the
+    interval is of the amount named (``words``: what a negative and a positive difference
+    are)."""
+    if diff is None or not np.isfinite(diff):
+        return "n/a"
+    u = f" {unit}" if unit else ""
+    if diff <= 0:
+        a, b, word = -hi, -lo, words[0]
+    else:
+        a, b, word = lo, hi, words[1]
+    amount = f"{abs(diff):.{digits}f}{u} {word}"
+    if lo is None or not np.isfinite(lo):
+        return amount
+    return f"{amount} [{ci}{a:.{digits}f}, {b:.{digits}f}]"
 
 
 def _k(steps: float) -> str:
@@ -73,6 +92,12 @@ def _change(r: dict[str, Any], key: str) -> str:
     return f"{-pct:.1f} % more [95 % CI {-hi:.1f}, {-lo:.1f}]"
 
 
+def vs_krauss(r: dict[str, Any] | pd.Series, key: str) -> str:
+    """A comparison column (positive = better) of one summary row in words, with its
+    interval: ``2.1 % less [95 % CI -3.8, 7.6]``; what the notebooks' sentences use."""
+    return _change(dict(r), key)
+
+
 def _methods(ctx: Context) -> list[tuple[str, dict[str, Any]]]:
     """(method, summary row) of every method but Krauss, in the report's order."""
     out = []
@@ -91,34 +116,33 @@ def _per_method(ctx: Context, key: str) -> list[str]:
 COLUMNS: dict[str, str] = {
     "method": "controller", "n": "episodes", "run": "run", "episodes": "episodes",
     "reward_mean": "reward (mean)", "fuel_mean": "episode fuel (L, mean)",
-    "fuel_reduction_of_means_pct": "fuel saved vs Krauss (%)",
-    "fuel_reduction_of_means_pct_ci_low": "fuel saved: 95 % CI low",
-    "fuel_reduction_of_means_pct_ci_high": "fuel saved: 95 % CI high",
-    "fuel_reduction_pct_mean": "per-episode fuel saved (%, mean)",
+    "fuel_reduction_pct_mean": "per-episode fuel: reduction vs Krauss (%, mean)",
     "steps_mean": "episode steps (mean)", "timed_out_mean": "timed-out share",
-    "dfuel_mean": "fuel - Krauss (L)", "dfuel_length_mean": "of which length (L)",
-    "dfuel_rate_mean": "of which rate (L)", "stand_three_mean": "standing before drop (steps)",
+    "dfuel_mean": "episode fuel saved: reduction vs Krauss (L)",
+    "dfuel_length_mean": "of which length (L)", "dfuel_rate_mean": "of which rate (L)",
+    "stand_three_mean": "standing before drop (steps)",
     "stand_two_mean": "standing past drop (steps)", "tts_vehh_mean": "total time spent (veh h)",
-    "tts_vehh_reduction_pct": "time saved vs Krauss (%)",
-    "tts_vehh_reduction_pct_ci_low": "time saved: 95 % CI low",
-    "tts_vehh_reduction_pct_ci_high": "time saved: 95 % CI high",
-    "fuel_all_L_reduction_pct": "road fuel saved (%)",
-    "fuel_all_L_reduction_pct_ci_low": "road fuel saved: CI low",
-    "fuel_all_L_reduction_pct_ci_high": "road fuel saved: CI high",
-    "fuel_all_backlog_L_reduction_pct": "road fuel with backlog saved (%)",
-    "kv_window_L_reduction_pct": "road k(v) fuel saved (%)",
-    "discharged_diff": "discharged - Krauss (veh)",
-    "discharged_diff_ci_low": "discharged: CI low",
-    "discharged_diff_ci_high": "discharged: CI high",
+    **{k: v for key, label in COMPARISONS.items()
+       for k, v in ((key, label), (f"{key}_ci_low", f"{label}: 95 % CI low"),
+                    (f"{key}_ci_high", f"{label}: 95 % CI high"))},
     "inflow": "demand (veh/h)", "timeout_free_step": "timeout-free from (step)",
     "final_timeout_share": "timed-out share, last tenth",
 }
-"""Readable names (with units) of the result tables' columns, for the notebooks' tables."""
+"""Readable names (with units) of the result tables' columns, for the notebooks' tables; the
+comparisons with Krauss carry the shared headers of
+:data:`replication.pipeline.style.COMPARISONS` (positive = better)."""
+
+NEGATED: frozenset[str] = frozenset({"dfuel_mean", "dfuel_length_mean", "dfuel_rate_mean"})
+"""Columns stored as ``x - Krauss`` (positive = worse) that :func:`readable` shows negated,
+as savings, so that every table a reader sees has one sign convention."""
 
 
 def readable(df: pd.DataFrame, digits: int = 2) -> pd.DataFrame:
-    """``df`` rounded, with :data:`COLUMNS`' names and the controllers' display names."""
+    """``df`` rounded, with :data:`COLUMNS`' names and the controllers' display names; the
+    columns of :data:`NEGATED` as savings (positive = better)."""
     out = df.round(digits)
+    for col in NEGATED & set(out.columns):
+        out[col] = -out[col]
     if "method" in out:
         out = out.assign(method=[_LABELS.get(m, m) for m in out["method"]])
     return out.rename(columns=COLUMNS)
