@@ -314,6 +314,12 @@ def min_p(n_a: int, n_b: int) -> float:
     return min(1.0, 2.0 / math.comb(n_a + n_b, n_a))
 
 
+def min_p_paired(n: int) -> float:
+    """The smallest two-sided p an exact paired sign-flip test can give over ``n`` pairs:
+    every difference of one sign, ``2 / 2^n`` (2 pairs: 0.5; 6 pairs: 0.031)."""
+    return min(1.0, 2.0 / 2.0 ** max(int(n), 0))
+
+
 def min_detectable_shift(a: Sequence[float], b: Sequence[float], level: float = ALPHA,
                          sign: float = 1.0, rel_tol: float = 1e-4) -> float:
     """The smallest shift of the means that the exact test at this n could call at ``level``.

@@ -129,6 +129,15 @@ class Context:
         return self.profile.algos
 
 
+NOT_DECIDED = "not decided at this sample"
+"""The verdict of a row whose sample is too small for its rule (:func:`not_decided`)."""
+
+
+def not_decided(n: str) -> str:
+    """``not decided at this sample (n = 2 held-out states)``."""
+    return f"{NOT_DECIDED} (n = {n})"
+
+
 VERDICTS = ("agree", "differ", "not testable")
 """The closed vocabulary of the claims table."""
 

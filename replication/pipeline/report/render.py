@@ -20,7 +20,13 @@ from replication.pipeline.report.appendix import (
     _studies_section,
     user_overrides,
 )
-from replication.pipeline.report.base import VERDICTS, Context, Row, verdict_class
+from replication.pipeline.report.base import (
+    NOT_DECIDED,
+    VERDICTS,
+    Context,
+    Row,
+    verdict_class,
+)
 from replication.pipeline.report.road import (
     CAPACITY_FINDING,
     CAPACITY_ROW_ID,
@@ -133,6 +139,12 @@ def _headline_cell(row: Row) -> str:
     return clip(row.headline or row.ours, CELL_MAX - 20)
 
 
+def _verdict_cell(row: Row) -> str:
+    """A claim's verdict in the closed vocabulary, or "not decided at this sample (n = ...)"
+    where the profile's sample cannot decide it."""
+    return row.verdict if row.verdict.startswith(NOT_DECIDED) else verdict_class(row.verdict)
+
+
 def _figure_cell(row: Row, base: Path) -> str:
     if not row.figure:
         return ""
@@ -151,6 +163,8 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
     """
     claims = [r for r in rows if r.id in CLAIMS]
     counts = {v: sum(verdict_class(r.verdict) == v for r in claims) for v in VERDICTS}
+    undecided = [r for r in claims if r.verdict.startswith(NOT_DECIDED)]
+    counts["not testable"] -= len(undecided)
     found = sum(r.id not in CLAIMS for r in rows)
     tested = counts["agree"] + counts["differ"]
     overall = ("the paper's results are not testable on this run" if not tested else
@@ -158,11 +172,21 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
                "the paper's results do not replicate" if counts["agree"] == 0 else
                "the paper's results replicate in part" if 2 * counts["agree"] >= tested else
                "the paper's results mostly do not replicate")
+    if undecided:  # the sample decides only some rows: no overall verdict
+        sample = undecided[0].verdict[len(NOT_DECIDED):].strip(" ()")
+        overall = (f"{NOT_DECIDED} ({sample}); {len(undecided)} of the paper's "
+                   f"{len(claims)} claims need more paired states than this profile evaluates, "
+                   f"so this report gives no overall verdict (the `paper` profile, `make "
+                   f"reproduce`, decides them)")
+    not_testable = (f"{counts['not testable']} "
+                    f"{'is' if counts['not testable'] == 1 else 'are'} not testable")
     lines = ["## Summary", "",
              f"**Verdict: {overall}.** Of the paper's {len(claims)} claims compared here, "
-             f"{counts['agree']} agree, {counts['differ']} differ and {counts['not testable']} "
-             f"{'is' if counts['not testable'] == 1 else 'are'} not testable on this run; "
-             f"{found} further findings, which are not claims of the paper, say why.", "",
+             f"{counts['agree']} agree, {counts['differ']} differ"
+             + (f", {len(undecided)} are {NOT_DECIDED} and {not_testable}" if undecided
+                else f" and {not_testable}")
+             + f" on this run; {found} further findings, which are not claims of the paper, "
+             f"say why.", "",
              "What decides it:", ""]
     by_id = {r.id: r for r in rows}
     for rid in DECIDING:
@@ -170,7 +194,7 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
         if r is None:
             continue
         words = CLAIMS.get(rid) or FINDINGS.get(rid, rid)
-        verdict = verdict_class(r.verdict) if rid in CLAIMS else (r.short or r.verdict)
+        verdict = _verdict_cell(r) if rid in CLAIMS else (r.short or r.verdict)
         fig = _figure_cell(r, base)
         lines.append(f"- **[{rid}](#{anchor(rid)})** ({words}): {_headline_cell(r)}; "
                      f"**{clip(verdict, 220)}**" + (f" ({fig})." if fig else "."))
@@ -187,7 +211,7 @@ def readme_summary(rows: list[Row], link: str = "REPORT.md") -> list[str]:
     by_id = {r.id: r for r in rows}
     fuel = by_id.get("R-fuel")
     line2 = (f"The headline claim, {CLAIMS['R-fuel']} (paper: {fuel.paper}): "
-             f"{_headline_cell(fuel)}, **{verdict_class(fuel.verdict)}**." if fuel else "")
+             f"{_headline_cell(fuel)}, **{_verdict_cell(fuel)}**." if fuel else "")
     return [f"**Verdict ([{link}]({link})):** of the paper's {len(claims)} claims, "
             f"{counts['agree']} agree, {counts['differ']} differ, {counts['not testable']} "
             f"not testable; {sum(r.id not in CLAIMS for r in rows)} further findings explain "
@@ -207,7 +231,7 @@ def _tables(rows: list[Row], base: Path, literal: bool) -> list[str]:
              head.format(what="claim", verdict="verdict"), "|---|---|---|---|---|---|"]
     for r in claims:
         lines.append(f"| [{r.id}](#{anchor(r.id)}) | {CLAIMS[r.id]} | {_cell(r.paper)} | "
-                     f"{_cell(_headline_cell(r))} | **{verdict_class(r.verdict)}** | "
+                     f"{_cell(_headline_cell(r))} | **{_verdict_cell(r)}** | "
                      f"{_figure_cell(r, base)} |")
     lines += ["", "## Findings beyond the paper's claims", "",
               "What this replication measured to explain the verdicts: naive predictors, the "
