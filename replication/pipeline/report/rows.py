@@ -7,7 +7,7 @@ import dataclasses
 from collections.abc import Callable
 
 from replication.pipeline.report import fuel, learning, model, road
-from replication.pipeline.report.base import NOT_DECIDED, Context, Row, not_decided
+from replication.pipeline.report.base import Context, Row, not_decided
 from replication.pipeline.report.behaviour import row_behaviour
 from replication.pipeline.report.fuel import (
     row_f5,
