@@ -180,7 +180,6 @@ def test_the_command_prints_the_summary_and_writes_the_tables(tmp_path, monkeypa
 
 
 @pytest.mark.slow
-@pytest.mark.filterwarnings("ignore::UserWarning")  # SB3 asks for render_mode="rgb_array"
 def test_sb3_ppo_trained_in_a_subprocvecenv_is_evaluated_by_the_one_call(tmp_path) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -188,7 +187,7 @@ def test_sb3_ppo_trained_in_a_subprocvecenv_is_evaluated_by_the_one_call(tmp_pat
 
     # "replication:" makes each worker import the package (which registers the id)
     venv = make_vec_env("replication:replication/Platoon-v0", n_envs=2, vec_env_cls=SubprocVecEnv,
-                        env_kwargs={"variant": "calibrated"})
+                        env_kwargs={"variant": "calibrated", "render_mode": None})
     try:
         model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu")
         model.learn(total_timesteps=256)
@@ -324,3 +323,46 @@ def test_names_and_workers_are_checked_before_anything_runs(capsys) -> None:
     assert main(["evaluate", "--policy", "x:y", "--profile", "quick", "--name", ""]) == 2
     assert "name must be 1-64 characters" in capsys.readouterr().err
     assert time.perf_counter() - t0 < 5.0  # nothing simulated
+
+
+def test_policy_paths_take_sb3s_zip_with_or_without_its_extension(tmp_path) -> None:
+    import warnings
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from replication.pipeline.benchmark import as_controller
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # docs/benchmark.md's keyword: no render_mode warning
+        venv = make_vec_env("replication:replication/Platoon-v0", n_envs=1,
+                            vec_env_cls=DummyVecEnv, env_kwargs={"render_mode": None})
+    try:
+        PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu").save(
+            tmp_path / "ppo2k")  # SB3 writes ppo2k.zip
+    finally:
+        venv.close()
+    with_ext = as_controller(str(tmp_path / "ppo2k.zip"))
+    without = as_controller(str(tmp_path / "ppo2k"))
+    assert with_ext.name == without.name == "ppo2k" and with_ext.stem == without.stem
+    with pytest.raises(ConfigError, match="with or without its extension"):
+        as_controller(str(tmp_path / "nothing"))
+
+
+def test_a_dot_for_the_colon_gets_a_hint(capsys) -> None:
+    from replication.pipeline.benchmark import as_controller
+
+    with pytest.raises(ConfigError, match=r"did you mean mypkg\.ctrl:hold_8 "):
+        as_controller("mypkg.ctrl.hold_8")
+    assert main(["evaluate", "--policy", "mypkg.ctrl.hold_8", "--profile", "quick"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "did you mean mypkg.ctrl:hold_8" in err[0]
+
+
+def test_the_docs_vec_env_example_asks_for_no_render_mode() -> None:
+    from replication.io import repo_root
+
+    text = (repo_root() / "docs" / "benchmark.md").read_text()
+    example = text.split("vec_env_cls=SubprocVecEnv", 1)[1].split("\n", 1)[0]
+    assert 'env_kwargs={"render_mode": None}' in example

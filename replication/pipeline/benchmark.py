@@ -254,13 +254,25 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     return Controller(name=name, method=name, kind="policy", stem=f"ctrl-{name}", policy=fn)
 
 
+def _colon_hint(path: Path) -> str:
+    """``; did you mean mypkg.ctrl:hold_8 ...`` where ``path`` reads as ``package.module.name``
+    with a dot for the colon (no folder, no known extension); empty otherwise."""
+    text = str(path)
+    if "/" in text or "\\" in text or path.suffix in (".zip", ".pt") or "." not in text:
+        return ""
+    module, _, attr = text.rpartition(".")
+    return f"; did you mean {module}:{attr} (package.module:name, with a colon)?"
+
+
 def _path_controller(path: Path, name: str | None, reserved: set[str]):
     from replication.sim.scenario import data_dir
     from replication.studies.evaluation import Controller, trained_controllers
 
+    if not path.exists() and path.suffix != ".zip" and path.with_name(path.name + ".zip").is_file():
+        path = path.with_name(path.name + ".zip")  # as SB3's load adds the extension
     if not path.exists():
         raise ConfigError(f"policy {path} does not exist (a run folder, a policy.pt or an "
-                          f"SB3 .zip)")
+                          f"SB3 .zip, with or without its extension){_colon_hint(path)}")
     if path.is_dir():
         if not (path / "config.json").is_file() or not (path / "policy.pt").is_file():
             raise ConfigError(f"policy {path} is not a finished run folder (config.json and "
