@@ -310,8 +310,13 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
         cfg, episodes = eval_env_config(p), list(range(p.eval_states))
     else:
         cfg, episodes = env_config(p), list(p.eval_episodes)
+    print(f"evaluation: {len(episodes)} {'held-out' if held_out else 'training'} states; "
+          f"preparing their warm-up states (simulated once, then read from the cache) ...",
+          file=sys.stderr, flush=True)
     cfg = _eval_states_config(cfg, len(episodes))
     ctrls = evaluation_controllers(p, runs)
+    print(f"evaluation: {len(ctrls)} controllers ({', '.join(c.name for c in ctrls)}); "
+          f"windows recorded before are verified and reused", file=sys.stderr, flush=True)
     windows = None
     if held_out:  # first the longer rollouts: they write the windows too (issue 21)
         ev.check_env(cfg, len(episodes))

@@ -13,7 +13,7 @@ from replication.profiles import Profile, get_profile
 from replication.sim.scenario import data_dir
 
 __all__ = ["notebooks_dir", "list_notebooks", "reproduce", "resolve_data_paths",
-           "NotebookFailed", "where_things_went", "write_index"]
+           "NotebookFailed", "where_things_went", "write_index", "relative_paths"]
 
 
 class NotebookFailed(RuntimeError):
@@ -75,7 +75,8 @@ def _notebook_params(name: str, p: Profile, profile: str, timings: dict[str, flo
         # the notebooks' last recorded durations: a rerun of only some still adds up
         params["wall_time_s"] = float(sum(v for k, v in timings.items() if k != name))
         if p.name == "paper" and not p.custom:  # the committed report: the full budget
-            params["report_out"] = str(notebooks_dir().parent / "REPORT.md")
+            # relative to the notebooks' folder (their working directory): no machine path
+            params["report_out"] = os.path.relpath(repo_root() / "REPORT.md", notebooks_dir())
     return params
 
 
@@ -135,6 +136,7 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
             raise NotebookFailed(f"notebook {nb.name} failed in cell {exc.exec_count} "
                                  f"(index {exc.cell_index}): {exc.ename}: {evalue}; "
                                  f"executed copy: {out}") from exc
+        relative_paths(out)
         timings[nb.name] = time.time() - t0
         atomic_write_json(timings_path, timings)
         print(f"[reproduce] {nb.name} done in {timings[nb.name]:.0f} s", flush=True)
@@ -143,6 +145,31 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     for line in where_things_went(p, out_dir, index):
         print(f"[reproduce] {line}", flush=True)
     return done
+
+
+def relative_paths(notebook: Path, root: Path | None = None) -> Path:
+    """Rewrite the executed ``notebook`` without this machine's paths: every occurrence of the
+    repository's root (papermill's ``input_path`` / ``output_path``, parameters, printed
+    paths) becomes relative to it, and the Python installation's prefix becomes
+    ``<python>``; the notebook stays valid JSON (the paths are replaced inside its strings).
+
+    Returns:
+        ``notebook``.
+    """
+    import sys
+
+    root = Path(root) if root is not None else repo_root()
+    text = Path(notebook).read_text()
+    new = text
+    for prefix, to in ((str(root.resolve()) + os.sep, ""), (str(root) + os.sep, ""),
+                       (sys.prefix + os.sep, "<python>/"),
+                       (sys.base_prefix + os.sep, "<python>/")):
+        new = new.replace(json.dumps(prefix)[1:-1], json.dumps(to)[1:-1])
+    if new != text:
+        from replication.io import atomic_write_text
+
+        atomic_write_text(Path(notebook), new)
+    return Path(notebook)
 
 
 def where_things_went(p: Profile, executed: Path, index: Path | None = None) -> list[str]:

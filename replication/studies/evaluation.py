@@ -605,7 +605,8 @@ def record_windows(tasks: Sequence[tuple[EnvConfig, Controller, int]], ev: EvalC
 def _bar(label: str, total: int) -> Any:
     """A tqdm progress bar of simulated windows (on stderr; a notebook shows it in the cell,
     a log gets at most a line a few seconds)."""
-    from tqdm.auto import tqdm
+    # text (not tqdm.auto's widget), so an executed notebook keeps the final state
+    from tqdm import tqdm
 
     return tqdm(total=total, desc=label, unit="window", file=sys.stderr, mininterval=5.0,
                 dynamic_ncols=True)

@@ -105,7 +105,8 @@ def median_ci(time: Sequence[float], event: Sequence[bool]) -> tuple[float, floa
     S = np.asarray(k.surv_prob, dtype=float)
     reached = np.flatnonzero(S <= 0.5)
     med = float(np.asarray(k.surv_times)[reached[0]]) if reached.size else math.inf
-    lo, hi = k.quantile_ci(0.5)
+    with np.errstate(divide="ignore", invalid="ignore"):  # log(-log S) at S = 0 or 1: NaN
+        lo, hi = k.quantile_ci(0.5)
     return (med, float(lo), float(hi))
 
 

@@ -420,7 +420,8 @@ def run_batched(cfgs: Sequence[TrainConfig], run_dirs: Sequence[Path] | None = N
 def _train_batch(seeds: list[_Seed], env_fn: Callable | None, model_fn: Callable | None,
                  progress: bool, policy_eval: Any = None) -> None:
     """Start the workers and agents, resume, run the loop, finish or report failures."""
-    from tqdm.auto import tqdm
+    # text (not tqdm.auto's widget), so an executed notebook keeps the final state
+    from tqdm import tqdm
 
     from replication.agents.batched import BatchedLearner, torch_rng_state
     from replication.agents.dqn import seed_torch

@@ -202,7 +202,8 @@ def _run_processes(jobs: list[tuple], n: int) -> list[Any]:
     import sys
     from concurrent.futures import as_completed
 
-    from tqdm.auto import tqdm
+    # text (not tqdm.auto's widget), so an executed notebook keeps the final state
+    from tqdm import tqdm
 
     from replication.procs import guard_interruptible_worker, run_task
 

@@ -190,7 +190,8 @@ def _reuse(run_dir: Path, cfg: TrainConfig) -> Path:
 def _train(cfg: TrainConfig, run_dir: Path, env_fn: Callable | None, model_fn: Callable | None,
            progress: bool, policy_eval: PolicyEval | None = None) -> Path:
     """The training loop: resume, run episodes until the budget, checkpoint, finish."""
-    from tqdm.auto import tqdm
+    # text (not tqdm.auto's widget), so an executed notebook keeps the final state
+    from tqdm import tqdm
 
     from replication.agents.dqn import seed_torch
 
