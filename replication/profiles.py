@@ -25,11 +25,12 @@ class Profile:
     """Steps between training checkpoints."""
     eval_episodes: tuple[int, ...]
     """Warm-up states (evaluation episodes) for the baseline and the trained policies."""
-    sweep_inflows: tuple[float, ...]
-    """Inflows of the capacity diagram, veh/h."""
-    sweep_seeds: tuple[int, ...]
+    capacity_inflows: tuple[float, ...]
+    """Inflows of the capacity diagram (notebook 01), veh/h; not the evaluation's demand sweep
+    (``EvalConfig.sweep_inflows``, notebook 04)."""
+    capacity_seeds: tuple[int, ...]
     """SUMO seeds of the capacity diagram."""
-    sweep_duration: float
+    capacity_duration: float
     """Simulated seconds per capacity-diagram point."""
     agent: tuple[tuple[str, object], ...] = ()
     """AgentConfig field overrides of this profile, as (name, value) pairs."""
@@ -74,8 +75,8 @@ _EVAL_NAMES = frozenset(f.name for f in fields(EvalConfig))
 PROFILES: dict[str, Profile] = {
     "quick": Profile(name="quick", variant="calibrated", seeds=(0,), train_steps=3_000,
                      checkpoint_every=1_000, eval_episodes=(0, 1),
-                     sweep_inflows=(1800.0, 3000.0, 3600.0, 4500.0), sweep_seeds=(0,),
-                     sweep_duration=900.0,
+                     capacity_inflows=(1800.0, 3000.0, 3600.0, 4500.0), capacity_seeds=(0,),
+                     capacity_duration=900.0,
                      # a short budget: explore for half of it and learn from step 500
                      agent=(("eps_decay_steps", 1_500), ("learning_starts", 500),
                             ("target_update", 250)),
@@ -85,15 +86,15 @@ PROFILES: dict[str, Profile] = {
                                               demands=(2800.0, 3400.0), seeds=(0,))),
     "short": Profile(name="short", variant="calibrated", seeds=(0, 1, 2), train_steps=50_000,
                      checkpoint_every=5_000, eval_episodes=(0, 1, 2, 3, 4, 5, 6, 7),
-                     sweep_inflows=(1800.0, 2400.0, 2800.0, 3000.0, 3200.0, 3600.0, 4000.0,
+                     capacity_inflows=(1800.0, 2400.0, 2800.0, 3000.0, 3200.0, 3600.0, 4000.0,
                                     4800.0),
-                     sweep_seeds=(0, 1, 2), sweep_duration=1200.0, eval_states=16,
+                     capacity_seeds=(0, 1, 2), capacity_duration=1200.0, eval_states=16,
                      evaluation=EvalConfig(sweep_states=8)),
     "paper": Profile(name="paper", variant="calibrated", seeds=(0, 1, 2), train_steps=200_000,
                      checkpoint_every=10_000, eval_episodes=(0, 1, 2, 3, 4, 5, 6, 7),
-                     sweep_inflows=(1200.0, 1800.0, 2400.0, 3000.0, 3300.0, 3600.0, 3900.0,
+                     capacity_inflows=(1200.0, 1800.0, 2400.0, 3000.0, 3300.0, 3600.0, 3900.0,
                                     4200.0, 4800.0, 5400.0),
-                     sweep_seeds=(0, 1, 2), sweep_duration=1800.0, eval_states=64,
+                     capacity_seeds=(0, 1, 2), capacity_duration=1800.0, eval_states=64,
                      evaluation=EvalConfig(sweep_states=16)),  # issue 10: 64 paired states
 }
 """``quick``: small enough for CI, still real SUMO and real training; ``short``: the paper's

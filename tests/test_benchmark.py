@@ -366,3 +366,22 @@ def test_the_docs_vec_env_example_asks_for_no_render_mode() -> None:
     text = (repo_root() / "docs" / "benchmark.md").read_text()
     example = text.split("vec_env_cls=SubprocVecEnv", 1)[1].split("\n", 1)[0]
     assert 'env_kwargs={"render_mode": None}' in example
+
+
+def test_evaluate_refuses_the_sweeps_fields(capsys) -> None:
+    with pytest.raises(ConfigError, match=r"--set sweep_inflows: the demand sweep is notebook "
+                                          r"04's .* --set inflow=VALUE"):
+        replication.evaluate_controller(lambda obs: 5, profile="quick", states=2,
+                                        sets={"sweep_inflows": [3000.0]})
+    assert main(["evaluate", "--policy", "myctrl:policy", "--profile", "quick", "--set",
+                 "sweep_states=4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--set sweep_states" in err[0]
+
+
+def test_an_override_that_makes_other_runs_says_so() -> None:
+    from replication.pipeline.experiments import trained_runs
+
+    with pytest.raises(FileNotFoundError, match=r"the overrides \(inflow=2950.0\) make these "
+                                                r"other runs than the quick profile's"):
+        trained_runs(get_profile("quick", {"inflow": 2950}))

@@ -194,6 +194,14 @@ def test_studies_with_overrides_get_their_own_section(tmp_path, monkeypatch) -> 
     assert len(rows) == 1 and "variant=paper" in rows[0] and "12.0 % less" in rows[0]
     assert "90 % / 90 %" in rows[0]
     assert "50.0" not in section
+    # its notebook 06 has not run (issue 32): no "?" and no link to a report.md that is not there
+    assert "?" not in rows[0] and "](" not in rows[0] and "no report yet" in rows[0]
+    (folder / "report.md").write_text("# r\n")
+    (folder / "provenance.json").write_text(json.dumps({"commit": "abc1234",
+                                                        "date": "2026-12-20 03:00 UTC"}))
+    row = [x for x in report._studies_section(experiments.results_dir("paper"))
+           if x.startswith(f"| {study.key} |")][0]
+    assert "abc1234, 2026-12-20 03:00 UTC, [report](" in row
 
 
 def test_reward_agreement_by_mean_only_is_called_so(tmp_path) -> None:
@@ -536,7 +544,7 @@ def test_the_index_of_results_folders_and_where_things_went(tmp_path, monkeypatc
     (folder / "provenance.json").write_text(json.dumps({"date": "2026-12-16 06:00 UTC"}))
     index = write_index(tmp_path / "results")
     rows = [line for line in index.read_text().splitlines() if line.startswith("| quick")]
-    assert rows[0].startswith("| quick | quick | (none) | ? | not written yet |")
+    assert rows[0].startswith("| quick | quick | (none) | no report yet | not written yet |")
     assert rows[1] == (f"| {study.key} | quick | inflow=3300.0 | 2026-12-16 06:00 UTC | "
                        f"[report.md]({study.key}/report.md) |")
     lines = where_things_went(study, tmp_path / "executed", index)

@@ -254,6 +254,26 @@ def as_controller(policy: Any, name: str | None = None, reserved: set[str] | Non
     return Controller(name=name, method=name, kind="policy", stem=f"ctrl-{name}", policy=fn)
 
 
+SWEEP_ONLY = frozenset({"sweep_inflows", "sweep_states"})
+"""Fields of the demand sweep (notebook 04's N-sweep), which ``reproduce`` runs and a
+controller's evaluation does not: given to :func:`evaluate_controller` they would only make
+another results folder with the same numbers."""
+
+
+def _check_sets(sets: dict[str, Any] | None) -> None:
+    """Refuse the fields that do not change a controller's evaluation (:data:`SWEEP_ONLY`).
+
+    Raises:
+        ConfigError: naming the field and what to do instead.
+    """
+    bad = sorted(SWEEP_ONLY & set(sets or {}))
+    if bad:
+        raise ConfigError(
+            f"--set {bad[0]}: the demand sweep is notebook 04's (python -m replication "
+            f"reproduce --set '{bad[0]}=[...]'); evaluate measures one demand: give "
+            f"it with --set inflow=VALUE (docs/benchmark.md, \"Another demand\")")
+
+
 def _colon_hint(path: Path) -> str:
     """``; did you mean mypkg.ctrl:hold_8 ...`` where ``path`` reads as ``package.module.name``
     with a dot for the colon (no folder, no known extension); empty otherwise."""
@@ -362,6 +382,7 @@ def evaluate_controller(policy: Any, profile: Profile | str = "paper",
             workers, (int, np.integer)) or workers < 1):
         raise ConfigError(f"workers must be an integer >= 1 (or None: every core), got "
                           f"{workers!r}")
+    _check_sets(sets)
     p = get_profile(profile, sets or None)
     ev = p.evaluation
     n = p.eval_states if states is None else states

@@ -75,13 +75,13 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     frames = []
     for v in variants:
         cfg = sweep_scenario(p, v)
-        key = config_hash({"cfg": to_json(cfg), "inflows": p.sweep_inflows,
-                           "seeds": p.sweep_seeds, "duration": p.sweep_duration})
+        key = config_hash({"cfg": to_json(cfg), "inflows": p.capacity_inflows,
+                           "seeds": p.capacity_seeds, "duration": p.capacity_duration})
         path = data_dir() / "calibration" / f"sweep-{v}-{key}.csv"
         if not path.exists():
-            window = (min(300.0, p.sweep_duration / 3), p.sweep_duration)
-            df = inflow_sweep(cfg, list(p.sweep_inflows), list(p.sweep_seeds),
-                              p.sweep_duration, window, workers=default_workers())
+            window = (min(300.0, p.capacity_duration / 3), p.capacity_duration)
+            df = inflow_sweep(cfg, list(p.capacity_inflows), list(p.capacity_seeds),
+                              p.capacity_duration, window, workers=default_workers())
             df.insert(0, "variant", v)
             atomic_to_csv(df, path)
         frames.append(pd.read_csv(path))
@@ -172,8 +172,19 @@ def trained_runs(profile: Profile | str) -> dict[str, Path]:
     for cfg in train_configs(profile):
         d = default_run_dir(cfg)
         if not (d / "done.json").exists():
+            p = get_profile(profile)
+            other = ""
+            if p.custom:
+                from replication.pipeline.report import user_overrides
+
+                other = (f"; the overrides ({user_overrides(p) or 'agent or evaluation fields'})"
+                         f" make these other runs than the {p.name} profile's, trained at "
+                         f"them: train them (notebook 03, or python -m replication reproduce "
+                         f"--profile {p.name} with the same --set), or to evaluate the "
+                         f"{p.name} profile's trained policies at another demand use python -m "
+                         f"replication evaluate --policy <run folder> --set inflow=VALUE")
             raise FileNotFoundError(f"run {run_name(cfg)} is not finished ({d}); run the "
-                                    f"training notebook (03) first")
+                                    f"training notebook (03) first{other}")
         out[run_name(cfg)] = d
     return out
 

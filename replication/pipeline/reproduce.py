@@ -213,8 +213,8 @@ def write_index(results: Path) -> Path | None:
         over = user_overrides(desc)
         report = (f"[report.md]({folder.name}/report.md)" if (folder / "report.md").exists()
                   else "not written yet")
-        rows.append(f"| {folder.name} | {desc.get('name', '?')} | {over or '(none)'} | "
-                    f"{prov.get('date', '?')} | {report} |")
+        rows.append(f"| {folder.name} | {desc.get('name', 'not recorded')} | "
+                    f"{over or '(none)'} | {prov.get('date', 'no report yet')} | {report} |")
     if not rows:
         return None
     text = "\n".join(["# Results folders", "",
