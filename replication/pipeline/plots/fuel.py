@@ -107,7 +107,7 @@ def _forest_rows(summary: pd.DataFrame) -> list[str]:
 
 
 def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
-                paper_fuel_pct: float | None = None) -> Path:
+                paper_fuel_pct: float | None = None, window: float | None = None) -> Path:
     """The headline: every controller against Krauss (positive = better), with its 95 %
     paired bootstrap interval, on the paper's episode fuel, the road's fuel with the
     insertion backlog charged (N-fuel's measure), the road's total time spent and the
@@ -119,6 +119,8 @@ def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
         path: PNG file to write.
         paper_fuel_pct: the paper's fuel reduction (10.11 %), drawn on panel (a); None: not
             drawn.
+        window: the evaluation's window, s, named in the title (the road's panels are over
+            it; None: not named).
     """
     df = _read(summary).copy().set_index("method")
     methods = _forest_rows(df.reset_index())
@@ -147,7 +149,9 @@ def plot_forest(summary: pd.DataFrame | str | Path, path: str | Path,
     n = int(df["n"].max()) if "n" in df.columns else 0
     fig.suptitle("Every controller against Krauss, positive = better: mean with its 95 % "
                  "paired bootstrap interval"
-                 + (f" (up to {n} episodes per controller)" if n else ""),
+                 + (f" (up to {n} episodes per controller" if n else "")
+                 + (f"; the road's panels over the {window:g} s window" if window else "")
+                 + (")" if n else ""),
                  fontsize=10)
     return _save(fig, path)
 

@@ -308,6 +308,9 @@ def plot_network_sweep(sweep: pd.DataFrame | str | Path, path: str | Path,
     ax.set_xlim(-0.5, len(demands) - 0.5)
     ax.set_xlabel("demand (veh/h); bars: 95 % paired bootstrap interval")
     ax.set_ylabel(st.reduction_label("road's total time spent"))
+    if "n" in sweep.columns and len(sweep):
+        ax.set_title(f"The demand sweep, positive = better (n = {int(sweep['n'].max())} "
+                     f"states per demand and controller)", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)

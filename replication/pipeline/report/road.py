@@ -124,6 +124,13 @@ _WINDOW_METHODS = (*_ORDER, "stand_entry")
 """The methods of the window and trip-set rows (the stand-at-the-entry rule too)."""
 
 
+def headline_sample(ctx: Context) -> str:
+    """``600 s window, n = 64 states``: the headline window and state set of the road's
+    questions (N-TTS, N-fuel, N-discharge and the forest plot); every other window or subset is
+    labelled with its own (issue 32)."""
+    return f"{ctx.profile.evaluation.window:g} s window, n = {ctx.profile.eval_states} states"
+
+
 def _per_method_windows(ctx: Context, measure: str, window: float | None = None) -> list[str]:
     """``Dyna-Q 1.2 % more [...]`` for every method of ``network_windows.csv``."""
     out = []
@@ -162,8 +169,9 @@ def _window_sensitivity(ctx: Context) -> str:
     tail = (f"; over the fixed trip set (every vehicle loaded in the {ev.window:g} s window, "
             f"followed until it leaves the road, its wait to enter included) Dyna-Q "
             f"{_change(trip, 'vs_krauss')}" if _finite(trip, "vs_krauss") else "")
-    return ("the window's length (the road's time spent against Krauss, from one rollout per "
-            "controller and state whose first " f"{ev.window:g} s are the window): "
+    return (f"sensitivity to the window's length (the road's time spent against Krauss, from "
+            f"one rollout per controller and state whose first {ev.window:g} s are the "
+            f"headline window; n = {ctx.profile.eval_states} states at every window): "
             + "; ".join(parts) + tail)
 
 
@@ -202,7 +210,8 @@ def row_n_tts(ctx: Context) -> Row | None:
                headline=f"Dyna-Q {_change(dy, 'tts_vehh_reduction_pct')} than Krauss's "
                         f"{kr['tts_vehh_mean']:.1f} veh h"
                         + (f"; no platoon at all {_change(nop, 'tts_vehh_reduction_pct')}"
-                           if _finite(nop, "tts_vehh_reduction_pct") else ""))
+                           if _finite(nop, "tts_vehh_reduction_pct") else "")
+                        + f" ({headline_sample(ctx)})")
 
 
 def row_n_fuel(ctx: Context) -> Row | None:
@@ -233,7 +242,8 @@ def row_n_fuel(ctx: Context) -> Row | None:
                 "interval is above 0 (the fuel without the backlog is shown beside it)")
         headline = (f"Dyna-Q {_change(dy, 'fuel_all_backlog_L_reduction_pct')} than "
                     f"Krauss's {kr['fuel_all_backlog_L_mean']:.1f} L (backlog charged; "
-                    f"without: {_change(dy, 'fuel_all_L_reduction_pct')})")
+                    f"without: {_change(dy, 'fuel_all_L_reduction_pct')}; "
+                    f"{headline_sample(ctx)})")
     ours += _trip_set_text(ctx, "trip_fuel_all_L", "fuel (every vehicle loaded in the window, "
                            "followed until it leaves the road, its wait at the idling rate, "
                            "and the platoon's)", "L")
@@ -266,7 +276,8 @@ def _stand_entry_text(ctx: Context) -> str:
     if not (_finite(old, "vs_krauss") and _finite(new, "vs_krauss") and _finite(trip, "vs_krauss")):
         return ""
     return (f"; SUMO burns no fuel for a vehicle waiting to enter, so a platoon that stands "
-            f"just past the entry until the time limit moves vehicles off the road and scores "
+            f"just past the entry until the time limit moves vehicles off the road and scores, "
+            f"over the {headline_sample(ctx)}, "
             f"{_change(old, 'vs_krauss')} fuel without the backlog, but "
             f"{_change(new, 'vs_krauss')} with it and {_change(trip, 'vs_krauss')} over the fixed "
             f"trip set")
@@ -295,7 +306,7 @@ def row_n_discharge(ctx: Context) -> Row | None:
                     "above 0 (more vehicles through the bottleneck)",
                rests_on="A18", figure=ctx.figure("forest"),
                headline=f"Dyna-Q {diff(dy)} vehicles than Krauss's "
-                        f"{kr['discharged_mean']:.1f}",
+                        f"{kr['discharged_mean']:.1f} ({headline_sample(ctx)})",
                why=(f"platoon steps standing past the lane drop per episode: {_standing(ctx)}"
                     if _standing(ctx) else ""))
 
@@ -380,7 +391,7 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
     from replication.pipeline.limit_bound import bracket_text
     from replication.pipeline.limit_report import read_states
 
-    conf, _ = read_states(folder)
+    conf, states = read_states(folder)
     text = row_text(folder, bracket=bracket_text(folder, float(conf["search"]["window"])))
     if text is None:
         return None
@@ -394,8 +405,12 @@ def row_limit(ctx: Context, folder: Path | None = None) -> Row | None:
     if road:
         text["ours"] += "; " + road
         text["verdict"] += "; learning with a reward of the road: " + road.split(": ", 1)[1]
-    return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"],
-               verdict=text["verdict"], short=text["short"], headline=text["headline"],
+    own = f"{float(conf['search']['window']):g} s window, n = {len(states)} searched states"
+    sample = (f" (its own sample: {own}; the road's headline window, N-TTS's: "
+              f"{headline_sample(ctx)})")
+    return Row(id=LIMIT_ROW_ID, paper="(not in the paper)", ours=text["ours"] + sample,
+               verdict=text["verdict"], short=text["short"],
+               headline=f"{own}: {text['headline']}",
                rule=text["rule"],
                rests_on="docs/assumptions.md, Issue 21: the limit; Issue 35 (A-35-B1, A-35-B2)",
                why=text["why"], figure=ctx.figure(fig_name) if fig.exists() else "")
