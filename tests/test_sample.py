@@ -104,10 +104,39 @@ def _generated() -> list[Path]:
             *sorted((root / "data" / "results").glob("*/report.md"))]
 
 
+def _tracked() -> set[str] | None:
+    """The repository's tracked (or staged) files, relative to its root; None without git."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=repo_root(), capture_output=True,
+                             check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return set(out.decode().split("\0")) - {""}
+
+
 def test_no_generated_report_has_a_broken_link() -> None:
     reports = _generated()
     assert len(reports) >= 3
     assert [b for r in reports for b in broken_links(r)] == []
+    # a committed report links only to committed files: a fresh clone has no broken link
+    tracked = _tracked()
+    if tracked is None:
+        pytest.skip("no git")
+    root = repo_root().resolve()
+    untracked = []
+    for r in reports:
+        if str(r.resolve().relative_to(root)) not in tracked:
+            continue  # a report of this machine only (the quick profile's, a study's)
+        for link in re.findall(r"\]\(([^)\s#]+)(?:#[^)]*)?\)", r.read_text()):
+            if link.startswith(("http://", "https://", "mailto:")):
+                continue
+            target = (r.parent / link).resolve()
+            rel = str(target.relative_to(root)) if target.is_relative_to(root) else link
+            if rel not in tracked and not any(t.startswith(rel + "/") for t in tracked):
+                untracked.append(f"{r.relative_to(root)}: {link}")
+    assert untracked == []
 
 
 def test_broken_links_are_found(tmp_path) -> None:
