@@ -15,7 +15,23 @@ from replication.io import repo_root
 from replication.pipeline.reproduce import list_notebooks, relative_paths
 
 EXECUTED = repo_root() / "notebooks" / "executed"
-NOTEBOOKS = sorted(EXECUTED.glob("*/*.ipynb"))
+
+
+def _committed_sets() -> list[Path]:
+    """The executed sets the repository carries (``git ls-files``): the named profiles'; a
+    study's or the quick profile's, which this machine may hold, are ignored by git."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "ls-files", "notebooks/executed"], cwd=repo_root(),
+                             capture_output=True, check=True, text=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return sorted(d for d in EXECUTED.iterdir() if d.is_dir())
+    return sorted({repo_root() / Path(f).parent for f in out.split()})
+
+
+SETS = _committed_sets()
+NOTEBOOKS = sorted(nb for d in SETS for nb in d.glob("*.ipynb"))
 
 _MACHINE_PATH = re.compile(r"(?<![\w.<])(/work/|/home/|/Users/|/tmp/|/root/|[A-Z]:\\\\)")
 _WARNING = re.compile(r"\b\w*Warning\b|\bWARN\b")
@@ -51,13 +67,14 @@ def test_no_machine_path_and_no_warning(path: Path) -> None:
 
 def test_every_profiles_executed_set_is_complete() -> None:
     names = {nb.name for nb in list_notebooks()}
-    for folder in sorted(d for d in EXECUTED.iterdir() if d.is_dir()):
+    assert {d.name for d in SETS} >= {"paper", "short"}
+    for folder in SETS:
         assert {p.name for p in folder.glob("*.ipynb")} == names, folder
 
 
 @pytest.mark.parametrize("name", ["04_evaluation.ipynb", "05_studies.ipynb"])
 def test_every_figure_and_table_says_what_it_shows(name: str) -> None:
-    for folder in sorted(d for d in EXECUTED.iterdir() if d.is_dir()):
+    for folder in SETS:
         nb = json.loads((folder / name).read_text())
         for i, cell in enumerate(nb["cells"]):
             outs = cell.get("outputs", [])
