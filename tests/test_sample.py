@@ -154,3 +154,13 @@ def test_a_report_links_the_assumptions_from_wherever_it_is_written(tmp_path) ->
         line = next(x for x in _header(get_profile("quick"), base) if "Assumptions" in x)
         link = re.search(r"\]\(([^)]+)\)", line).group(1)
         assert (base / link).resolve() == (repo_root() / "docs" / "assumptions.md").resolve()
+
+
+def test_the_ablations_section_says_whose_runs_it_shows(tmp_path) -> None:
+    from replication.pipeline.report.appendix import _ablations_section
+
+    studies = repo_root() / "data" / "results" / "studies"
+    quick = "\n".join(_ablations_section(studies, {}, _ctx(tmp_path, "quick")))
+    assert "not the `quick` profile's" in quick
+    paper = "\n".join(_ablations_section(studies, {}, _ctx(tmp_path, "paper")))
+    assert "## Ablations" in paper and "not the `paper` profile's" not in paper

@@ -196,7 +196,10 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
              "end of the last episode that timed out; \"stands past the drop\" the share of "
              "the held-out evaluation steps with the platoon below 0.5 m/s past the lane drop "
              "(B-standing in the studies), \"min per run\" the mean training wall time (a "
-             "batch's divided by its seeds).", "",
+             "batch's divided by its seeds)." + (
+                 "" if ctx is None or ctx.profile.key == "paper" else
+                 f" These are the committed studies' runs (data/results/studies/), the same "
+                 f"in every profile's report: not the `{ctx.profile.key}` profile's."), "",
              "| study | variant | seeds | timeout-free from (k steps) | last timeout (k steps) "
              "| mean reward, first 20k | final reward | stands past the drop | min per run "
              "| budget | run |",
