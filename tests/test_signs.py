@@ -67,7 +67,8 @@ def _headers(markdown: str) -> list[str]:
 
 def test_every_header_follows_the_convention():
     headers = [*BOARD_HEAD, *COLUMNS.values(), *st.COMPARISONS.values()]
-    for doc in (ROOT / "REPORT.md", ROOT / "docs" / "benchmark.md"):
+    for doc in (ROOT / "REPORT.md", ROOT / "docs" / "benchmark.md",
+                *sorted((ROOT / "data" / "results").glob("*/report.md"))):
         headers += _headers(doc.read_text())
     problems = [p for h in headers for p in check_label(h)]
     assert problems == []
