@@ -83,8 +83,22 @@ class BenchmarkResult:
         own = self.identity.get("method", self.name)
         order = [own] + sorted(m for m in s.index if m != own)
         rows = [_board_cells(m, s.loc[m].to_dict(), m == "krauss") for m in order]
-        return SIGN_CONVENTION + "\n" + pd.DataFrame(rows, columns=BOARD_HEAD).to_string(
-            index=False)
+        return SIGN_CONVENTION + "\n" + _blocks(pd.DataFrame(rows, columns=BOARD_HEAD))
+
+
+def _blocks(table: pd.DataFrame, width: int = 120) -> str:
+    """``table`` as text in blocks of columns that fit ``width`` characters, each block led
+    by the first column (the controller), so that a terminal shows every row's name."""
+    key, rest = table.columns[0], list(table.columns[1:])
+    blocks, current = [], []
+    for col in rest:
+        trial = table[[key, *current, col]].to_string(index=False).split("\n")[0]
+        if current and len(trial) > width:
+            blocks.append(current)
+            current = []
+        current.append(col)
+    blocks.append(current)
+    return "\n\n".join(table[[key, *cols]].to_string(index=False) for cols in blocks if cols)
 
 
 RANK_BY = "fuel_all_backlog_L_reduction_pct"
