@@ -544,7 +544,11 @@ def test_the_index_of_results_folders_and_where_things_went(tmp_path, monkeypatc
     (folder / "provenance.json").write_text(json.dumps({"date": "2026-12-16 06:00 UTC"}))
     index = write_index(tmp_path / "results")
     rows = [line for line in index.read_text().splitlines() if line.startswith("| quick")]
-    assert rows[0].startswith("| quick | quick | (none) | no report yet | not written yet |")
+    # every results folder has its report.md: a stub until its notebook 06 runs (issue 32)
+    assert rows[0].startswith("| quick | quick | (none) | no report yet | "
+                              "[report.md](quick/report.md) |")
+    stub = (tmp_path / "results" / "quick" / "report.md").read_text()
+    assert stub.startswith(experiments.REPORT_STUB) and "reproduce --profile quick" in stub
     assert rows[1] == (f"| {study.key} | quick | inflow=3300.0 | 2026-12-16 06:00 UTC | "
                        f"[report.md]({study.key}/report.md) |")
     lines = where_things_went(study, tmp_path / "executed", index)

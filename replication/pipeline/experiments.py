@@ -227,7 +227,29 @@ def results_dir(profile: Profile | str) -> Path:
     target = path / "profile.json"
     if not target.exists() or json.loads(target.read_text()) != desc:
         atomic_write_json(target, desc)  # which profile and overrides the tables come from
+    if not (path / "report.md").exists():  # every results folder has its report.md
+        atomic_write_text(path / "report.md", report_stub(p))
     return path
+
+
+REPORT_STUB = "<!-- report stub: notebook 06 replaces this file -->"
+"""The first line of a results folder's ``report.md`` before its notebook 06 has run."""
+
+
+def report_stub(profile: Profile | str) -> str:
+    """The ``report.md`` of a results folder whose notebook 06 has not run yet: which
+    profile and overrides it holds and the one command that writes the report (issue 32)."""
+    from replication.pipeline.report import user_overrides
+
+    p = get_profile(profile)
+    over = user_overrides(p)
+    return (f"{REPORT_STUB}\n# Replication report: not written yet\n\n"
+            f"This folder holds the result tables of the `{p.name}` profile"
+            + (f" with the overrides {over}" if over else "") + ". The notebooks that ran so "
+            f"far wrote their tables here; the report is written by its last notebook, "
+            f"`notebooks/06_report.ipynb`: `python -m replication reproduce --profile "
+            f"{p.name}`" + (" with the same overrides (`--set`, `--agent`)" if over else "")
+            + " writes it.\n")
 
 
 EARLY_STEPS = 20_000
