@@ -565,7 +565,11 @@ def leaderboard_markdown(board: pd.DataFrame, profile_key: str, states: int) -> 
              f"there earns nothing either. The episode fuel is the paper's measure, shown "
              f"last among the comparisons: it mostly measures the episode's length (R-fuel "
              f"decomposed). Flags: timeouts, and a platoon that stands before the drop for "
-             f"{100 * STANDS_SHARE:.0f} % of its steps or more.", "",
+             f"{100 * STANDS_SHARE:.0f} % of its steps or more. The comparisons are, in "
+             f"order, the columns "
+             + ", ".join(f"`{k}`" for k in BOARD_COMPARISONS)
+             + " of `summary.csv` and `evaluation_summary.csv` (each with `_ci_low` and "
+             "`_ci_high`), under the names `python -m replication evaluate` prints.", "",
              "| " + " | ".join(BOARD_HEAD) + " |", "|" + "---|" * len(BOARD_HEAD)]
     for _, r in board.iterrows():
         name = r["method"] + ("" if r["source"] == "project" else " (evaluated)")
