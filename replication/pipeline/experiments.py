@@ -175,9 +175,7 @@ def trained_runs(profile: Profile | str) -> dict[str, Path]:
             p = get_profile(profile)
             other = ""
             if p.custom:
-                from replication.pipeline.report import user_overrides
-
-                other = (f"; the overrides ({user_overrides(p) or 'agent or evaluation fields'})"
+                other = (f"; the overrides ({_overrides(p) or 'agent or evaluation fields'})"
                          f" make these other runs than the {p.name} profile's, trained at "
                          f"them: train them (notebook 03, or python -m replication reproduce "
                          f"--profile {p.name} with the same --set), or to evaluate the "
@@ -232,6 +230,25 @@ def results_dir(profile: Profile | str) -> Path:
     return path
 
 
+def _overrides(p: Profile) -> str:
+    """``inflow=3300.0, planning_steps=10``: the environment and agent fields ``p`` changes
+    against its named profile, and its evaluation's (as the report's ``user_overrides`` writes
+    them; here without importing the report)."""
+    from replication.profiles import PROFILES
+
+    base = PROFILES[p.name]
+    parts = []
+    for own, named in ((p.env, base.env), (p.agent, base.agent)):
+        named_d = dict(named)
+        parts += [f"{k}={v}" for k, v in own if named_d.get(k, object()) != v]
+    parts += [f"{f.name}={getattr(p.evaluation, f.name)}"
+              for f in dataclasses.fields(p.evaluation)
+              if getattr(p.evaluation, f.name) != getattr(base.evaluation, f.name)]
+    if p.eval_states != base.eval_states:
+        parts.append(f"eval_states={p.eval_states}")
+    return ", ".join(parts)
+
+
 REPORT_STUB = "<!-- report stub: notebook 06 replaces this file -->"
 """The first line of a results folder's ``report.md`` before its notebook 06 has run."""
 
@@ -239,10 +256,8 @@ REPORT_STUB = "<!-- report stub: notebook 06 replaces this file -->"
 def report_stub(profile: Profile | str) -> str:
     """The ``report.md`` of a results folder whose notebook 06 has not run yet: which
     profile and overrides it holds and the one command that writes the report (issue 32)."""
-    from replication.pipeline.report import user_overrides
-
     p = get_profile(profile)
-    over = user_overrides(p)
+    over = _overrides(p)
     return (f"{REPORT_STUB}\n# Replication report: not written yet\n\n"
             f"This folder holds the result tables of the `{p.name}` profile"
             + (f" with the overrides {over}" if over else "") + ". The notebooks that ran so "
