@@ -75,13 +75,13 @@ def capacity_sweep(profile: Profile | str, variants: tuple[str, ...] = ("paper",
     frames = []
     for v in variants:
         cfg = sweep_scenario(p, v)
-        key = config_hash({"cfg": to_json(cfg), "inflows": p.sweep_inflows,
-                           "seeds": p.sweep_seeds, "duration": p.sweep_duration})
+        key = config_hash({"cfg": to_json(cfg), "inflows": p.capacity_inflows,
+                           "seeds": p.capacity_seeds, "duration": p.capacity_duration})
         path = data_dir() / "calibration" / f"sweep-{v}-{key}.csv"
         if not path.exists():
-            window = (min(300.0, p.sweep_duration / 3), p.sweep_duration)
-            df = inflow_sweep(cfg, list(p.sweep_inflows), list(p.sweep_seeds),
-                              p.sweep_duration, window, workers=default_workers())
+            window = (min(300.0, p.capacity_duration / 3), p.capacity_duration)
+            df = inflow_sweep(cfg, list(p.capacity_inflows), list(p.capacity_seeds),
+                              p.capacity_duration, window, workers=default_workers())
             df.insert(0, "variant", v)
             atomic_to_csv(df, path)
         frames.append(pd.read_csv(path))
@@ -172,8 +172,17 @@ def trained_runs(profile: Profile | str) -> dict[str, Path]:
     for cfg in train_configs(profile):
         d = default_run_dir(cfg)
         if not (d / "done.json").exists():
+            p = get_profile(profile)
+            other = ""
+            if p.custom:
+                other = (f"; the overrides ({_overrides(p) or 'agent or evaluation fields'})"
+                         f" make these other runs than the {p.name} profile's, trained at "
+                         f"them: train them (notebook 03, or python -m replication reproduce "
+                         f"--profile {p.name} with the same --set), or to evaluate the "
+                         f"{p.name} profile's trained policies at another demand use python -m "
+                         f"replication evaluate --policy <run folder> --set inflow=VALUE")
             raise FileNotFoundError(f"run {run_name(cfg)} is not finished ({d}); run the "
-                                    f"training notebook (03) first")
+                                    f"training notebook (03) first{other}")
         out[run_name(cfg)] = d
     return out
 
@@ -216,7 +225,46 @@ def results_dir(profile: Profile | str) -> Path:
     target = path / "profile.json"
     if not target.exists() or json.loads(target.read_text()) != desc:
         atomic_write_json(target, desc)  # which profile and overrides the tables come from
+    if not (path / "report.md").exists():  # every results folder has its report.md
+        atomic_write_text(path / "report.md", report_stub(p))
     return path
+
+
+def _overrides(p: Profile) -> str:
+    """``inflow=3300.0, planning_steps=10``: the environment and agent fields ``p`` changes
+    against its named profile, and its evaluation's (as the report's ``user_overrides`` writes
+    them; here without importing the report)."""
+    from replication.profiles import PROFILES
+
+    base = PROFILES[p.name]
+    parts = []
+    for own, named in ((p.env, base.env), (p.agent, base.agent)):
+        named_d = dict(named)
+        parts += [f"{k}={v}" for k, v in own if named_d.get(k, object()) != v]
+    parts += [f"{f.name}={getattr(p.evaluation, f.name)}"
+              for f in dataclasses.fields(p.evaluation)
+              if getattr(p.evaluation, f.name) != getattr(base.evaluation, f.name)]
+    if p.eval_states != base.eval_states:
+        parts.append(f"eval_states={p.eval_states}")
+    return ", ".join(parts)
+
+
+REPORT_STUB = "<!-- report stub: notebook 06 replaces this file -->"
+"""The first line of a results folder's ``report.md`` before its notebook 06 has run."""
+
+
+def report_stub(profile: Profile | str) -> str:
+    """The ``report.md`` of a results folder whose notebook 06 has not run yet: which
+    profile and overrides it holds and the one command that writes the report (issue 32)."""
+    p = get_profile(profile)
+    over = _overrides(p)
+    return (f"{REPORT_STUB}\n# Replication report: not written yet\n\n"
+            f"This folder holds the result tables of the `{p.name}` profile"
+            + (f" with the overrides {over}" if over else "") + ". The notebooks that ran so "
+            f"far wrote their tables here; the report is written by its last notebook, "
+            f"`notebooks/06_report.ipynb`: `python -m replication reproduce --profile "
+            f"{p.name}`" + (" with the same overrides (`--set`, `--agent`)" if over else "")
+            + " writes it.\n")
 
 
 EARLY_STEPS = 20_000
@@ -310,8 +358,13 @@ def evaluate_profile(profile: Profile | str, runs: dict[str, Path], held_out: bo
         cfg, episodes = eval_env_config(p), list(range(p.eval_states))
     else:
         cfg, episodes = env_config(p), list(p.eval_episodes)
+    print(f"evaluation: {len(episodes)} {'held-out' if held_out else 'training'} states; "
+          f"preparing their warm-up states (simulated once, then read from the cache) ...",
+          file=sys.stderr, flush=True)
     cfg = _eval_states_config(cfg, len(episodes))
     ctrls = evaluation_controllers(p, runs)
+    print(f"evaluation: {len(ctrls)} controllers ({', '.join(c.name for c in ctrls)}); "
+          f"windows recorded before are verified and reused", file=sys.stderr, flush=True)
     windows = None
     if held_out:  # first the longer rollouts: they write the windows too (issue 21)
         ev.check_env(cfg, len(episodes))

@@ -432,12 +432,14 @@ def map_figure(table: pd.DataFrame, path: Path) -> Path:
             if i == 0:
                 ax.set_title(road_name(road))
             if j == 0:
-                ax.set_ylabel("total time spent: % less than Krauss" if i == 0
-                              else "corrected fuel: % less than Krauss")
+                from replication.pipeline.style import reduction_label
+
+                ax.set_ylabel(reduction_label("total time spent" if i == 0
+                                              else "fuel, backlog charged"))
             if i == 1:
                 ax.set_xlabel("demand / C (open markers: the peak, at its peak demand)")
     axes[0][0].legend(fontsize=8, loc="best")
-    fig.suptitle("Where one platoon can help: the bracket over demand (positive is better)",
+    fig.suptitle("Where one platoon can help: the bracket over demand (positive = better)",
                  fontsize=11)
     return _save(fig, path)
 

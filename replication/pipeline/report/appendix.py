@@ -85,14 +85,18 @@ def _study_line(folder: Path, desc: dict[str, Any], summ: pd.DataFrame,
            else "n/a")
     prov_path = folder / "provenance.json"
     prov = json.loads(prov_path.read_text()) if prov_path.exists() else {}
-    run = f"{prov.get('commit', '?')}, {prov.get('date', '?')}"
     import os
 
-    link = Path(os.path.relpath((folder / "report.md").resolve(),
-                                Path(base if base is not None else repo_root()).resolve()))
-    report = f"[report]({link.as_posix()})"
+    if prov.get("commit") and (folder / "report.md").exists():
+        link = Path(os.path.relpath((folder / "report.md").resolve(),
+                                    Path(base if base is not None else repo_root()).resolve()))
+        run = f"{prov['commit']}, {prov.get('date', 'date not recorded')}, " \
+              f"[report]({link.as_posix()})"
+    else:  # its notebook 06 has not run: no provenance and no report to link to
+        run = (f"no report yet (`python -m replication reproduce --profile {desc['name']} "
+               f"--only 06` with its overrides writes it)")
     return (f"| {folder.name} | {changes} | {budget} | {red(dy)} | {red(dq)} | {reward} | "
-            f"{cong} | {tts} | {dis} | {run}, {report} |")
+            f"{cong} | {tts} | {dis} | {run} |")
 
 
 def _studies_section(results: Path, base: Path | None = None) -> list[str]:
@@ -111,9 +115,10 @@ def _studies_section(results: Path, base: Path | None = None) -> list[str]:
              "--set ...`), each from its own run (its commit and date below). They give the "
              "headline numbers under another choice of an assumption; their full reports are "
              "`data/results/<study>/report.md`.", "",
-             "| study | overrides | budget | Dyna-Q fuel vs Krauss (A16) | DQN fuel vs Krauss | "
-             "reward Dyna-Q / Krauss | congested share Krauss / Dyna-Q | Dyna-Q total time "
-             "spent vs Krauss | Dyna-Q discharge - Krauss (veh) | run |",
+             "| study | overrides | budget | Dyna-Q episode fuel: reduction vs Krauss (A16) | "
+             "DQN episode fuel: reduction vs Krauss | reward Dyna-Q / Krauss | congested share "
+             "Krauss / Dyna-Q | Dyna-Q total time spent: reduction vs Krauss | Dyna-Q vehicles "
+             "past the drop: gain vs Krauss (veh) | run |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     return lines + [_study_line(*s, base=base) for s in studies]
 
@@ -191,7 +196,10 @@ def _ablations_section(folder: Path, standing: dict[str, pd.DataFrame],
              "end of the last episode that timed out; \"stands past the drop\" the share of "
              "the held-out evaluation steps with the platoon below 0.5 m/s past the lane drop "
              "(B-standing in the studies), \"min per run\" the mean training wall time (a "
-             "batch's divided by its seeds).", "",
+             "batch's divided by its seeds)." + (
+                 "" if ctx is None or ctx.profile.key == "paper" else
+                 f" These are the committed studies' runs (data/results/studies/), the same "
+                 f"in every profile's report: not the `{ctx.profile.key}` profile's."), "",
              "| study | variant | seeds | timeout-free from (k steps) | last timeout (k steps) "
              "| mean reward, first 20k | final reward | stands past the drop | min per run "
              "| budget | run |",

@@ -8,6 +8,7 @@ summary block from the same rows.
 from __future__ import annotations
 
 import json
+import os
 import platform
 from pathlib import Path
 
@@ -19,7 +20,13 @@ from replication.pipeline.report.appendix import (
     _studies_section,
     user_overrides,
 )
-from replication.pipeline.report.base import VERDICTS, Context, Row, verdict_class
+from replication.pipeline.report.base import (
+    NOT_DECIDED,
+    VERDICTS,
+    Context,
+    Row,
+    verdict_class,
+)
 from replication.pipeline.report.road import (
     CAPACITY_FINDING,
     CAPACITY_ROW_ID,
@@ -30,6 +37,7 @@ from replication.pipeline.report.rows import _WHY, _WHY_LITERAL, report_rows
 from replication.pipeline.report.studies import study_standing
 from replication.pipeline.report.text import clip
 from replication.pipeline.report.where import MAP_FINDING, MAP_ROW_ID, where_lines
+from replication.pipeline.style import SIGN_CONVENTION
 from replication.profiles import Profile, get_profile
 
 
@@ -79,7 +87,7 @@ FINDINGS: dict[str, str] = {
     "F3 first step": "where Fig. 3's peak comes from",
     "F4 explained": "which ingredient speeds up learning",
     "R-fuel vs references": "the saving of controllers that need no learning",
-    "R-fuel decomposed": "fuel difference: episode length or rate",
+    "R-fuel decomposed": "fuel saving: episode length or rate",
     "R-fuel by convention": "the saving under each way of summing fuel",
     "R-fuel on training states": "the saving on the states trained on",
     "N-TTS": "the road's total time spent",
@@ -133,6 +141,12 @@ def _headline_cell(row: Row) -> str:
     return clip(row.headline or row.ours, CELL_MAX - 20)
 
 
+def _verdict_cell(row: Row) -> str:
+    """A claim's verdict in the closed vocabulary, or "not decided at this sample (n = ...)"
+    where the profile's sample cannot decide it."""
+    return row.verdict if row.verdict.startswith(NOT_DECIDED) else verdict_class(row.verdict)
+
+
 def _figure_cell(row: Row, base: Path) -> str:
     if not row.figure:
         return ""
@@ -151,6 +165,8 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
     """
     claims = [r for r in rows if r.id in CLAIMS]
     counts = {v: sum(verdict_class(r.verdict) == v for r in claims) for v in VERDICTS}
+    undecided = [r for r in claims if r.verdict.startswith(NOT_DECIDED)]
+    counts["not testable"] -= len(undecided)
     found = sum(r.id not in CLAIMS for r in rows)
     tested = counts["agree"] + counts["differ"]
     overall = ("the paper's results are not testable on this run" if not tested else
@@ -158,11 +174,21 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
                "the paper's results do not replicate" if counts["agree"] == 0 else
                "the paper's results replicate in part" if 2 * counts["agree"] >= tested else
                "the paper's results mostly do not replicate")
+    if undecided:  # the sample decides only some rows: no overall verdict
+        sample = undecided[0].verdict[len(NOT_DECIDED):].strip(" ()")
+        overall = (f"{NOT_DECIDED} ({sample}); {len(undecided)} of the paper's "
+                   f"{len(claims)} claims need more paired states than this profile evaluates, "
+                   f"so this report gives no overall verdict (the `paper` profile, `make "
+                   f"reproduce`, decides them)")
+    not_testable = (f"{counts['not testable']} "
+                    f"{'is' if counts['not testable'] == 1 else 'are'} not testable")
     lines = ["## Summary", "",
              f"**Verdict: {overall}.** Of the paper's {len(claims)} claims compared here, "
-             f"{counts['agree']} agree, {counts['differ']} differ and {counts['not testable']} "
-             f"{'is' if counts['not testable'] == 1 else 'are'} not testable on this run; "
-             f"{found} further findings, which are not claims of the paper, say why.", "",
+             f"{counts['agree']} agree, {counts['differ']} differ"
+             + (f", {len(undecided)} are {NOT_DECIDED} and {not_testable}" if undecided
+                else f" and {not_testable}")
+             + f" on this run; {found} further findings, which are not claims of the paper, "
+             f"say why.", "",
              "What decides it:", ""]
     by_id = {r.id: r for r in rows}
     for rid in DECIDING:
@@ -170,13 +196,13 @@ def summary_lines(rows: list[Row], base: Path, forest: str = "") -> list[str]:
         if r is None:
             continue
         words = CLAIMS.get(rid) or FINDINGS.get(rid, rid)
-        verdict = verdict_class(r.verdict) if rid in CLAIMS else (r.short or r.verdict)
+        verdict = _verdict_cell(r) if rid in CLAIMS else (r.short or r.verdict)
         fig = _figure_cell(r, base)
         lines.append(f"- **[{rid}](#{anchor(rid)})** ({words}): {_headline_cell(r)}; "
                      f"**{clip(verdict, 220)}**" + (f" ({fig})." if fig else "."))
     if forest and (base / forest).exists():
-        lines += ["", f"![Every controller's change against Krauss, with 95 % paired "
-                      f"intervals]({forest})"]
+        lines += ["", f"![Every controller against Krauss (positive = better), with 95 % "
+                      f"paired intervals]({forest})"]
     return lines
 
 
@@ -187,7 +213,7 @@ def readme_summary(rows: list[Row], link: str = "REPORT.md") -> list[str]:
     by_id = {r.id: r for r in rows}
     fuel = by_id.get("R-fuel")
     line2 = (f"The headline claim, {CLAIMS['R-fuel']} (paper: {fuel.paper}): "
-             f"{_headline_cell(fuel)}, **{verdict_class(fuel.verdict)}**." if fuel else "")
+             f"{_headline_cell(fuel)}, **{_verdict_cell(fuel)}**." if fuel else "")
     return [f"**Verdict ([{link}]({link})):** of the paper's {len(claims)} claims, "
             f"{counts['agree']} agree, {counts['differ']} differ, {counts['not testable']} "
             f"not testable; {sum(r.id not in CLAIMS for r in rows)} further findings explain "
@@ -207,7 +233,7 @@ def _tables(rows: list[Row], base: Path, literal: bool) -> list[str]:
              head.format(what="claim", verdict="verdict"), "|---|---|---|---|---|---|"]
     for r in claims:
         lines.append(f"| [{r.id}](#{anchor(r.id)}) | {CLAIMS[r.id]} | {_cell(r.paper)} | "
-                     f"{_cell(_headline_cell(r))} | **{verdict_class(r.verdict)}** | "
+                     f"{_cell(_headline_cell(r))} | **{_verdict_cell(r)}** | "
                      f"{_figure_cell(r, base)} |")
     lines += ["", "## Findings beyond the paper's claims", "",
               "What this replication measured to explain the verdicts: naive predictors, the "
@@ -256,13 +282,21 @@ def _sections(rows: list[Row], base: Path, literal: bool, seen: tuple[str, ...] 
     return lines
 
 
-def _header(p: Profile) -> list[str]:
+def repo_link(target: str, base: Path) -> str:
+    """The link to ``target`` (a path relative to the repository's root) from a report in
+    ``base``: relative, so that it resolves from wherever the report is written."""
+    return Path(os.path.relpath(repo_root() / target, Path(base).resolve())).as_posix()
+
+
+def _header(p: Profile, base: Path) -> list[str]:
+    assumptions = repo_link("docs/assumptions.md", base)
     lines = ["# Replication report", "",
+             f"*{SIGN_CONVENTION}*", "",
              "Zou, Jin, Xiong, *Dyna-Style Learning with A Macroscopic Model for Vehicle "
              "Platooning in Mixed-Autonomy Traffic*: each claim of the paper against this "
              "run. Regenerated by `notebooks/06_report.ipynb` from the result tables; every "
              "value below was computed in the run described under Provenance. Assumptions: "
-             "[docs/assumptions.md](docs/assumptions.md).", ""]
+             f"[docs/assumptions.md]({assumptions}).", ""]
     if p.name != "paper":
         paper = get_profile("paper")
         lines += [f"**This run used the `{p.name}` profile**: {p.train_steps:,} training steps x "
@@ -301,7 +335,7 @@ def build_report(profile: Profile | str, results: Path, out: Path | None = None,
     ctx = Context(p, Artifacts.of(p.key, Path(results)), link_base=base)
     prov = _provenance(ctx, wall_time_s)
     rows = report_rows(ctx)
-    lines = _header(p) + summary_lines(rows, base, ctx.figure("forest"))
+    lines = _header(p, base) + summary_lines(rows, base, ctx.figure("forest"))
     lines += where_lines(ctx, rows, base)  # issue 35: on the first screen, after the summary
     lines += _tables(rows, base, ctx.literal) + _sections(rows, base, ctx.literal,
                                                           (ctx.figure("forest"),))
