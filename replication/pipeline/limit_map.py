@@ -434,13 +434,12 @@ def map_figure(table: pd.DataFrame, path: Path) -> Path:
             if j == 0:
                 from replication.pipeline.style import reduction_label
 
-                ax.set_ylabel(reduction_label("total time spent" if i == 0
-                                              else "fuel, backlog charged"))
+                ax.set_ylabel(reduction_label("time spent" if i == 0 else "fuel + backlog"))
             if i == 1:
-                ax.set_xlabel("demand / C (open markers: the peak, at its peak demand)")
+                ax.set_xlabel("demand / C")
     axes[0][0].legend(fontsize=8, loc="best")
-    fig.suptitle("Where one platoon can help: the bracket over demand (positive = better)",
-                 fontsize=11)
+    fig.suptitle("Where one platoon can help: the bracket over demand (positive = better; "
+                 "open markers: the demand peak, at its peak demand)", fontsize=11)
     return _save(fig, path)
 
 

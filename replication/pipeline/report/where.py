@@ -163,7 +163,8 @@ def where_lines(ctx: Context, rows: list[Row], base: Path) -> list[str]:
     if row.figure:
         lines += [f"![{MAP_FINDING}]({row.figure})", ""]
     lines += ["| road | C (veh/h) | capacity drop | where the most is found | best found | "
-              "no platoon there | bound there | verdict |", "|---|---|---|---|---|---|---|---|"]
+              "best fixed rule there | no platoon there | bound there | verdict |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in v.to_dict("records"):
         d = drop.loc[r["road"]] if drop is not None and r["road"] in drop.index else None
         c = f"{d['capacity']:.0f}" if d is not None else "?"
@@ -171,6 +172,7 @@ def where_lines(ctx: Context, rows: list[Row], base: Path) -> list[str]:
               else "no breakdown")
         lines.append(f"| {road_name(r['road'])} | {c} | {dp} | {_where(r)} | "
                      f"{r['found']:.1f} % [{r['found_low']:.1f}, {r['found_high']:.1f}] | "
+                     f"{r['best_rule']} {r['rule_gain']:+.1f} % | "
                      f"{r['no_platoon']:+.1f} % [{r['no_platoon_low']:+.1f}, "
                      f"{r['no_platoon_high']:+.1f}] | {r['bound']:.1f} % | "
                      f"**{'room to gain' if r['room'] else 'no room'}** |")
