@@ -128,8 +128,10 @@ def test_committed_map_recomputes(tmp_path):
     out = tmp_path / "map"
     shutil.copytree(COMMITTED, out)
     conf = json.loads((COMMITTED / "config.json").read_text())
-    table = write_map(MapConfig(**conf), out)
-    pd.testing.assert_frame_equal(table, read_map(COMMITTED), check_dtype=False)
+    committed = read_map(COMMITTED)
+    caps = dict(zip(committed["road"], committed["capacity"], strict=False))  # notebook 01's C
+    table = write_map(MapConfig(**conf), out, capacities=caps)
+    pd.testing.assert_frame_equal(table, committed, check_dtype=False)
 
 
 @needs_map
