@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         (*searched, *args.search))))
     t0 = time.perf_counter()
     if not args.table:
-        only = args.only if args.only is not None else None
+        only = args.only
         if args.search and only is not None:
             only = list(dict.fromkeys((*only, *args.search)))
         run_map(config, out, workers=args.workers, only=only)

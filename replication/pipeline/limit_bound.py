@@ -118,16 +118,15 @@ def write_bound(profile: str, folder: Path, others: Sequence[Path] = ()) -> pd.D
             recs[(int(doc["state"]), c.name)] = df[["n_hdv", "n_pending",
                                                     "arrived_hdv"]].to_numpy(dtype=float)
     Er = bound.envelope([bound.departures(r[:, 2]) for r in recs.values()], steps)
-    E = Er.copy()  # with every plan any search replayed on these states (issue 35)
-    for doc in [*states, *(d for o in others if (Path(o) / "manifest.json").is_file()
-                           for d in _states(Path(o))[1])]:
-        if "plan_envelope" in doc:
-            E = np.maximum(E, np.asarray(doc["plan_envelope"], dtype=float)[:steps + 1])
     from replication.pipeline.limit_report import read_table
 
-    for o in others:  # another search's measured envelope on the same states (its references)
-        other = read_table(Path(o), "envelope.csv") if (Path(o) / "manifest.json").is_file() \
-            else None
+    E = Er.copy()  # with every plan any search replayed on these states (issue 35)
+    adopted = [Path(o) for o in others if (Path(o) / "manifest.json").is_file()]
+    for doc in [*states, *(d for o in adopted for d in _states(o)[1])]:
+        if "plan_envelope" in doc:
+            E = np.maximum(E, np.asarray(doc["plan_envelope"], dtype=float)[:steps + 1])
+    for o in adopted:  # another search's measured envelope on the same states (its references)
+        other = read_table(o, "envelope.csv")
         if other is not None and len(other) >= steps + 1:
             E = np.maximum(E, other["measured"].to_numpy(dtype=float)[:steps + 1])
     Eh = bound.headway_envelope(steps, sc.bottleneck_lanes, sc.hdv_tau, sc.hdv_length,

@@ -283,18 +283,18 @@ def map_capacities(profile: str = "paper") -> dict[str, float]:
     return {str(r.variant): float(r.capacity) for r in t.itertuples()}
 
 
-def _point_rows(point: MapPoint, folder: Path, searched: Path, window: float
+def _point_rows(point: MapPoint, folder: Path, searched: Path | None, window: float
                 ) -> list[dict[str, Any]]:
     from replication.pipeline.limit_bound import bracket_summary
-    from replication.pipeline.limit_report import read_table, summary_table
+    from replication.pipeline.limit_report import read_table
 
     s = read_table(folder, "summary.csv")
     b = read_table(folder, "bound.csv")
     if s is None or b is None:
         raise FileNotFoundError(f"{folder} has no summary.csv or bound.csv in its manifest; "
                                 f"run {MAP_FIX}")
-    if searched.is_dir():  # the searched best replaces the fixed rules' where it is better
-        s2 = summary_table(searched)
+    if searched is not None:  # the searched best replaces the fixed rules'
+        s2 = read_table(searched, "summary.csv")
         s = pd.concat([s[~s["plan"].isin(["limit", "limit_perturbed", "limit_fuel",
                                           "limit_fuel_perturbed"])],
                        s2[s2["plan"].isin(["limit", "limit_perturbed", "limit_fuel",
@@ -328,7 +328,7 @@ def _point_rows(point: MapPoint, folder: Path, searched: Path, window: float
                          "below_bound": int(br["below_bound"]), "plans": int(br["plans"])})
     return [{"point": point.name, "road": point.road, "inflow": point.inflow,
              "peak_inflow": point.peak_inflow, "demand": point.demand,
-             "searched": searched.is_dir(), "window": window, **r} for r in rows]
+             "searched": searched is not None, "window": window, **r} for r in rows]
 
 
 def write_map(config: MapConfig | None = None, out: Path | None = None,
@@ -356,8 +356,8 @@ def write_map(config: MapConfig | None = None, out: Path | None = None,
     rows = []
     for point in config.points():
         home, searched = _point_folders(out, point)
-        searched = searched if (searched / "manifest.json").is_file() else out / "-none-"
-        for r in _point_rows(point, home, searched, config.window):
+        adopted = searched if (searched / "manifest.json").is_file() else None
+        for r in _point_rows(point, home, adopted, config.window):
             rows.append({**r, "capacity": caps[point.road],
                          "d_over_c": point.demand / caps[point.road]})
     table = pd.DataFrame(rows)
@@ -388,7 +388,7 @@ def headroom(table: pd.DataFrame) -> pd.DataFrame:
     t = table[table["measure"] == "tts_vehh"]
     wide = t.pivot_table(index=["point", "road", "demand", "d_over_c", "peak_inflow"],
                          columns="controller", values="gain_pct").reset_index()
-    wide = wide.rename(columns={"limit": "found", "bound": "bound"})
+    wide = wide.rename(columns={"limit": "found"})
     rules = [c for c in wide.columns if str(c).startswith("rule_")]
     wide["best_rule"] = wide[rules].max(axis=1) if rules else np.nan
     return wide.sort_values("bound", ascending=False).reset_index(drop=True)
