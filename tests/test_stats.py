@@ -121,6 +121,62 @@ def test_smallest_detectable_shift_is_where_the_exact_test_crosses_the_level() -
         S.min_detectable_shift(a[:4], b[:4], 0.05))
 
 
+def _arms(rng: np.random.Generator, kind: int, n_a: int, n_b: int
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Arms like the studies': continuous, on a grid with ties, censored at a budget, or
+    drawn from three values (a bootstrap draw of few runs)."""
+    if kind == 0:
+        return rng.normal(0, 1000, n_a), rng.normal(300, 1000, n_b)
+    if kind == 1:
+        return rng.integers(0, 5, n_a) * 250.0, rng.integers(0, 5, n_b) * 250.0
+    if kind == 2:
+        return (np.minimum(rng.integers(1000, 40000, n_a), 30000).astype(float),
+                np.minimum(rng.integers(1000, 40000, n_b), 30000).astype(float))
+    base = rng.normal(0, 1, 3)
+    return base[rng.integers(0, 3, n_a)], base[rng.integers(0, 3, n_b)]
+
+
+@pytest.mark.parametrize("n_a,n_b", [(10, 10), (10, 5), (8, 8), (5, 10), (7, 7), (9, 10)])
+def test_the_fast_smallest_shift_is_the_reference_bit_for_bit(n_a: int, n_b: int) -> None:
+    """:func:`S._pass_rule` decides the bisection's steps from the splits' crossing points and
+    :func:`S._tree_sums` assembles the splits' sums from tables: the thresholds are the
+    reference's (the exact p at every step, numpy's row sums) to the bit."""
+    rng = np.random.default_rng(n_a * 100 + n_b)
+    idx, _ = S._splits(n_a, n_b)
+    for trial in range(8):
+        a, b = _arms(rng, trial % 4, n_a, n_b)
+        ra = a - a.mean()
+        s, _ = S._null_sums(ra, b)
+        assert np.array_equal(s, np.concatenate([ra, b])[idx].sum(axis=1))
+        for level in (0.05, 0.05 / 23, 0.1):
+            for sign in (-1.0, 1.0):
+                fast = S.min_detectable_shift(a, b, level, sign=sign, rel_tol=1e-3)
+                ref = S.min_detectable_shift(a, b, level, sign=sign, rel_tol=1e-3, fast=False)
+                assert fast == ref, (trial, level, sign)
+
+
+def test_the_pass_rule_is_the_exact_p_at_any_shift() -> None:
+    """Away from the bisection's points too: at shifts on and next to the crossing points,
+    where the float comparisons are closest, the rule and the exact p agree."""
+    rng = np.random.default_rng(11)
+    for kind in range(4):
+        a, b = _arms(rng, kind, 10, 10)
+        ra, rb = a - a.mean(), b - b.mean()
+        s0, k = S._null_sums(ra, rb)
+        level = 0.05 / 23
+
+        def p_at(d: float, ra=ra, rb=rb) -> float:
+            return S.permutation_p(ra - d, rb)
+
+        rule = S._pass_rule(s0, k, ra, rb, -1.0, level, p_at)
+        u = np.sort(-(s0[k < 10] - ra.sum()) / (10 - k[k < 10]))
+        q = int(level * s0.size / 2)  # about the rule's count: its threshold is there
+        probes = np.concatenate([u[:: max(1, u.size // 20)], u[-q - 10:-q + 10]])
+        for d in probes[probes > 0]:
+            for x in (d, np.nextafter(d, np.inf), d * (1 + 1e-6), d * (1 - 1e-6)):
+                assert rule(float(x)) == (p_at(float(x)) < level), (kind, x)
+
+
 def test_trend_is_a_permutation_test_of_spearmans_rho() -> None:
     rng = np.random.default_rng(7)
     x = np.repeat([0, 1, 2, 5, 10, 20], 10)

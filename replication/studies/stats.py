@@ -35,7 +35,7 @@ metrics.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from itertools import combinations
@@ -174,9 +174,66 @@ def _exact(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def _null_sums(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sum of the picked runs' values (C,) and picked runs from a (C,), every split."""
+    """Sum of the picked runs' values (C,) and picked runs from a (C,), every split.
+
+    The sums are numpy's row sums of the picked values (``pooled[idx].sum(axis=1)``); for
+    8-15 picked runs and many splits they are assembled from tables of pair and quad sums in
+    numpy's own order of additions (:func:`_tree_sums`), the same bits at a third of the
+    cost."""
     idx, k = _splits(a.size, b.size)
-    return np.concatenate([a, b])[idx].sum(axis=1), k
+    pooled = np.concatenate([a, b])
+    if 8 <= a.size <= 15 and idx.shape[0] >= _TREE_MIN and _tree_matches(a.size, b.size):
+        return _tree_sums(pooled, a.size, b.size), k
+    return pooled[idx].sum(axis=1), k
+
+
+_TREE_MIN = 2_000
+"""Splits from which :func:`_null_sums` assembles the sums from tables."""
+
+
+@lru_cache(maxsize=16)
+def _tree_index(n_a: int, n_b: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """For every split (:func:`_splits`): the quad-table index of its picked runs 0-3 and
+    4-7 (``((i0 n + i1) n + i2) n + i3``, n the pooled runs) and the indices of the rest."""
+    idx, _ = _splits(n_a, n_b)
+    n = n_a + n_b
+
+    def quad(c: int) -> np.ndarray:
+        q = ((idx[:, c] * n + idx[:, c + 1]) * n + idx[:, c + 2]) * n + idx[:, c + 3]
+        return np.ascontiguousarray(q.astype(np.intp))
+
+    rest = tuple(np.ascontiguousarray(idx[:, c].astype(np.intp)) for c in range(8, n_a))
+    out = (quad(0), quad(4), rest)
+    for arr in (out[0], out[1], *rest):
+        arr.setflags(write=False)
+    return out
+
+
+def _tree_sums(pooled: np.ndarray, n_a: int, n_b: int) -> np.ndarray:
+    """Every split's sum in numpy's pairwise order for 8-15 terms:
+    ``(((x0 + x1) + (x2 + x3)) + ((x4 + x5) + (x6 + x7))) + x8 + ...``, the pair and quad
+    sums read from tables of every pooled pair (n^2) and quad (n^4): each entry is the same
+    addition of the same two floats, so the sums are the same bits."""
+    q0, q4, rest = _tree_index(n_a, n_b)
+    pair = (pooled[:, None] + pooled[None, :]).ravel()  # x_i + x_j at i n + j
+    quads = (pair[:, None] + pair[None, :]).ravel()  # (x_i + x_j) + (x_k + x_l)
+    s = quads[q0] + quads[q4]
+    for r in rest:
+        s += pooled[r]
+    return s
+
+
+@lru_cache(maxsize=16)
+def _tree_matches(n_a: int, n_b: int) -> bool:
+    """Whether :func:`_tree_sums` gives this numpy's row sums bit for bit (checked once per
+    shape on values of every magnitude; otherwise the row sums are taken as they are)."""
+    rng = np.random.default_rng(12345)
+    idx, _ = _splits(n_a, n_b)
+    for _ in range(3):
+        pooled = rng.normal(size=n_a + n_b) * 10.0 ** rng.uniform(-6, 6, n_a + n_b)
+        if not np.array_equal(_tree_sums(pooled, n_a, n_b), pooled[idx].sum(axis=1)):
+            return False
+    return True
 
 
 def _mean_diff_from_sums(s: np.ndarray, total: float, n_a: int, n_b: int) -> np.ndarray:
@@ -321,7 +378,8 @@ def min_p_paired(n: int) -> float:
 
 
 def min_detectable_shift(a: Sequence[float], b: Sequence[float], level: float = ALPHA,
-                         sign: float = 1.0, rel_tol: float = 1e-4) -> float:
+                         sign: float = 1.0, rel_tol: float = 1e-4, fast: bool = True
+                         ) -> float:
     """The smallest shift of the means that the exact test at this n could call at ``level``.
 
     The observed spread is kept: each arm is centred on its mean (residuals ``a - mean(a)``,
@@ -336,6 +394,9 @@ def min_detectable_shift(a: Sequence[float], b: Sequence[float], level: float = 
         level: the p-value to reach (the family's level, or Holm's first step alpha / m).
         sign: +1 shifts a up, -1 down (the direction of the observed difference).
         rel_tol: bisection tolerance relative to the spread.
+        fast: decide the bisection's steps from the splits' crossing points
+            (:func:`_pass_rule`, the same result); False evaluates the exact p at every
+            step (the reference).
 
     Returns:
         The shift in the metric's unit; nan without finite values; inf where none reaches.
@@ -357,24 +418,78 @@ def min_detectable_shift(a: Sequence[float], b: Sequence[float], level: float = 
             observed = _mean_diff_from_sums(float(ra.sum() + sign * d * ra.size), total,
                                             ra.size, rb.size)
             return _two_sided(null, float(observed), scale=_scale(ra + sign * d, rb))
+
+        passes = (_pass_rule(s0, k, ra, rb, sign, level, p_at) if fast and s0.size >= 1_000
+                  else lambda d: p_at(d) < level)
     else:
-        def p_at(d: float) -> float:
-            return permutation_p(ra + sign * d, rb)
+        def passes(d: float) -> bool:
+            return permutation_p(ra + sign * d, rb) < level
     spread = float(max(np.ptp(np.concatenate([ra, rb])), 1e-12))
     lo, hi = 0.0, 2.0 * spread + 1e-12  # beyond the sum of both ranges: complete separation
-    while p_at(hi) >= level:  # ties can keep p up a little longer
+    while not passes(hi):  # ties can keep p up a little longer
         hi *= 2.0
         if hi > 1e6 * spread:
             return math.inf
-    if p_at(lo) < level:
+    if passes(lo):
         return 0.0
     while hi - lo > rel_tol * spread:
         mid = 0.5 * (lo + hi)
-        if p_at(mid) < level:
+        if passes(mid):
             hi = mid
         else:
             lo = mid
     return float(hi)
+
+
+def _pass_rule(s0: np.ndarray, k: np.ndarray, ra: np.ndarray, rb: np.ndarray, sign: float,
+               level: float, p_at: Callable[[float], float]) -> Callable[[float], bool]:
+    """``d -> p_at(d) < level`` for :func:`min_detectable_shift`'s bisection, the same answer
+    at every ``d`` without an evaluation over every split at most of them.
+
+    Shifting arm a by ``sign * d`` moves each split's difference of means against the
+    observed one linearly: split j (``k_j < n_a`` of its picked runs from arm a) is as
+    extreme as the observed on the side the shift empties exactly while ``u_j >= d``, with
+    ``u_j = sign * (s0_j - s_obs) / (n_a - k_j)``, and on the other side while ``u_j <= d``
+    (the identity split, ``k = n_a``, counts on both). So p falls below ``level`` exactly
+    where at most ``q`` splits are that extreme on one side (``q``, the largest count whose
+    p is below ``level``): for ``d`` above the q-th largest ``u`` or below the q-th smallest.
+    The evaluated p compares floats with scipy's tolerance, so within a band around those
+    two thresholds, wider than every rounding and the tolerance (relative 1e-7, against
+    errors of about 1e-13), and wherever the identity split's sum is not the observed sum
+    bit for bit, ``p_at`` itself decides: the same bits as evaluating it everywhere (tested
+    against it, ``tests/test_stats.py``).
+
+    Args:
+        s0: every split's sum of the picked runs, shape (C,) (:func:`_null_sums`).
+        k: picked runs from arm a per split, shape (C,).
+        ra, rb: the centred arms, shapes (n_a,), (n_b,).
+        sign: the shift's direction, +-1.
+        level: the p-value to reach.
+        p_at: the exact p of the shift (every split evaluated).
+    """
+    n_a, n_b = ra.size, rb.size
+    C = s0.size
+    s_obs = float(ra.sum())
+    ident = k == n_a
+    q = int(level * C / 2.0) + 2  # the largest split count whose p is below level
+    while q > 0 and not min(1.0, 2.0 * (q / C)) < level:
+        q -= 1
+    if q < 1 or 2 * q > C or np.count_nonzero(ident) != 1 or s0[ident][0] != s_obs:
+        return lambda d: p_at(d) < level
+    u = sign * (s0[~ident] - s_obs) / (n_a - k[~ident])
+    m = u.size
+    part = np.partition(u, [q - 1, m - q])
+    low_t, high_t = float(part[q - 1]), float(part[m - q])
+    scale0 = float(max(np.abs(ra).max(), np.abs(rb).max()))
+    band = 1e-7 * (n_a + n_b) / (1.0 / n_a + 1.0 / n_b)
+
+    def passes(d: float) -> bool:
+        delta = band * (scale0 + abs(d))
+        if abs(d - high_t) <= delta or abs(d - low_t) <= delta:
+            return p_at(d) < level
+        return d > high_t or d < low_t
+
+    return passes
 
 
 # --------------------------------------------------------------------------------------
@@ -712,6 +827,16 @@ def power_shift(a: Sequence[float], b: Sequence[float], level: float,
         return PowerShift(math.nan, math.nan, math.nan, level, n_a, n_b, n_sim)
     if min_p(n_a, n_b) >= level:
         return PowerShift(math.inf, math.inf, math.inf, level, n_a, n_b, n_sim)
+    return _power_shift(fa.tobytes(), fb.tobytes(), float(level), n_a, n_b, float(power),
+                        int(n_sim), int(seed), float(rel_tol))
+
+
+@lru_cache(maxsize=512)
+def _power_shift(a_bytes: bytes, b_bytes: bytes, level: float, n_a: int, n_b: int,
+                 power: float, n_sim: int, seed: int, rel_tol: float) -> PowerShift:
+    """:func:`power_shift`'s simulation, kept per process for the same arms and settings (a
+    report regenerates every family's figures again after one study changed)."""
+    fa, fb = np.frombuffer(a_bytes), np.frombuffer(b_bytes)
     ra, rb = fa - fa.mean(), fb - fb.mean()
     rng = np.random.default_rng(seed)
     thr = np.empty(n_sim)
