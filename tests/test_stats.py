@@ -155,6 +155,14 @@ def test_the_fast_smallest_shift_is_the_reference_bit_for_bit(n_a: int, n_b: int
                 assert fast == ref, (trial, level, sign)
 
 
+def test_kth_smallest_is_the_sorted_value() -> None:
+    rng = np.random.default_rng(3)
+    for x in (rng.normal(size=50_000), np.repeat(rng.normal(size=40), 500), rng.normal(size=99)):
+        ranked = np.sort(x)
+        for q in (1, 2, 63, 64, 65, 700, x.size // 9, x.size // 2, x.size):
+            assert S._kth_smallest(x, q) == ranked[q - 1], q
+
+
 def test_the_pass_rule_is_the_exact_p_at_any_shift() -> None:
     """Away from the bisection's points too: at shifts on and next to the crossing points,
     where the float comparisons are closest, the rule and the exact p agree."""

@@ -474,12 +474,12 @@ def _pass_rule(s0: np.ndarray, k: np.ndarray, ra: np.ndarray, rb: np.ndarray, si
     q = int(level * C / 2.0) + 2  # the largest split count whose p is below level
     while q > 0 and not min(1.0, 2.0 * (q / C)) < level:
         q -= 1
-    if q < 1 or 2 * q > C or np.count_nonzero(ident) != 1 or s0[ident][0] != s_obs:
+    if q < 1 or 2 * q > C or not ident[0] or np.count_nonzero(ident) != 1 \
+            or s0[0] != s_obs:
         return lambda d: p_at(d) < level
-    u = sign * (s0[~ident] - s_obs) / (n_a - k[~ident])
-    m = u.size
-    part = np.partition(u, [q - 1, m - q])
-    low_t, high_t = float(part[q - 1]), float(part[m - q])
+    # the crossings need not be exact: the band below is wider than their rounding
+    u = (s0[1:] - s_obs) * (sign * _inverse_gaps(n_a, n_b))
+    low_t, high_t = _kth_smallest(u, q), -_kth_smallest(-u, q)
     scale0 = float(max(np.abs(ra).max(), np.abs(rb).max()))
     band = 1e-7 * (n_a + n_b) / (1.0 / n_a + 1.0 / n_b)
 
@@ -490,6 +490,28 @@ def _pass_rule(s0: np.ndarray, k: np.ndarray, ra: np.ndarray, rb: np.ndarray, si
         return d > high_t or d < low_t
 
     return passes
+
+
+@lru_cache(maxsize=16)
+def _inverse_gaps(n_a: int, n_b: int) -> np.ndarray:
+    """``1 / (n_a - k)`` for every split but the first (the identity, :func:`_splits`)."""
+    _, k = _splits(n_a, n_b)
+    out = 1.0 / (n_a - k[1:])
+    out.setflags(write=False)
+    return out
+
+
+def _kth_smallest(x: np.ndarray, q: int) -> float:
+    """The q-th smallest value of ``x`` (1-based), from a partition of the values at or below
+    a cutoff read off every 64th value (the whole array where the cutoff keeps too few)."""
+    if x.size > 4096 and q < x.size // 8:
+        sample = x[::64]
+        j = min(sample.size - 1, q // 64 + 8)
+        cut = np.partition(sample, j)[j]
+        low = x[x <= cut]
+        if low.size >= q:
+            return float(np.partition(low, q - 1)[q - 1])
+    return float(np.partition(x, q - 1)[q - 1])
 
 
 # --------------------------------------------------------------------------------------
