@@ -159,7 +159,8 @@ def test_kth_smallest_is_the_sorted_value() -> None:
     rng = np.random.default_rng(3)
     for x in (rng.normal(size=50_000), np.repeat(rng.normal(size=40), 500), rng.normal(size=99)):
         ranked = np.sort(x)
-        for q in (1, 2, 63, 64, 65, 700, x.size // 9, x.size // 2, x.size):
+        for q in (q for q in (1, 2, 63, 64, 65, 700, x.size // 9, x.size // 2, x.size)
+                  if 1 <= q <= x.size):
             assert S._kth_smallest(x, q) == ranked[q - 1], q
 
 
