@@ -36,7 +36,7 @@ VOLATILE_LINES = {
 VOLATILE = (*VOLATILE_JSON, *VOLATILE_LINES)
 
 
-def _run(root: Path) -> None:
+def _run(root: Path) -> str:
     env = dict(os.environ, PYTHONPATH=str(repo_root()), REPLICATION_DATA=str(root / "data"),
                REPLICATION_FIGURES=str(root / "figures"), MPLBACKEND="Agg")
     code = ("import sys\nfrom pathlib import Path\n"
@@ -45,6 +45,7 @@ def _run(root: Path) -> None:
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                           text=True, timeout=1800)
     assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -92,10 +93,15 @@ def _diff(name: str, a: bytes, b: bytes) -> str:
 
 @pytest.mark.slow
 def test_two_runs_of_the_quick_profile_write_the_same_files(tmp_path) -> None:
-    _run(tmp_path)
+    said = _run(tmp_path)
     first = _files(tmp_path)
     assert any(n.endswith("predictors_policy.csv") for n in first)  # once only on a rerun
-    _run(tmp_path)
+    # the run ends with its floor (issue 34): what it simulated, bare SUMO's speed here
+    last = said.strip().splitlines()[-1]
+    assert re.search(r"floor [0-9.]+ min \([1-9][0-9]* windows, [1-9][0-9]* SUMO steps x "
+                     r"[1-9][0-9]* us .* on .+\); ratio [0-9.]+$", last), last
+    said = _run(tmp_path)
+    assert "no SUMO window simulated in this run" in said.strip().splitlines()[-1], said
     second = _files(tmp_path)
     assert sorted(second) == sorted(first), (sorted(set(second) ^ set(first)))
     differ = [n for n in first if _stable(n, first[n]) != _stable(n, second[n])]

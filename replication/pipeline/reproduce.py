@@ -119,6 +119,9 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     timings_path = data_dir() / "results" / p.key / "timings.json"
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
     timings = {k: v for k, v in timings.items() if k in {nb.name for nb in notebooks}}
+    from replication.pipeline import floor
+
+    before, started = floor.recorded(), time.time()  # the floor counts what this run simulates
     done = []
     for nb in notebooks:
         if only and not any(nb.name.startswith(prefix) for prefix in only):
@@ -144,7 +147,19 @@ def reproduce(profile: str = "quick", only: list[str] | None = None,
     index = write_index(data_dir() / "results")
     for line in where_things_went(p, out_dir, index):
         print(f"[reproduce] {line}", flush=True)
+    print(f"[reproduce] {_floor_line(p, before, time.time() - started)}", flush=True)
     return done
+
+
+def _floor_line(p: Profile, before: frozenset[str], wall_s: float) -> str:
+    """The run's wall time against its floor (:mod:`replication.pipeline.floor`); a failure
+    to measure the floor is named, never the run's failure."""
+    from replication.pipeline import floor
+
+    try:
+        return floor.floor_line(wall_s, floor.measure_floor(p, before))
+    except Exception as exc:  # noqa: BLE001 - the run itself is done
+        return f"wall time {wall_s / 60:.1f} min; floor not measured: {exc}"
 
 
 def relative_paths(notebook: Path, root: Path | None = None) -> Path:

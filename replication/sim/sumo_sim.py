@@ -33,7 +33,7 @@ from replication.sim.scenario import (
 from replication.sim.simslot import check_free
 
 __all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "TripMeasures",
-           "SPEED_MODE_SAFE", "idle_fuel_rate_ml_s"]
+           "SPEED_MODE_SAFE", "idle_fuel_rate_ml_s", "bare_step_seconds"]
 
 SPEED_MODE_SAFE = 31
 """SUMO speed mode with every safety check on (safe speed, max accel/decel, right of way)."""
@@ -508,3 +508,50 @@ def _idle_main(sumocfg: str) -> None:
     finally:
         ls.close()
     print(json.dumps({"idle_fuel_ml_s": float(rates[-1])}))
+
+
+# -- bare stepping (issue 34: the main command's floor) ------------------------------------------
+
+
+def bare_step_seconds(files: ScenarioFiles, state: Path, steps: int) -> float:
+    """CPU seconds SUMO alone takes for ``steps`` steps from the saved ``state``: bare
+    ``libsumo.simulationStep``, nothing read, the platoon left to SUMO, with the options every
+    simulation of the project starts with. Measured in a child process (libsumo runs one
+    simulation per process), the start excluded.
+
+    Raises:
+        SumoError: if SUMO fails, with its message.
+    """
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps!r}")
+    proc = subprocess.run([sys.executable, "-c", "import sys; from replication.sim.sumo_sim "
+                           "import _bare_main; _bare_main(*sys.argv[1:])", str(files.sumocfg),
+                           str(state), str(int(steps))],
+                          capture_output=True, text=True, check=False)
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        err = proc.stderr.strip().splitlines()
+        raise SumoError(f"bare stepping of {files.sumocfg} from {state} failed: "
+                        f"{err[-1] if err else proc.returncode}")
+    return float(json.loads(lines[-1])["cpu_s"])
+
+
+def _bare_main(sumocfg: str, state: str, steps: str) -> None:
+    """Child process of :func:`bare_step_seconds`: prints ``{"cpu_s": seconds}``."""
+    import time
+
+    from replication.procs import guard_worker
+
+    guard_worker()
+    ls = _libsumo()
+    ls.start([sumo_binary("sumo"), "-c", sumocfg, "--no-step-log", "true", "--no-warnings",
+              "true", "--save-state.rng", "true", "--emissions.volumetric-fuel", "true",
+              "--load-state", state])
+    try:
+        t0 = time.process_time()
+        for _ in range(int(steps)):
+            ls.simulationStep()
+        cpu = time.process_time() - t0
+    finally:
+        ls.close()
+    print(json.dumps({"cpu_s": cpu}))
