@@ -245,8 +245,31 @@ class PlatoonEnv(gym.Env):
         return obs.copy(), float(comps["reward"]), terminated, truncated, info
 
     def _observe(self, v_prev: float | None) -> NDArray[np.float32]:
+        """The observation now: SUMO's vehicles read and binned in one pass
+        (:meth:`replication.sim.sumo_sim.Simulation.cells`, the numbers of
+        :func:`replication.core.cells.bin_cells` on the snapshot, to the bit)."""
         sc = self.config.scenario
-        snap = self._sim.snapshot(include_preheat=False)  # type: ignore[union-attr]
+        cells = self._sim.cells(sc.preheat_length, sc.dx,  # type: ignore[union-attr]
+                                self._n, self._empty_speed, self.config.count_platoon)
+        if cells.platoon_state == "arrived":
+            x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
+        else:
+            x_p, v_p = cells.platoon_pos, cells.platoon_speed
+        lay = self._layout
+        obs = np.empty(lay.dim, dtype=np.float32)  # = lay.pack(...).astype(float32)
+        obs[lay.X_P], obs[lay.V_P] = x_p, v_p
+        obs[lay.rho] = cells.rho
+        obs[lay.vbar] = cells.vbar
+        # = np.clip(obs, low, high), without np.clip's Python-level overhead
+        np.maximum(obs, self.observation_space.low, out=obs)
+        return np.minimum(obs, self.observation_space.high, out=obs)
+
+    def _observe_reference(self, v_prev: float | None) -> NDArray[np.float32]:
+        """:meth:`_observe` as it was computed before issue 34 (the snapshot's arrays
+        binned by :func:`replication.core.cells.bin_cells`): the reference of
+        ``tests/test_subscriptions.py``."""
+        sc = self.config.scenario
+        snap = self._sim._snapshot_reference(include_preheat=False)  # type: ignore[union-attr]
         pos, speed = snap.pos, snap.speed
         if self.config.count_platoon and snap.platoon_state == "running":
             pos = np.append(pos, snap.platoon_pos)

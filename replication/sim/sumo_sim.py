@@ -10,8 +10,10 @@ simulation is closed and can be started again.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import json
+import math
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -32,7 +34,7 @@ from replication.sim.scenario import (
 )
 from replication.sim.simslot import check_free
 
-__all__ = ["Simulation", "SumoError", "Snapshot", "NetworkMeasures", "TripMeasures",
+__all__ = ["Simulation", "SumoError", "Snapshot", "Cells", "NetworkMeasures", "TripMeasures",
            "SPEED_MODE_SAFE", "idle_fuel_rate_ml_s", "bare_step_seconds"]
 
 SPEED_MODE_SAFE = 31
@@ -62,6 +64,26 @@ class Snapshot:
     time: float
     pos: NDArray[np.float64]
     speed: NDArray[np.float64]
+    platoon_pos: float
+    platoon_speed: float
+    platoon_state: str
+
+
+@dataclass
+class Cells:
+    """The state's cells now, read and binned in one pass (:meth:`Simulation.cells`).
+
+    Attributes:
+        rho: human-driven vehicles whose front is in each cell (plus the platoon if counted),
+            shape (n_cells,), float64.
+        vbar: their mean speed per cell, m/s (``empty_speed`` where a cell is empty).
+        platoon_pos: as :attr:`Snapshot.platoon_pos`.
+        platoon_speed: as :attr:`Snapshot.platoon_speed`.
+        platoon_state: as :attr:`Snapshot.platoon_state`.
+    """
+
+    rho: NDArray[np.float64]
+    vbar: NDArray[np.float64]
     platoon_pos: float
     platoon_speed: float
     platoon_state: str
@@ -110,10 +132,15 @@ class TripMeasures:
     arrived: int
 
 
-def _libsumo():  # imported lazily so that nothing loads SUMO at import time
-    import libsumo
+_LIBSUMO: list[Any] = []
 
-    return libsumo
+
+def _libsumo():  # imported lazily so that nothing loads SUMO at import time
+    if not _LIBSUMO:  # once: an import statement per call costs more than the getters
+        import libsumo
+
+        _LIBSUMO.append(libsumo)
+    return _LIBSUMO[0]
 
 
 def simulation_mark() -> tuple[float, int, int] | None:
@@ -145,6 +172,12 @@ _GETTERS = {"edge_fuel": ("edge_getFuelConsumption", "edge", "getFuelConsumption
             "loaded": ("simulation_getLoadedIDList", "simulation", "getLoadedIDList"),
             "departed": ("simulation_getDepartedIDList", "simulation", "getDepartedIDList")}
 """The getters of :meth:`Simulation.network_measures`: (compiled name, domain, name)."""
+
+_READERS = {"edge_ids": ("edge_getLastStepVehicleIDs", "edge", "getLastStepVehicleIDs"),
+            "pos": ("vehicle_getLanePosition", "vehicle", "getLanePosition"),
+            "speed": ("vehicle_getSpeed", "vehicle", "getSpeed"),
+            "time": ("simulation_getTime", "simulation", "getTime")}
+"""The getters of :meth:`Simulation.snapshot` and :meth:`Simulation.cells`."""
 
 
 class Simulation:
@@ -252,21 +285,23 @@ class Simulation:
     # -- stepping -------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one step of ``dt``."""
-        ls = _libsumo()
-        self._call(ls.simulationStep)
+        self._call(_libsumo().simulationStep)  # with libsumo's step listeners, if any
         self._arrived = None
+        if self.platoon_arrived:
+            return
+        g = self._getter_fns()
         if not self.platoon_departed:
-            departed = ls.simulation.getDepartedIDList()
+            departed = g["departed"]()
             if departed and PLATOON_ID in departed:
                 self.platoon_departed = True
-        if self.platoon_departed and not self.platoon_arrived:
-            self._arrived = ls.simulation.getArrivedIDList()
+        if self.platoon_departed:
+            self._arrived = g["arrived"]()
             if PLATOON_ID in self._arrived:
                 self.platoon_arrived = True
 
     def time(self) -> float:
         """Current simulation time, s."""
-        return float(_raw(_libsumo(), "simulation_getTime", "simulation", "getTime")())
+        return float(self._getter_fns()["time"]())
 
     # -- platoon --------------------------------------------------------------------------
     def set_platoon_speed(self, v: float) -> None:
@@ -296,6 +331,117 @@ class Simulation:
 
     def snapshot(self, include_preheat: bool = True) -> Snapshot:
         """Positions and speeds of the vehicles now.
+
+        The human-driven vehicles come edge by edge in driving order, each edge's in SUMO's
+        order (``edge.getLastStepVehicleIDs``), their values from libsumo's compiled getters
+        (``getLanePosition``, ``getSpeed``; subscriptions return the same doubles but cost
+        more, docs/benchmarks.md, issue 34).
+
+        Args:
+            include_preheat: also list the human-driven vehicles on the preheating section
+                (the state's cells start after it, so the environment skips them).
+        """
+        g = self._getter_fns()
+        get_ids, get_pos, get_speed = g["edge_ids"], g["pos"], g["speed"]
+        pos: list[float] = []
+        speed: list[float] = []
+        p_pos = p_speed = math.nan
+        try:
+            for edge, off in self._edge_offsets(include_preheat):
+                ids = get_ids(edge)
+                if not ids:
+                    continue
+                if PLATOON_ID in ids:
+                    p_pos, p_speed = off + get_pos(PLATOON_ID), get_speed(PLATOON_ID)
+                    ids = [vid for vid in ids if vid != PLATOON_ID]
+                # one comprehension per edge instead of two appends per vehicle
+                pos += [off + get_pos(vid) for vid in ids]
+                speed += [get_speed(vid) for vid in ids]
+            if math.isnan(p_pos) and self.platoon_departed and not self.platoon_arrived:
+                p_pos, p_speed = self._platoon_off_cells(g)
+            now = g["time"]()
+        except Exception as exc:
+            self.close()
+            raise SumoError(str(exc)) from exc
+        if self.platoon_arrived:
+            state = "arrived"
+            p_pos = self.cfg.road_length
+        elif math.isnan(p_pos):
+            state = "pending"
+        else:
+            state = "running"
+        return Snapshot(float(now), np.array(pos), np.array(speed), float(p_pos),
+                        float(p_speed), state)
+
+    def _platoon_off_cells(self, g: dict[str, Any]) -> tuple[float, float]:
+        """Road position and speed of the platoon when it is on none of the listed edges
+        (on the preheating section, which the cells skip)."""
+        edge = g["road"](PLATOON_ID)
+        off = dict(self._edge_offsets(True)).get(edge, 0.0)
+        return off + g["pos"](PLATOON_ID), g["speed"](PLATOON_ID)
+
+    def cells(self, start: float, dx: float, n_cells: int, empty_speed: float,
+              count_platoon: bool = False) -> Cells:
+        """The state's cells now: :meth:`snapshot` (without the preheating section) binned by
+        :func:`replication.core.cells.bin_cells`, in one pass and the same numbers to the bit.
+
+        Each vehicle's cell is ``floor((position - start) / dx)`` and each cell's speed sum
+        adds its vehicles' speeds in the snapshot's order (bin_cells' ``np.bincount``
+        adds in array order), the platoon last when counted, so the float64 values are
+        those of ``bin_cells(snapshot.pos, snapshot.speed, ...)`` (``tests/
+        test_subscriptions.py``); the speed of a vehicle outside the cells is not read.
+
+        Args:
+            start: upstream boundary of the first cell, m.
+            dx: cell length, m.
+            n_cells: number of cells.
+            empty_speed: speed reported for an empty cell, m/s.
+            count_platoon: the platoon, while running, counts in its cell.
+        """
+        g = self._getter_fns()
+        get_ids, get_pos, get_speed = g["edge_ids"], g["pos"], g["speed"]
+        floor = math.floor
+        count = [0] * n_cells
+        vsum = [0.0] * n_cells
+        p_pos = p_speed = math.nan
+        try:
+            for edge, off in self._edge_offsets(False):
+                ids = get_ids(edge)
+                if not ids:
+                    continue
+                if PLATOON_ID in ids:
+                    p_pos, p_speed = off + get_pos(PLATOON_ID), get_speed(PLATOON_ID)
+                    ids = [vid for vid in ids if vid != PLATOON_ID]
+                for vid in ids:
+                    c = floor((off + get_pos(vid) - start) / dx)
+                    if 0 <= c < n_cells:
+                        count[c] += 1
+                        vsum[c] += get_speed(vid)
+            if math.isnan(p_pos) and self.platoon_departed and not self.platoon_arrived:
+                p_pos, p_speed = self._platoon_off_cells(g)
+        except Exception as exc:
+            self.close()
+            raise SumoError(str(exc)) from exc
+        if self.platoon_arrived:
+            state = "arrived"
+            p_pos = self.cfg.road_length
+        elif math.isnan(p_pos):
+            state = "pending"
+        else:
+            state = "running"
+            if count_platoon:
+                c = floor((float(p_pos) - start) / dx)
+                if 0 <= c < n_cells:
+                    count[c] += 1
+                    vsum[c] += float(p_speed)
+        empty = float(empty_speed)
+        vbar = [s / k if k else empty for s, k in zip(vsum, count, strict=True)]
+        return Cells(np.array(count, dtype=np.float64), np.array(vbar, dtype=np.float64),
+                     float(p_pos), float(p_speed), state)
+
+    def _snapshot_reference(self, include_preheat: bool = True) -> Snapshot:
+        """:meth:`snapshot` as it was read before issue 34 (the reference of
+        ``tests/test_subscriptions.py``): positions and speeds of the vehicles now.
 
         Args:
             include_preheat: also list the human-driven vehicles on the preheating section
@@ -343,10 +489,12 @@ class Simulation:
 
     # -- the whole road (issue 10) -----------------------------------------------------------
     def _getter_fns(self) -> dict[str, Any]:
-        """libsumo's compiled getters of :data:`_GETTERS`, looked up once per simulation."""
+        """libsumo's compiled getters of :data:`_GETTERS` and :data:`_READERS`, looked up
+        once per simulation object (module functions of libsumo: ``load`` keeps them)."""
         if self._getters is None:
             ls = _libsumo()
-            self._getters = {name: _raw(ls, raw, *py) for name, (raw, *py) in _GETTERS.items()}
+            self._getters = {name: _raw(ls, raw, *py)
+                             for name, (raw, *py) in {**_GETTERS, **_READERS}.items()}
         return self._getters
 
     def network_measures(self) -> NetworkMeasures:
@@ -379,7 +527,8 @@ class Simulation:
         """From the next step on, every human-driven vehicle SUMO loads (its desired departure
         time reached) joins the trip set, until :meth:`end_trip_loading`; each is followed
         until it leaves the road. Call :meth:`trip_measures` after every step."""
-        self._trips = {"collect": True, "pending": set(), "road": set()}
+        # "order": the trip vehicles on the road, sorted (kept so, instead of sorted per step)
+        self._trips = {"collect": True, "pending": set(), "road": set(), "order": []}
 
     def end_trip_loading(self) -> None:
         """Vehicles loaded from the next step on do not join the trip set."""
@@ -393,10 +542,46 @@ class Simulation:
         return 0 if t is None else len(t["pending"]) + len(t["road"])
 
     def trip_measures(self) -> TripMeasures:
-        """The trip set in the last step (:class:`TripMeasures`); once after every step."""
+        """The trip set in the last step (:class:`TripMeasures`); once after every step.
+
+        The fuel adds the trip vehicles' ``getFuelConsumption`` in the sorted order of
+        their IDs (a fixed order of additions), from a list kept sorted as they depart
+        and arrive."""
         t = self._trips
         if t is None:
             raise RuntimeError("begin_trips() first")
+        g = self._getter_fns()
+        pending, road, order = t["pending"], t["road"], t["order"]
+        try:
+            loaded = 0
+            if t["collect"]:
+                new = [v for v in g["loaded"]() if v != PLATOON_ID]
+                pending.update(new)
+                loaded = len(new)
+            for v in g["departed"]():
+                if v in pending:
+                    pending.discard(v)
+                    road.add(v)
+                    bisect.insort(order, v)
+            arrived = 0
+            for v in (self._arrived if self._arrived is not None else g["arrived"]()):
+                if v in road:
+                    road.discard(v)
+                    del order[bisect.bisect_left(order, v)]
+                    arrived += 1
+            fuel = 0.0
+            for f in map(g["veh_fuel"], order):  # = sorted(road), one addition at a time
+                fuel += f
+        except Exception as exc:
+            self.close()
+            raise SumoError(str(exc)) from exc
+        return TripMeasures(loaded=loaded, n_pending=len(pending), n_road=len(road),
+                            fuel=float(fuel * self.cfg.dt), arrived=arrived)
+
+    def _trip_measures_reference(self, t: dict[str, Any]) -> TripMeasures:
+        """:meth:`trip_measures` as it was computed before issue 34, on the trip set ``t``
+        (``{"collect": bool, "pending": set, "road": set}``, kept by the caller): the
+        reference of ``tests/test_subscriptions.py``."""
         g = self._getter_fns()
         pending, road = t["pending"], t["road"]
         try:
