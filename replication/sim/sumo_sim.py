@@ -404,12 +404,15 @@ class Simulation:
         count = [0] * n_cells
         vsum = [0.0] * n_cells
         p_pos = p_speed = math.nan
+        # on none of the edges before it departs and after it arrived (or was removed):
+        # then no edge's list is searched for it
+        on_road = self.platoon_departed and not self.platoon_arrived
         try:
             for edge, off in self._edge_offsets(False):
                 ids = get_ids(edge)
                 if not ids:
                     continue
-                if PLATOON_ID in ids:
+                if on_road and PLATOON_ID in ids:
                     p_pos, p_speed = off + get_pos(PLATOON_ID), get_speed(PLATOON_ID)
                     ids = [vid for vid in ids if vid != PLATOON_ID]
                 for vid in ids:
@@ -417,7 +420,7 @@ class Simulation:
                     if 0 <= c < n_cells:
                         count[c] += 1
                         vsum[c] += get_speed(vid)
-            if math.isnan(p_pos) and self.platoon_departed and not self.platoon_arrived:
+            if math.isnan(p_pos) and on_road:
                 p_pos, p_speed = self._platoon_off_cells(g)
         except Exception as exc:
             self.close()
