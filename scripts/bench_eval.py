@@ -16,7 +16,10 @@ in turns, ``--rounds`` times:
 - *write*: writing that window as the evaluation stores it
   (:func:`replication.sim.rollout.write_recording`);
 - *read*: reading it back and verifying it (:func:`replication.sim.rollout.read_recording`);
-- *csv write / csv read*: the former CSV recording of the same window, for comparison.
+- *csv write / csv read*: the former CSV recording of the same window, for comparison;
+- with ``--split-step``, *SUMO's step inside the window*: ``libsumo.simulationStep`` timed
+  inside *window* (the rest of *window* is the reading, our Python and the state's load),
+  in separate windows so that the timing does not slow the plain ones.
 
 Prints one markdown row per measure: the median over rounds and states of the seconds per
 window, and the share of the window. The coordinator's full-command floor is
@@ -65,6 +68,26 @@ def bare_window(env, index: int, steps: int) -> float:
         return _clock() - t0
     finally:
         libsumo.close()
+
+
+def step_in_window(run) -> float:
+    """Seconds spent in ``libsumo.simulationStep`` while ``run()`` simulates a window."""
+    import libsumo
+
+    spent = [0.0]
+    step = libsumo.simulationStep
+
+    def timed(t: float = 0.0) -> None:
+        t0 = _clock()
+        step(t)
+        spent[0] += _clock() - t0
+
+    libsumo.simulationStep = timed
+    try:
+        run()
+    finally:
+        libsumo.simulationStep = step
+    return spent[0]
 
 
 def reproduce_windows(profile: str) -> tuple[int, int, int, int]:
@@ -123,6 +146,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="also print the cProfile top functions of one window")
     ap.add_argument("--cpu", action="store_true",
                     help="measure CPU time of this process instead of wall time")
+    ap.add_argument("--split-step", action="store_true",
+                    help="also time SUMO's step inside the window (extra windows)")
     ap.add_argument("--count", action="store_true",
                     help="also count the windows of `reproduce --profile <profile>` and print "
                          "the floor: windows x bare libsumo / cores")
@@ -152,7 +177,7 @@ def main(argv: list[str] | None = None) -> None:
     for i in args.states:
         env.warmup_state(i)
     times: dict[str, list[float]] = {k: [] for k in (
-        "bare libsumo", "window", "write", "read", "csv write", "csv read")}
+        "bare libsumo", "window", "write", "read", "csv write", "csv read", "step in window")}
     tmp = Path(tempfile.mkdtemp())
 
     def one_window(i: int) -> pd.DataFrame:
@@ -165,6 +190,8 @@ def main(argv: list[str] | None = None) -> None:
             t0 = _clock()
             df = one_window(i)
             times["window"].append(_clock() - t0)
+            if args.split_step:
+                times["step in window"].append(step_in_window(lambda i=i: one_window(i)))
             for k, (col, value) in enumerate({**ctrl.identity(), "episode": i}.items()):
                 df.insert(k, col, value)
             key = E.recording_key(cfg, ctrl, i, ev)
@@ -196,7 +223,7 @@ def main(argv: list[str] | None = None) -> None:
         env.close()
         pstats.Stats(pr).sort_stats("tottime").print_stats(15)
 
-    med = {k: float(np.median(v)) for k, v in times.items()}
+    med = {k: float(np.median(v)) for k, v in times.items() if v}
     steps_per_window = steps
     size = (tmp / f"w{args.states[0]}{RECORDING_SUFFIX}").stat().st_size
     csv_size = (tmp / "w.csv").stat().st_size
@@ -209,13 +236,19 @@ def main(argv: list[str] | None = None) -> None:
     total = med["window"] + med["write"] + med["read"]
     own = med["window"] - med["bare libsumo"]
     rows = [("bare libsumo (SUMO's own stepping)", med["bare libsumo"]),
-            ("our per-step work (window - bare)", own),
-            (f"write ({size / 1e3:.0f} kB)", med["write"]), ("read + verify", med["read"]),
-            (f"former CSV write ({csv_size / 1e3:.0f} kB)", med["csv write"]),
-            ("former CSV read", med["csv read"])]
+            ("our per-step work (window - bare)", own)]
+    if args.split_step:
+        rows += [("of which SUMO's step inside the window - bare",
+                  med["step in window"] - med["bare libsumo"]),
+                 ("of which the rest (reading, our Python, loading the state)",
+                  med["window"] - med["step in window"])]
+    rows += [(f"write ({size / 1e3:.0f} kB)", med["write"]), ("read + verify", med["read"]),
+             (f"former CSV write ({csv_size / 1e3:.0f} kB)", med["csv write"]),
+             ("former CSV read", med["csv read"])]
     for name, t in rows:
         print(f"| {name} | {t:.3f} | {100 * t / total:.0f} % |")
     print(f"| window + write + read | {total:.3f} | 100 % |")
+    print(f"\nwindow / bare libsumo: {med['window'] / med['bare libsumo']:.2f}x")
     if args.count:
         n, warm, trips, steps = reproduce_windows(args.profile)
         cores = E.default_workers()
