@@ -267,7 +267,7 @@ class PlatoonEnv(gym.Env):
     def _observe_reference(self, v_prev: float | None) -> NDArray[np.float32]:
         """:meth:`_observe` as it was computed before issue 34 (the snapshot's arrays
         binned by :func:`replication.core.cells.bin_cells`): the reference of
-        ``tests/test_subscriptions.py``."""
+        ``tests/test_sumo_sim.py``."""
         sc = self.config.scenario
         snap = self._sim._snapshot_reference(include_preheat=False)  # type: ignore[union-attr]
         pos, speed = snap.pos, snap.speed

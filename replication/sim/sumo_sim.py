@@ -388,8 +388,8 @@ class Simulation:
         Each vehicle's cell is ``floor((position - start) / dx)`` and each cell's speed sum
         adds its vehicles' speeds in the snapshot's order (bin_cells' ``np.bincount``
         adds in array order), the platoon last when counted, so the float64 values are
-        those of ``bin_cells(snapshot.pos, snapshot.speed, ...)`` (``tests/
-        test_subscriptions.py``); the speed of a vehicle outside the cells is not read.
+        those of ``bin_cells(snapshot.pos, snapshot.speed, ...)`` (``tests/test_sumo_sim.py``);
+        the speed of a vehicle outside the cells is not read.
 
         Args:
             start: upstream boundary of the first cell, m.
@@ -444,7 +444,7 @@ class Simulation:
 
     def _snapshot_reference(self, include_preheat: bool = True) -> Snapshot:
         """:meth:`snapshot` as it was read before issue 34 (the reference of
-        ``tests/test_subscriptions.py``): positions and speeds of the vehicles now.
+        ``tests/test_sumo_sim.py``): positions and speeds of the vehicles now.
 
         Args:
             include_preheat: also list the human-driven vehicles on the preheating section
@@ -584,7 +584,7 @@ class Simulation:
     def _trip_measures_reference(self, t: dict[str, Any]) -> TripMeasures:
         """:meth:`trip_measures` as it was computed before issue 34, on the trip set ``t``
         (``{"collect": bool, "pending": set, "road": set}``, kept by the caller): the
-        reference of ``tests/test_subscriptions.py``."""
+        reference of ``tests/test_sumo_sim.py``."""
         g = self._getter_fns()
         pending, road = t["pending"], t["road"]
         try:
