@@ -92,45 +92,19 @@ def step_in_window(run) -> float:
 
 def reproduce_windows(profile: str) -> tuple[int, int, int, int]:
     """What ``reproduce --profile <profile>`` simulates on a fresh clone in notebooks 04 and
-    05 (held-out evaluation with its trip-set rollouts, demand sweep, training states, the
-    studies' standing evaluation; notebook 02's policy episodes are among 04's):
-    (window recordings, warm-up states, trip-set rollouts, simulated steps). A held-out
-    window is the first steps of its trip-set rollout, so it costs no steps of its own; a
-    trip-set rollout is counted at the longest window's steps (every committed one ended
-    there, below the cap)."""
-    from replication.config import EnvConfig, EvalConfig
-    from replication.pipeline import ablations, experiments
+    05 (:func:`replication.pipeline.floor.planned_windows`): (window recordings, warm-up
+    states, trip-set rollouts, simulated steps). A held-out window is the first steps of its
+    trip-set rollout, so it costs no steps of its own; a trip-set rollout is counted at the
+    longest window's steps (every committed one ended there, below the cap)."""
+    from replication.pipeline import experiments, floor
     from replication.profiles import get_profile
-    from replication.studies import evaluation as E
-    from replication.studies.trips import trip_controllers
 
     p = get_profile(profile)
-    ev = p.evaluation
-    runs = experiments.trained_runs(p)
-    ctrls = experiments.evaluation_controllers(p, runs)
-    base = experiments.evaluation_env_config(p)
-    tasks = [(base, c, i, ev) for c in ctrls for i in range(p.eval_states)]
-    for q in ev.sweep_inflows:
-        cfg = base if q == base.scenario.inflow else EnvConfig.from_kwargs(base=base, inflow=q)
-        cfg = experiments._eval_states_config(cfg, ev.sweep_states)
-        tasks += [(cfg, c, i, ev) for c in ctrls for i in range(ev.sweep_states)]
-    train = experiments._eval_states_config(experiments.env_config(p), len(p.eval_episodes))
-    tasks += [(train, c, i, ev) for c in ctrls for i in p.eval_episodes]
-    if profile == "paper":
-        for name in ablations.STUDIES:
-            study = ablations.get_study(name)
-            tasks += [(env, c, i, EvalConfig()) for _, env, c in ablations._study_tasks(study)
-                      for i in p.eval_episodes]
-    windows = {str(E.recording_path(cfg, c, i, e)): (cfg, e) for cfg, c, i, e in tasks}
-    trips = {str(E.trips_recording_path(base, c, i, ev))
-             for c in trip_controllers(ctrls, ev) for i in range(p.eval_states)}
-    from_trips = {str(E.recording_path(base, c, i, ev))
-                  for c in trip_controllers(ctrls, ev) for i in range(p.eval_states)}
-    steps = sum(round(e.window / cfg.scenario.dt) for path, (cfg, e) in windows.items()
-                if path not in from_trips)
-    steps += len(trips) * E._trip_steps(base, ev)[0]
+    tasks, _ = floor.evaluation_tasks(p)
+    plan = floor.planned_windows(p)
+    trips = [k for k in plan if "-trips" in Path(k).name]
     warm = {(experiments.config_hash(cfg.scenario), i) for cfg, _, i, _ in tasks}
-    return len(windows), len(warm), len(trips), steps
+    return len(plan) - len(trips), len(warm), len(trips), sum(plan.values())
 
 
 def main(argv: list[str] | None = None) -> None:

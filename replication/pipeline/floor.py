@@ -9,10 +9,10 @@ machine, over the processes that step them at once. ``reproduce`` prints its wal
 that floor and their ratio when it ends (:func:`floor_line`), so a reader can compare a run on
 their machine with the numbers in README, measured on another processor.
 
-- :func:`planned_windows`: every window recording and trip-set rollout a run of the profile's
-  notebooks 04 and 05 writes, with its SUMO steps (the rollouts at the longest window's steps:
-  every committed one ended there, below the cap; a held-out window is the first steps of its
-  rollout and costs none of its own);
+- :func:`evaluation_tasks` / :func:`planned_windows`: every window recording and trip-set
+  rollout a run of the profile's notebooks 04 and 05 writes, with its SUMO steps (the
+  rollouts at the longest window's steps: every committed one ended there, below the cap; a
+  held-out window is the first steps of its rollout and costs none of its own);
 - :func:`recorded` / :func:`simulated_steps`: which of them existed before the run, and the
   steps of the others;
 - :func:`bare_us_per_step`: bare libsumo's cost per step here, from the evaluation's warm-up
@@ -26,8 +26,8 @@ from pathlib import Path
 
 from replication.profiles import Profile
 
-__all__ = ["Floor", "planned_windows", "recorded", "simulated_steps", "bare_us_per_step",
-           "measure_floor", "floor_line"]
+__all__ = ["Floor", "evaluation_tasks", "planned_windows", "recorded", "simulated_steps",
+           "bare_us_per_step", "measure_floor", "floor_line"]
 
 
 @dataclass(frozen=True)
@@ -52,15 +52,14 @@ class Floor:
         return self.steps * self.us_per_step * 1e-6 / max(self.cores, 1)
 
 
-def planned_windows(p: Profile) -> dict[str, int]:
-    """Every window recording and trip-set rollout notebooks 04 and 05 of profile ``p``
-    write (held-out evaluation, demand sweep, training states, and under ``paper`` the
-    studies' standing evaluation): path -> the SUMO steps simulating it costs (0 for a
-    window cut from its trip-set rollout). Without the profile's trained runs, the
-    references' only."""
+def evaluation_tasks(p: Profile) -> tuple[list[tuple], list]:
+    """The windows notebooks 04 and 05 of profile ``p`` record, as ``(env config, controller,
+    state, EvalConfig)`` (held-out evaluation, demand sweep, training states, and under
+    ``paper`` the studies' standing evaluation), and the controllers whose held-out windows
+    are cut from a trip-set rollout. Without the profile's trained runs, the references'
+    only."""
     from replication.config import EnvConfig, EvalConfig
     from replication.pipeline import ablations, experiments
-    from replication.studies import evaluation as E
     from replication.studies.trips import trip_controllers
 
     ev = p.evaluation
@@ -82,9 +81,21 @@ def planned_windows(p: Profile) -> dict[str, int]:
             study = ablations.get_study(name)
             tasks += [(env, c, i, EvalConfig()) for _, env, c in ablations._study_tasks(study)
                       for i in p.eval_episodes]
+    return tasks, trip_controllers(ctrls, ev)
+
+
+def planned_windows(p: Profile) -> dict[str, int]:
+    """Every window recording and trip-set rollout of :func:`evaluation_tasks`: path -> the
+    SUMO steps simulating it costs (0 for a window cut from its trip-set rollout)."""
+    from replication.pipeline import experiments
+    from replication.studies import evaluation as E
+
+    ev = p.evaluation
+    base = experiments.evaluation_env_config(p)
+    tasks, trip_ctrls = evaluation_tasks(p)
     trip_steps = E._trip_steps(base, ev)[0]
     out: dict[str, int] = {}
-    for c in trip_controllers(ctrls, ev):
+    for c in trip_ctrls:
         for i in range(p.eval_states):
             out[str(E.trips_recording_path(base, c, i, ev))] = trip_steps
             out[str(E.recording_path(base, c, i, ev))] = 0
