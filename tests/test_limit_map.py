@@ -70,6 +70,20 @@ def test_the_paper_demand_point_is_the_evaluations_environment():
     assert len(MapConfig().points()) == 21
 
 
+def test_a_map_point_is_a_profile_with_overrides():
+    """Training where the room is (issue 35 item 4, docs/assumptions.md A-35-L) is the paper
+    profile under ``--set``: its held-out states are the map point's, to the hash."""
+    from replication.pipeline.experiments import evaluation_env_config
+    from replication.profiles import get_profile
+
+    point = MapPoint("capacity_drop", 2400.0, 3600.0)
+    env = point_env(point)
+    sets = {"variant": "capacity_drop", "inflow": 2400.0, "peak_inflow": 3600.0,
+            "peak_begin": 0.0, "peak_end": env.scenario.peak_end}
+    assert env.scenario.peak_end == 700.0  # A-35-L's command
+    assert config_hash(evaluation_env_config(get_profile("paper", sets))) == config_hash(env)
+
+
 def test_the_peak_runs_in_sumo(tmp_path, monkeypatch):
     """The peak's demand is inserted at its rate, and the lower one after it (SUMO's own
     insertion counts over 5-minute halves of a 600 s run)."""
