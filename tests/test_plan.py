@@ -115,18 +115,18 @@ def test_a_run_still_timing_out_in_the_last_tenth_is_censored_at_the_budget() ->
     np.testing.assert_array_equal(e, [True, True, True, False, False])
     t, e = SV.censor([1900.0, 1900.0], [2000, 30_000])  # each run's own budget
     assert list(e) == [False, True]
-    # the committed replay N = 20 runs: 4 of 5 still time out at the end of the budget
+    # the committed replay N = 20 runs: 5 of 7 still time out at the end of the budget
     runs = _committed_runs()
     rc = runs["replay_control"]
     _, e = SV.censor(rc.loc[rc["variant"] == "replay N=20", "last_timeout_step"],
                      rc.loc[rc["variant"] == "replay N=20", "steps"])
-    assert int((~e).sum()) == 4
+    assert int((~e).sum()) == 5
     t = V.verdict_table(runs, metrics=(V.PRIMARY_METRIC,), n_sim=0)
     row = t[t["comparison"].str.startswith("Dyna-Q N = 20 with the model")].iloc[0]
-    assert row["censored_b"] == 4 and row["mean_b"] == pytest.approx(
-        np.mean([26_032.0, 30_000.0, 30_000.0, 30_000.0, 30_000.0]))
+    assert row["censored_b"] == 5 and row["mean_b"] == pytest.approx(
+        np.mean([26_032.0, 20_050.0, 30_000.0, 30_000.0, 30_000.0, 30_000.0, 30_000.0]))
     text = V.replay_breaks_text(rc)
-    assert text.startswith("20 replayed updates per real step break learning: 4 of 5 runs")
+    assert text.startswith("20 replayed updates per real step break learning: 5 of 7 runs")
 
 
 def _product_limit(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

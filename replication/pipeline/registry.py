@@ -155,9 +155,10 @@ TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("planning_model", "persistence"): tuple(range(10)),
     ("replay_control", "replay N=5"): tuple(range(10)),
     ("reward_density", "dyna no_cell_bonus"): tuple(range(10)),
-    ("planning_model", "kalman N=20"): tuple(range(5)),
-    ("planning_model", "persistence N=20"): tuple(range(5)),
-    ("replay_control", "replay N=20"): tuple(range(5)),
+    # issue 36 item 5: the N = 20 arms, where the design decided, from 5 to 7 seeds
+    ("planning_model", "kalman N=20"): tuple(range(7)),
+    ("planning_model", "persistence N=20"): tuple(range(7)),
+    ("replay_control", "replay N=20"): tuple(range(7)),
     # issue 36 item 5: every 3-seed arm of the sparse-reward study to 5 seeds
     ("reward_density", "dqn no_cell_bonus_small_timeout"): tuple(range(5)),
     ("reward_density", "dyna no_cell_bonus_small_timeout"): tuple(range(5)),
@@ -165,7 +166,7 @@ TEN_SEEDS: dict[tuple[str, str], tuple[int, ...]] = {
     ("reward_density", "dyna no_cell_bonus_short_limit"): tuple(range(5)),
 }
 """Registered variants (study, variant) trained over more seeds than their study's (issue 20:
-seeds 0-9 for the variants a verdict of "F4 explained" rests on, 0-4 for the N = 20 ones whose
+seeds 0-9 for the variants a verdict of "F4 explained" rests on, 0-6 for the N = 20 ones whose
 relapse the report discusses); through
 :func:`variant_seeds` the same runs have them in every study (Dyna-Q N = 5 with the Kalman
 model is planning_steps' N=5 and reward_density's and fuel_mode's default Dyna-Q). A
