@@ -27,6 +27,15 @@ _BEFORE_NOTEBOOKS = (
 _LONG_GROUP = "tests/test_idempotent.py"
 """The longest module after the notebooks: started first on another worker."""
 
+_HEAVY_GROUPS = ("tests/test_trust.py", "tests/test_studies.py", "tests/test_batched.py",
+                 "tests/test_agents.py", "tests/test_report.py", "tests/test_stats.py",
+                 "tests/test_benchmark.py", "tests/test_report_inputs.py",
+                 "tests/test_policy_eval.py", "tests/test_limit.py", "tests/test_procs.py",
+                 "tests/test_plan.py", "tests/test_parallel_ray.py", "tests/test_evaluation.py")
+"""The next longest modules (measured with ``--durations``, 2026-12-20, AMD EPYC family 25,
+2 cores), longest first: handed out before the short ones, so that no long module is left to
+run alone at the end (longest-processing-time-first scheduling)."""
+
 
 def _group(item) -> str:  # noqa: ANN001 - a pytest Item
     nodeid = item.nodeid.split("@")[0]
@@ -46,7 +55,8 @@ def pytest_collection_modifyitems(config, items) -> None:  # noqa: ANN001 - pyte
     for item in items:
         item.add_marker(pytest.mark.xdist_group(_group(item)))
     if getattr(config.option, "numprocesses", None):
-        # the two longest groups first (stable: order kept): the notebooks, then the main
-        # command run twice (tests/test_idempotent.py, about 5 min), so neither ends the run
-        items.sort(key=lambda item: (_group(item) != _NOTEBOOK_GROUP,
-                                     _group(item) != _LONG_GROUP))
+        # the longest groups first (stable: order kept): the notebooks, then the main
+        # command run twice (tests/test_idempotent.py, about 4 min), then the next longest,
+        # so that none of them ends the run alone
+        order = {g: k for k, g in enumerate((_NOTEBOOK_GROUP, _LONG_GROUP, *_HEAVY_GROUPS))}
+        items.sort(key=lambda item: order.get(_group(item), len(order)))
