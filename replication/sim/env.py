@@ -251,15 +251,22 @@ class PlatoonEnv(gym.Env):
         sc = self.config.scenario
         cells = self._sim.cells(sc.preheat_length, sc.dx,  # type: ignore[union-attr]
                                 self._n, self._empty_speed, self.config.count_platoon)
-        if cells.platoon_state == "arrived":
+        return self._pack(cells.platoon_state, cells.platoon_pos, cells.platoon_speed,
+                          cells.rho, cells.vbar, v_prev)
+
+    def _pack(self, state: str, x_p: float, v_p: float, rho: NDArray[np.float64],
+              vbar: NDArray[np.float64], v_prev: float | None) -> NDArray[np.float32]:
+        """The observation from the platoon's state, position (m) and speed (m/s) and the
+        cells' density and mean speed, shapes (n,): an arrived platoon is at the road's end
+        at its last speed; clipped to the observation space."""
+        sc = self.config.scenario
+        if state == "arrived":
             x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
-        else:
-            x_p, v_p = cells.platoon_pos, cells.platoon_speed
         lay = self._layout
         obs = np.empty(lay.dim, dtype=np.float32)  # = lay.pack(...).astype(float32)
         obs[lay.X_P], obs[lay.V_P] = x_p, v_p
-        obs[lay.rho] = cells.rho
-        obs[lay.vbar] = cells.vbar
+        obs[lay.rho] = rho
+        obs[lay.vbar] = vbar
         # = np.clip(obs, low, high), without np.clip's Python-level overhead
         np.maximum(obs, self.observation_space.low, out=obs)
         return np.minimum(obs, self.observation_space.high, out=obs)
@@ -275,18 +282,8 @@ class PlatoonEnv(gym.Env):
             pos = np.append(pos, snap.platoon_pos)
             speed = np.append(speed, snap.platoon_speed)
         rho, vbar = bin_cells(pos, speed, sc.preheat_length, sc.dx, self._n, self._empty_speed)
-        if snap.platoon_state == "arrived":
-            x_p, v_p = sc.road_length, (v_prev if v_prev is not None else sc.speed_limit)
-        else:
-            x_p, v_p = snap.platoon_pos, snap.platoon_speed
-        lay = self._layout
-        obs = np.empty(lay.dim, dtype=np.float32)  # = lay.pack(...).astype(float32)
-        obs[lay.X_P], obs[lay.V_P] = x_p, v_p
-        obs[lay.rho] = rho
-        obs[lay.vbar] = vbar
-        # = np.clip(obs, low, high), without np.clip's Python-level overhead
-        np.maximum(obs, self.observation_space.low, out=obs)
-        return np.minimum(obs, self.observation_space.high, out=obs)
+        return self._pack(snap.platoon_state, snap.platoon_pos, snap.platoon_speed, rho, vbar,
+                          v_prev)
 
     def close(self) -> None:
         """Close SUMO."""
