@@ -80,8 +80,9 @@ def make_sb3_dqn(env: gym.Env, cfg: AgentConfig, total_steps: int, seed: int) ->
         ImportError: stable-baselines3 is not installed (``pip install -e .``).
     """
     from stable_baselines3 import DQN
+    from stable_baselines3.common.logger import Logger
 
-    return DQN("MlpPolicy", env, learning_rate=cfg.lr, buffer_size=cfg.buffer_size,
+    model = DQN("MlpPolicy", env, learning_rate=cfg.lr, buffer_size=cfg.buffer_size,
                learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=1.0,
                gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=1,
                target_update_interval=cfg.target_update,
@@ -89,6 +90,10 @@ def make_sb3_dqn(env: gym.Env, cfg: AgentConfig, total_steps: int, seed: int) ->
                exploration_initial_eps=cfg.eps_start, exploration_final_eps=cfg.eps_end,
                max_grad_norm=cfg.grad_clip, policy_kwargs={"net_arch": list(cfg.hidden)},
                device="cpu", seed=seed, verbose=0)
+    # SB3's own logger, with no output: without one, every learn() makes an empty folder
+    # /tmp/SB3-<date> (SB3's default log folder); our episodes are logged by the runner
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def export_policy(model: Any, obs_low: np.ndarray, obs_high: np.ndarray, cfg: AgentConfig,
